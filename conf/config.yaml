@@ -6,6 +6,7 @@ defaults:
   - model: paper
   - ppo: paper
   - logger: default
+  - speed: paper
   - _self_
   - experiment: null
 

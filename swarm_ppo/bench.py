@@ -1,4 +1,4 @@
-"""Benchmarks that print JSON: `python -m swarm_ppo.bench env` and `python -m swarm_ppo.bench train`.
+"""Benchmarks that print JSON: `python -m swarm_ppo.bench env|train|memory|eval|vs-sb3` (docs/performance.md).
 
 Every figure is a median over repeats, and every comparison is measured side by side in one run.
 """
@@ -6,6 +6,7 @@ Every figure is a median over repeats, and every comparison is measured side by 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -20,6 +21,7 @@ import torch
 from swarm_ppo import dataset
 from swarm_ppo.config import DataConfig, EnvConfig
 from swarm_ppo.env import SwarmEnv
+from swarm_ppo.model import ActorCritic
 from swarm_ppo.moves import move_set
 from swarm_ppo.pathfinding import shortest_path, walkable_mask
 from swarm_ppo.reference import ReferenceSwarmEnv, grid_graph
@@ -122,44 +124,119 @@ def time_pathfinding(maps: dataset.MapSet, moves: np.ndarray, repeats: int) -> d
     return result
 
 
-def bench_train(args) -> dict:
-    """End-to-end PPO iterations (rollout + update) in exp1 and exp2 settings, and the network alone."""
-    return {"benchmark": "train", "machine": machine(), "device": args.device,
-            "results": [_time_training(experiment, precision, args) for experiment in args.experiments
-                        for precision in args.precisions]}
+# Speed levers by name (docs/performance.md); a variant joins them with "+", and "fp32" is none of them.
+LEVERS = {"bf16": "model.precision=bf16", "channels_last": "model.channels_last=true",
+          "state": "ppo.rollout_storage=state"}
 
 
-def _time_training(experiment: str, precision: str, args) -> dict:
-    import tempfile
+SIZED_LEVERS = {"micro": "ppo.microbatch_size", "chunk": "model.inference_chunk"}  # micro256: 256 samples
 
+
+def _lever_override(name: str) -> str | None:
+    if name in LEVERS:
+        return LEVERS[name]
+    for prefix, key in SIZED_LEVERS.items():
+        size = name.removeprefix(prefix)
+        if size != name and size.isdigit():
+            return f"{key}={size}"
+    return None
+
+
+def variant_overrides(variant: str) -> list[str]:
+    if variant == "fp32":
+        return []
+    overrides = [_lever_override(name) for name in variant.split("+")]
+    if None in overrides:
+        unknown = variant.split("+")[overrides.index(None)]
+        raise ValueError(f"variant {variant!r}: unknown lever {unknown!r}; levers are {', '.join(LEVERS)}, "
+                         f"{', '.join(p + '<N>' for p in SIZED_LEVERS)}, joined with '+', or fp32 for none")
+    return overrides
+
+
+def compose_config(experiment: str, variant: str, extra: list[str]):
     from hydra import compose, initialize_config_dir
 
     from swarm_ppo.cli import CONFIG_DIR
     from swarm_ppo.config import validate
-    from swarm_ppo.train import Trainer
 
     with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
-        cfg = compose("config", overrides=[f"experiment={experiment}", f"device={args.device}",
-                                           f"model.precision={precision}", "data.num_maps=256",
-                                           "logger.progress=false"])
-    config = validate(cfg)
-    p = config.ppo
-    steps = p.num_envs * p.rollout_steps
-    collect, update, total = [], [], []
+        return validate(compose("config", overrides=[f"experiment={experiment}", *variant_overrides(variant),
+                                                     *extra]))
+
+
+def matmul_peak_gflops(dtype: torch.dtype, n: int = 2048, repeats: int = 5) -> float:
+    """This machine's measured matrix-multiply rate: an n x n product, median of `repeats`."""
+    a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
+    return 2 * n**3 / 1e9 * median_rate(lambda: a @ b, 1, repeats)
+
+
+def training_flops(model: torch.nn.Module, obs: torch.Tensor, epochs: int, rollout_steps: int) -> dict:
+    """FLOPs per sample of the network's forward and forward+backward (counted by PyTorch's
+    FlopCounterMode: convolutions and matrix products), and per trained env-step: one rollout forward,
+    the last-value forward shared by `rollout_steps` steps, and `epochs` forward+backward passes.
+    (Bootstrap values of truncated episodes, a forward for a few per cent of steps, are left out.)"""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter, torch.no_grad():
+        model(obs)
+    forward = counter.get_total_flops() / len(obs)
+    with FlopCounterMode(display=False) as counter:
+        logits, value = model(obs)
+        (logits.sum() + value.sum()).backward()
+    model.zero_grad(set_to_none=True)
+    forward_backward = counter.get_total_flops() / len(obs)
+    return {"forward_flops_per_sample": round(forward), "forward_backward_flops_per_sample": round(forward_backward),
+            "train_flops_per_env_step": round(forward * (1 + 1 / rollout_steps) + epochs * forward_backward)}
+
+
+def bench_train(args) -> dict:
+    """End-to-end PPO iterations in exp1 and exp2 settings for each variant, interleaved iteration by
+    iteration so that machine noise falls on all alike; the network alone; FLOPs against the matmul peak."""
+    peaks = {"fp32": round(matmul_peak_gflops(torch.float32), 1),
+             "bf16": round(matmul_peak_gflops(torch.bfloat16), 1)}
+    return {"benchmark": "train", "machine": machine(), "device": args.device, "matmul_peak_gflops": peaks,
+            "results": [row for experiment in args.experiments for row in _time_training(experiment, args, peaks)]}
+
+
+def _time_training(experiment: str, args, peaks: dict) -> list[dict]:
+    import tempfile
+
+    from swarm_ppo.train import Trainer
+
+    extra = [f"device={args.device}", "data.num_maps=256", "logger.progress=false", "logger.tensorboard=false"]
     with tempfile.TemporaryDirectory() as tmp:
-        trainer = Trainer(config, Path(tmp))
-        for i in range(args.iterations + 1):  # the first iteration is a warm-up
-            t0 = time.perf_counter()
-            trainer.collect()
-            t1 = time.perf_counter()
-            trainer.update()
-            t2 = time.perf_counter()
-            if i:
-                collect.append(t1 - t0)
-                update.append(t2 - t1)
-                total.append(t2 - t0)
+        trainers = {}
+        for variant in args.variants:
+            trainers[variant] = trainer = Trainer(compose_config(experiment, variant, extra), Path(tmp, variant))
+            # always on: ~300 sections per iteration cost well under a millisecond of a >= 1 s iteration
+            trainer.sections.enabled = True
+            # rendering happens inside env.step (and, with state storage, per minibatch): time it where it is
+            trainer.env.observe = trainer.sections.wrap("render", trainer.env.observe)
+        seconds = {v: [] for v in trainers}
+        splits = {v: [] for v in trainers}
+        with open(Path(tmp, "metrics.jsonl"), "w") as metrics_file:
+            for i in range(args.iterations + 1):  # the first iteration of each is a warm-up
+                for variant, trainer in trainers.items():
+                    trainer.sections.reset()
+                    t0 = time.perf_counter()
+                    trainer.iterate(None, metrics_file)
+                    if i:
+                        seconds[variant].append(time.perf_counter() - t0)
+                        splits[variant].append(trainer.sections.reset())
+        rows = []
+        for variant, trainer in trainers.items():
+            trainer.sections.enabled = False
+            rows.append(_training_row(experiment, variant, trainer, seconds[variant], splits[variant], peaks, args))
+    return rows
+
+
+def _training_row(experiment, variant, trainer, seconds, splits, peaks, args) -> dict:
+    from swarm_ppo.sections import exclusive
+
+    config, p = trainer.config, trainer.config.ppo
+    steps = p.num_envs * p.rollout_steps
     model = trainer.model
-    obs = trainer.rollout.obs.flatten(0, 1)[: steps // p.minibatches]  # one minibatch of real observations
+    obs = trainer.rollout.observations(torch.arange(steps // p.minibatches), trainer.env)  # a real minibatch
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-9)
 
     def forward_backward():
@@ -169,16 +246,121 @@ def _time_training(experiment: str, precision: str, args) -> dict:
         optimizer.zero_grad()
 
     net_rate = median_rate(forward_backward, len(obs), args.repeats)
+    flops = training_flops(model, obs, p.epochs, p.rollout_steps)
     med = statistics.median
-    return {
-        "experiment": experiment, "precision": precision, "num_envs": p.num_envs, "rollout_steps": p.rollout_steps,
-        "epochs": p.epochs, "minibatches": p.minibatches, "iterations_timed": args.iterations,
-        "train_env_steps_per_s": round(steps / med(total)),
-        "rollout_s_per_iteration": round(med(collect), 4), "update_s_per_iteration": round(med(update), 4),
+    rate = steps / med(seconds)
+    achieved = flops["train_flops_per_env_step"] * rate / 1e9
+    peak = peaks[config.model.precision]
+    row = {
+        "experiment": experiment, "variant": variant, "overrides": variant_overrides(variant),
+        "num_envs": p.num_envs, "rollout_steps": p.rollout_steps, "epochs": p.epochs, "minibatches": p.minibatches,
+        "iterations_timed": args.iterations, "train_env_steps_per_s": round(rate),
         "network_fwd_bwd_samples_per_s": round(net_rate),
         # the update runs epochs x batch samples forward and backward: the share the network alone explains
-        "network_share_of_update": round(p.epochs * steps / net_rate / med(update), 3),
+        "rollout_s_per_iteration": round(med(s["rollout"] for s in splits), 4),
+        "update_s_per_iteration": round(med(s["update"] for s in splits), 4),
+        "network_share_of_update": round(p.epochs * steps / net_rate / med(s["update"] for s in splits), 3),
+        **flops, "achieved_gflops": round(achieved, 2), "matmul_peak_gflops": peak,
+        "share_of_matmul_peak": round(achieved / peak, 4),
     }
+    if args.profile:  # each section's own time (less the sections inside it), median over iterations
+        own = [exclusive(s) for s in splits]
+        names = sorted(set().union(*own))
+        row["profile_own_s_per_iteration"] = {n: round(med(o.get(n, 0.0) for o in own), 5) for n in names}
+        own_median = row["profile_own_s_per_iteration"]
+        row["profile_own_share"] = {n: round(v / med(seconds), 4) for n, v in own_median.items()}
+        row["profile_unaccounted_share"] = round(1 - sum(row["profile_own_share"].values()), 4)
+    return row
+
+
+def bench_network(args) -> dict:
+    """The network alone, forward+backward on real-shaped observations: eager against torch.compile, in
+    each precision and microbatch size, so a compile lever is judged before it is built into the trainer."""
+    import torch._dynamo
+
+    results = []
+    for experiment in args.experiments:
+        config = compose_config(experiment, "fp32", [])
+        size = tuple(config.data.size)
+        obs = (torch.rand(args.samples, 1, *size) < 0.1).to(torch.uint8)  # paper observations: 1 channel
+        for precision in ("fp32", "bf16"):
+            for micro in args.microbatches:
+                for compiled in (False, True):
+                    torch.manual_seed(0)
+                    model = ActorCritic(dataclasses.replace(config.model, precision=precision), 1, size,
+                                        len(move_set(config.env.moves)))
+                    forward = torch.compile(model, dynamic=False) if compiled else model
+                    optimizer = torch.optim.Adam(model.parameters(), lr=1e-9)
+
+                    def step(forward=forward, optimizer=optimizer, micro=micro, obs=obs):
+                        for piece in obs.split(micro):
+                            logits, value = forward(piece)
+                            (logits.square().mean() + value.mean()).backward()
+                        optimizer.step()
+                        optimizer.zero_grad()
+
+                    t0 = time.perf_counter()
+                    step()  # the first call compiles
+                    first = time.perf_counter() - t0
+                    results.append({"experiment": experiment, "precision": precision, "microbatch": micro,
+                                    "compiled": compiled, "first_call_s": round(first, 2),
+                                    "fwd_bwd_samples_per_s": round(median_rate(step, args.samples, args.repeats))})
+                    torch._dynamo.reset()
+    return {"benchmark": "network", "machine": machine(), "samples": args.samples, "results": results}
+
+
+def bench_memory(args) -> dict:
+    """Peak resident memory of real training runs (`python -m swarm_ppo.train`), one process per variant."""
+    import subprocess
+    import tempfile
+
+    results = []
+    for variant in args.variants:
+        with tempfile.TemporaryDirectory() as tmp:
+            command = [sys.executable, "-m", "swarm_ppo.train", f"experiment={args.experiment}",
+                       *variant_overrides(variant), f"ppo.total_episodes={args.episodes}", f"device={args.device}",
+                       "logger.progress=false", f"hydra.run.dir={tmp}"]
+            t0 = time.perf_counter()
+            proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+            stderr = proc.stderr.read().decode()
+            _, status, usage = os.wait4(proc.pid, 0)  # the rusage of this child alone
+            if os.waitstatus_to_exitcode(status) != 0:
+                raise RuntimeError(f"training for variant {variant!r} failed: {stderr.strip().splitlines()[-1:]}")
+            config = compose_config(args.experiment, variant, [])
+            results.append({"experiment": args.experiment, "variant": variant, "episodes": args.episodes,
+                            "num_envs": config.ppo.num_envs, "wall_s": round(time.perf_counter() - t0, 1),
+                            "peak_rss_mib": round(usage.ru_maxrss / 1024, 1)})  # ru_maxrss is in KiB on Linux
+    return {"benchmark": "memory", "machine": machine(), "device": args.device, "results": results}
+
+
+def bench_eval(args) -> dict:
+    """Full evaluation episodes per second of a trained checkpoint, batched over held-out maps."""
+    from swarm_ppo import evaluate
+
+    extra = [f"device={args.device}", f"eval.checkpoint={args.checkpoint}", f"eval.num_maps={args.episodes}"]
+    base = compose_config(args.experiment, "fp32", extra)
+    count = base.env.num_particles
+    maps = evaluate.with_start_sets(evaluate.held_out_maps(base, [count]), base.env.start_box, count,
+                                    base.eval.data_seed)
+    env_cfg = dataclasses.replace(base.env, starts="dataset")
+    results = []
+    for variant in args.variants:
+        config = compose_config(args.experiment, variant, extra)
+        torch.manual_seed(config.seed)
+        controller = evaluate.make_controller(config, torch.device(args.device))
+        env = SwarmEnv(env_cfg, maps, min(args.num_envs, maps.num_maps), args.device, seed=config.seed)
+        records = {}
+
+        def run(env=env, controller=controller, records=records):
+            records.update(evaluate.run_episodes(env, controller, maps.num_maps))
+
+        rate = median_rate(run, maps.num_maps, args.repeats)
+        results.append({"experiment": args.experiment, "variant": variant, "episodes": maps.num_maps,
+                        "num_envs": env.num_envs, "episodes_per_s": round(rate),
+                        "mean_episode_steps": round(float(records["steps"].mean()), 2),
+                        "reached_all_rate": round(float(records["reached_all"].mean()), 4)})
+    return {"benchmark": "eval", "machine": machine(), "device": args.device, "checkpoint": args.checkpoint,
+            "greedy": False, "results": results}
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -191,20 +373,55 @@ def main(argv: list[str] | None = None) -> None:
     env.add_argument("--maps", type=int, default=100, help="maps for the path-finding timing")
     env.add_argument("--device", default="cpu")
     env.add_argument("--out", help="also write the JSON here")
-    train = sub.add_parser("train", help="end-to-end PPO env-steps/s (exp1, exp2) and network samples/s")
+    train = sub.add_parser("train", help="end-to-end PPO env-steps/s per variant, network samples/s, FLOPs vs peak")
     train.add_argument("--experiments", nargs="+", default=["exp1", "exp2"])
-    train.add_argument("--iterations", type=int, default=3, help="timed PPO iterations per experiment")
-    train.add_argument("--precisions", nargs="+", default=["fp32", "bf16"], choices=["fp32", "bf16"],
-                       help="model.precision values, timed side by side")
-    train.add_argument("--repeats", type=int, default=5)
-    train.add_argument("--device", default="cpu")
-    train.add_argument("--out", help="also write the JSON here")
+    train.add_argument("--iterations", type=int, default=3, help="timed PPO iterations per experiment and variant")
+    train.add_argument("--variants", nargs="+", default=["fp32", "bf16", "channels_last", "bf16+channels_last"],
+                       help=f"timed side by side: fp32 (no lever) or levers joined by '+' from {', '.join(LEVERS)}")
+    train.add_argument("--profile", action="store_true",
+                       help="add each part's own time per iteration (env step, render, forward, GAE, ...)")
+    network = sub.add_parser("network", help="the network alone: eager vs torch.compile, fp32/bf16, microbatches")
+    network.add_argument("--experiments", nargs="+", default=["exp1", "exp2"])
+    network.add_argument("--samples", type=int, default=1024, help="samples per timed call (one minibatch)")
+    network.add_argument("--microbatches", type=int, nargs="+", default=[64, 256, 1024])
+    memory = sub.add_parser("memory", help="peak RSS of real training runs, one process per variant")
+    memory.add_argument("--experiment", default="exp2")
+    memory.add_argument("--variants", nargs="+", default=["fp32", "state"])
+    memory.add_argument("--episodes", type=int, default=100, help="ppo.total_episodes of each run")
+    evaluation = sub.add_parser("eval", help="batched evaluation episodes/s of a trained checkpoint")
+    evaluation.add_argument("--checkpoint", required=True, help="run directory or checkpoint file")
+    evaluation.add_argument("--experiment", default="exp1")
+    evaluation.add_argument("--variants", nargs="+", default=["fp32", "bf16"])
+    evaluation.add_argument("--episodes", type=int, default=4096, help="held-out maps, one episode each")
+    evaluation.add_argument("--num-envs", type=int, default=4096, help="maps stepped in parallel")
+    sb3 = sub.add_parser("vs-sb3", help="our trainer vs Stable-Baselines3 PPO, same env, network and settings")
+    from swarm_ppo import sb3_bench  # imports this module's helpers, so it loads after them
+
+    sb3_bench.add_arguments(sb3)
+    for command in (train, evaluation, network):
+        command.add_argument("--repeats", type=int, default=5)
+    for command in (train, memory, evaluation):
+        command.add_argument("--device", default="cpu")
+    for command in (train, memory, evaluation, sb3, network):
+        command.add_argument("--out", help="also write the JSON here")
     args = parser.parse_args(argv)
-    numbers = [*getattr(args, "batch_sizes", []), getattr(args, "steps", 1), getattr(args, "iterations", 1),
-               args.repeats]
+    numbers = [*getattr(args, "batch_sizes", []), *(getattr(args, k, 1) for k in
+               ("steps", "iterations", "repeats", "episodes", "num_envs", "threads", "samples")),
+               *getattr(args, "microbatches", [])]
     if min(numbers) < 1:
-        parser.error("--batch-sizes, --steps, --iterations and --repeats must be >= 1")
-    result = {"env": bench_env, "train": bench_train}[args.which](args)
+        parser.error("--batch-sizes, --steps, --iterations, --repeats, --episodes, --num-envs and --threads "
+                     "must be >= 1")
+    for variant in getattr(args, "variants", []):
+        try:
+            variant_overrides(variant)
+        except ValueError as exc:
+            parser.error(str(exc))
+    run = {"env": bench_env, "train": bench_train, "network": bench_network, "memory": bench_memory, "eval": bench_eval,
+           "vs-sb3": sb3_bench.bench_vs_sb3}[args.which]
+    try:
+        result = run(args)
+    except (ValueError, OSError) as exc:  # a bad checkpoint or config value: one line, no traceback
+        parser.exit(2, f"python -m swarm_ppo.bench {args.which}: error: {exc}\n")
     text = json.dumps(result, indent=2)
     print(text)
     if args.out:

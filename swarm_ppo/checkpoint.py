@@ -23,9 +23,13 @@ LATEST = "latest.pt"
 # meaning of its inputs and outputs depend on them.
 POLICY_KEYS = ("data.size", "env.moves", "env.obs", "model.kernel_size", "model.conv_channels",
                "model.feature_dim", "model.head_dim", "model.value_head")
-# What may change when a run is resumed: how long it runs, how it logs, where it computes. Everything
+# Model keys that change how the network computes, not what: an evaluation may pick them afresh.
+RUNTIME_MODEL_KEYS = ("precision", "channels_last", "inference_chunk")
+# What may change when a run is resumed: how long it runs, how it logs, where it computes, how the rollout
+# is stored (both storages give the same observations). Everything
 # else (maps, reward, PPO values, seed) must match, or the "same run" would silently be another.
-RESUME_MAY_CHANGE = ("ppo.total_episodes", "logger.", "device", "torch_threads", "resume", "experiment")
+RESUME_MAY_CHANGE = ("ppo.total_episodes", "ppo.rollout_storage", "logger.", "device", "torch_threads", "resume",
+                     "experiment")
 
 
 class CheckpointError(ValueError):
@@ -124,7 +128,8 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
     state = load(path)
     check_compatible(state, config, resolve(path), POLICY_KEYS)
     saved = saved_config(state)
-    model_cfg = ModelConfig(**saved["model"])
+    # how the network computes (precision, memory layout) is the caller's choice; what it computes is saved
+    model_cfg = ModelConfig(**{**saved["model"], **{k: config["model"][k] for k in RUNTIME_MODEL_KEYS}})
     channels = 1 if saved["env"]["obs"] == "paper" else 3
     model = ActorCritic(model_cfg, channels, tuple(saved["data"]["size"]), len(move_set(saved["env"]["moves"])))
     model.load_state_dict(state["model"])

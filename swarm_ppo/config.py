@@ -20,6 +20,7 @@ PLANNERS = ("astar", "dijkstra")
 START_MODES = ("random", "dataset")
 VALUE_HEADS = ("tanh", "linear")
 DELIVERED_REWARDS = ("every_step", "once")
+ROLLOUT_STORAGE = ("obs", "state")
 MAX_PARTICLES = 127  # observations are uint8: 1 (obstacle) + 2 per particle must fit in 255
 
 
@@ -83,6 +84,8 @@ class ModelConfig:
     head_dim: int = 16  # 32 in the doubled network
     value_head: str = "tanh"  # tanh: the paper's bounded critic | linear: an unbounded one (ours, docs/paper.md)
     precision: str = "fp32"  # fp32 | bf16: autocast the network's forward and backward (docs/performance.md)
+    channels_last: bool = False  # run the Conv3d layers in channels-last-3d layout (docs/performance.md)
+    inference_chunk: int = 0  # 0: one pass | N: forwards without gradients (rollout, evaluation) in N-sample pieces
 
 
 @dataclass
@@ -100,10 +103,17 @@ class PPOConfig:
     entropy_coef: float = 0.002  # c2 of eq. 7 (paper: 0.002 exp1, 0.0008 exp2)
     epochs: int = 4  # passes over each batch (ours)
     minibatches: int = 4  # minibatches per pass (ours)
+    # 0: forward and backward each minibatch at once. N: in microbatches of N samples, gradients summed
+    # before the one optimiser step: the same update up to float rounding, in cache-sized pieces that run
+    # faster on CPU (docs/performance.md)
+    microbatch_size: int = 0
     max_grad_norm: float = 0.5  # global gradient-norm clip (ours)
     normalize_advantages: bool = True  # per minibatch (ours)
     clip_value_loss: bool = False  # PPO2-style value clipping with clip_eps (ours: off)
     normalize_rewards: bool = True  # "The rewards are normalized" (§4.1): running return scale
+    # obs: store the rendered grids, (C, n, m, l) uint8 per step | state: store particle positions and the map
+    # index, a few integers per step, and re-render each minibatch (the same observations; docs/performance.md)
+    rollout_storage: str = "obs"
 
 
 @dataclass
@@ -222,7 +232,12 @@ def validate(cfg: Config | DictConfig) -> Config:
     _choice("model.value_head", m.value_head, VALUE_HEADS)
     _choice("model.precision", m.precision, ("fp32", "bf16"))
     _positive("model.feature_dim", m.feature_dim)
+    if m.inference_chunk < 0:
+        raise ConfigError(f"model.inference_chunk={m.inference_chunk} must be >= 0 (0: one pass)")
     _positive("model.head_dim", m.head_dim)
+    _choice("ppo.rollout_storage", p.rollout_storage, ROLLOUT_STORAGE)
+    if p.microbatch_size < 0:
+        raise ConfigError(f"ppo.microbatch_size={p.microbatch_size} must be >= 0 (0: the whole minibatch at once)")
     for key in ("total_episodes", "num_envs", "rollout_steps", "epochs", "minibatches", "learning_rate"):
         _positive(f"ppo.{key}", getattr(p, key))
     if (p.num_envs * p.rollout_steps) % p.minibatches:

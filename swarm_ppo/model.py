@@ -30,6 +30,10 @@ class ActorCritic(nn.Module):
         k = cfg.kernel_size
         c1, c2 = cfg.conv_channels
         self.precision = cfg.precision
+        # channels-last-3d: oneDNN's Conv3d kernels for these 4-8 channel layers are faster in fp32 with the
+        # channels innermost (docs/performance.md); the layout changes memory order only, not the function.
+        self.memory_format = torch.channels_last_3d if cfg.channels_last else torch.contiguous_format
+        self.inference_chunk = cfg.inference_chunk
         conv_out = [s - 2 * (k - 1) for s in map_size]
         self.features = nn.Sequential(
             _init(nn.Conv3d(in_channels, c1, k)), nn.ReLU(),
@@ -42,21 +46,39 @@ class ActorCritic(nn.Module):
         self.critic = nn.Sequential(_init(nn.Linear(cfg.feature_dim, cfg.head_dim)), nn.ReLU(),
                                     _init(nn.Linear(cfg.head_dim, 1), gain=1.0),
                                     nn.Tanh() if cfg.value_head == "tanh" else nn.Identity())
+        self.features.to(memory_format=self.memory_format)
 
     def _autocast(self, obs: torch.Tensor):
         # bf16 runs the convolutions on AMX/AVX-512-BF16 (CPU) or tensor cores (CUDA); weights, the
         # optimiser and the returned logits and values stay fp32.
         return torch.autocast(obs.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
 
+    def _input(self, obs: torch.Tensor) -> torch.Tensor:
+        return obs.float().contiguous(memory_format=self.memory_format)
+
+    def _pieces(self, obs: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        # Without gradients the samples are independent, so a large batch runs in cache-sized pieces
+        # (model.inference_chunk); with gradients the trainer splits minibatches itself (ppo.microbatch_size).
+        if self.inference_chunk and not torch.is_grad_enabled():
+            return obs.split(self.inference_chunk)
+        return (obs,)
+
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """obs: (B, C, X, Y, Z) uint8 -> action logits (B, A), value (B,), both fp32."""
-        with self._autocast(obs):
-            h = self.features(obs.float())
-            return self.actor(h).float(), self.critic(h).squeeze(-1).float()
+        logits, values = [], []
+        for piece in self._pieces(obs):
+            with self._autocast(piece):
+                h = self.features(self._input(piece))
+                logits.append(self.actor(h).float())
+                values.append(self.critic(h).squeeze(-1).float())
+        return (logits[0], values[0]) if len(logits) == 1 else (torch.cat(logits), torch.cat(values))
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
-        with self._autocast(obs):
-            return self.critic(self.features(obs.float())).squeeze(-1).float()
+        values = []
+        for piece in self._pieces(obs):
+            with self._autocast(piece):
+                values.append(self.critic(self.features(self._input(piece))).squeeze(-1).float())
+        return values[0] if len(values) == 1 else torch.cat(values)
 
     def act(self, obs: torch.Tensor, greedy: bool = False):
         """Sampled (or greedy) actions with their log-probabilities and the values, all (B,)."""

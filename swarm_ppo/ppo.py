@@ -43,14 +43,21 @@ class LossTerms:
     clip_fraction: torch.Tensor
 
 
+def normalize_advantages(advantages: torch.Tensor) -> torch.Tensor:
+    """Zero mean, unit standard deviation over one minibatch (ppo.normalize_advantages)."""
+    return (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+
+
 def ppo_loss(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor, old_log_probs: torch.Tensor,
              old_values: torch.Tensor, advantages: torch.Tensor, returns: torch.Tensor, cfg: PPOConfig) -> LossTerms:
-    """Eq. 7: L^{CLIP+VF+S} = E[L^CLIP - c1 L^VF + c2 S], returned negated for gradient descent."""
+    """Eq. 7: L^{CLIP+VF+S} = E[L^CLIP - c1 L^VF + c2 S], returned negated for gradient descent.
+
+    The expectations are means over the samples given; `advantages` are used as given (the trainer
+    normalises them over the whole minibatch first, so that a minibatch split into microbatches has
+    the same loss: the microbatch means weighted by their share of the minibatch)."""
     dist = Categorical(logits=logits, validate_args=False)  # non-finite logits reach the loss check
     log_ratio = dist.log_prob(actions) - old_log_probs
     ratio = log_ratio.exp()  # r_t(theta), eq. 6
-    if cfg.normalize_advantages:
-        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
     clipped = ratio.clamp(1.0 - cfg.clip_eps, 1.0 + cfg.clip_eps)
     l_clip = torch.min(ratio * advantages, clipped * advantages).mean()  # eq. 5
     if cfg.clip_value_loss:

@@ -27,7 +27,8 @@ from swarm_ppo.cli import hydra_entry
 from swarm_ppo.config import Config, TrainingError, validate
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.model import ActorCritic
-from swarm_ppo.ppo import ReturnNormalizer, gae, ppo_loss
+from swarm_ppo.ppo import ReturnNormalizer, gae, normalize_advantages, ppo_loss
+from swarm_ppo.sections import Sections
 
 log = logging.getLogger(__name__)
 EPISODE_FIELDS = ("reward", "reached_all", "collisions", "length")
@@ -67,9 +68,12 @@ def load_maps(config: Config) -> dataset.MapSet:
 
 @dataclass
 class Rollout:
-    """Preallocated rollout storage, (T, B, ...) with T = rollout_steps, B = num_envs."""
+    """Preallocated rollout storage, (T, B, ...) with T = rollout_steps, B = num_envs.
 
-    obs: torch.Tensor  # (T, B, C, X, Y, Z) uint8
+    The observations are held rendered (`obs`, ppo.rollout_storage=obs) or as the state they were
+    rendered from (`positions`, `map_index`, ppo.rollout_storage=state), which `observations` renders
+    again per minibatch: 80 bytes per step instead of C*n*m*l (8,000 on 20^3)."""
+
     actions: torch.Tensor
     log_probs: torch.Tensor
     values: torch.Tensor
@@ -77,13 +81,32 @@ class Rollout:
     terminated: torch.Tensor
     truncated: torch.Tensor
     final_values: torch.Tensor  # V(final observation) where truncated, else 0
+    obs: torch.Tensor | None  # (T, B, C, X, Y, Z) uint8
+    positions: torch.Tensor | None  # (T, B, P, 3) int64
+    map_index: torch.Tensor | None  # (T, B) int64
 
     @classmethod
-    def allocate(cls, steps: int, env: SwarmEnv) -> Rollout:
+    def allocate(cls, steps: int, env: SwarmEnv, storage: str) -> Rollout:
         b, dev = env.num_envs, env.device
-        zeros = lambda dtype=torch.float32: torch.zeros(steps, b, dtype=dtype, device=dev)  # noqa: E731
-        obs = torch.zeros(steps, b, *env.obs_shape, dtype=torch.uint8, device=dev)
-        return cls(obs, zeros(torch.long), zeros(), zeros(), zeros(), zeros(torch.bool), zeros(torch.bool), zeros())
+        zeros = lambda *shape, dtype=torch.float32: torch.zeros(steps, *shape, dtype=dtype, device=dev)  # noqa: E731
+        per_step = (zeros(b, dtype=torch.long), zeros(b), zeros(b), zeros(b), zeros(b, dtype=torch.bool),
+                    zeros(b, dtype=torch.bool), zeros(b))
+        if storage == "obs":
+            return cls(*per_step, zeros(b, *env.obs_shape, dtype=torch.uint8), None, None)
+        return cls(*per_step, None, zeros(b, env.num_particles, 3, dtype=torch.long), zeros(b, dtype=torch.long))
+
+    def store_observation(self, t: int, obs: torch.Tensor, env: SwarmEnv) -> None:
+        """Record step t's observation `obs`, which the env rendered from its current state."""
+        if self.obs is not None:
+            self.obs[t] = obs
+        else:
+            self.positions[t], self.map_index[t] = env.positions, env.map_index
+
+    def observations(self, index: torch.Tensor, env: SwarmEnv) -> torch.Tensor:
+        """(M, C, X, Y, Z) observations of the samples `index` (M,) of the flattened (T*B) rollout."""
+        if self.obs is not None:
+            return self.obs.flatten(0, 1)[index]
+        return env.observe(self.positions.flatten(0, 1)[index], self.map_index.flatten(0, 1)[index])
 
 
 class Trainer:
@@ -101,7 +124,8 @@ class Trainer:
         self.model.to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=p.learning_rate, eps=1e-5)
         self.normalizer = ReturnNormalizer(p.num_envs, p.gamma, self.device)
-        self.rollout = Rollout.allocate(p.rollout_steps, self.env)
+        self.rollout = Rollout.allocate(p.rollout_steps, self.env, p.rollout_storage)
+        self.sections = Sections(device=self.device)  # enabled by `bench train --profile`
         self.obs = self.env.reset()
         b = p.num_envs
         self.episode_acc = torch.zeros(b, 3, dtype=torch.float64, device=self.device)  # reward, collisions, length
@@ -154,12 +178,14 @@ class Trainer:
     @torch.no_grad()
     def collect(self) -> torch.Tensor:
         """Fill the rollout; returns finished episodes (E, 4): reward, reached_all, collisions, length."""
-        ro, env, p = self.rollout, self.env, self.config.ppo
+        ro, env, p, section = self.rollout, self.env, self.config.ppo, self.sections
         finished = []
         for t in range(p.rollout_steps):
-            ro.obs[t] = self.obs
-            action, log_prob, value = self.model.act(self.obs)
-            self.obs, reward, terminated, truncated, info = env.step(action)
+            ro.store_observation(t, self.obs, env)
+            with section("forward"):
+                action, log_prob, value = self.model.act(self.obs)
+            with section("env_step"):
+                self.obs, reward, terminated, truncated, info = env.step(action)
             ro.actions[t], ro.log_probs[t], ro.values[t] = action, log_prob, value
             ro.terminated[t], ro.truncated[t] = terminated, truncated
             ro.rewards[t] = self.normalizer(reward, terminated | truncated) if p.normalize_rewards else reward
@@ -170,7 +196,8 @@ class Trainer:
             if len(idx):
                 cut = truncated[idx]
                 if cut.any():  # the time limit ended these: bootstrap from their last observation
-                    ro.final_values[t, idx[cut]] = self.model.value(info.final_obs[cut])
+                    with section("forward"):
+                        ro.final_values[t, idx[cut]] = self.model.value(info.final_obs[cut])
                 acc = self.episode_acc[idx]
                 finished.append(torch.stack([acc[:, 0], terminated[idx].double(), acc[:, 1], acc[:, 2]], 1))
                 self.episode_acc[idx] = 0.0
@@ -179,42 +206,56 @@ class Trainer:
 
     # ------------------------------------------------------------------ PPO update (eq. 5-7)
     def update(self) -> dict[str, float]:
-        ro, p = self.rollout, self.config.ppo
-        with torch.no_grad():
+        ro, p, section = self.rollout, self.config.ppo, self.sections
+        with section("gae"), torch.no_grad():
             last_values = self.model.value(self.obs)
-        advantages = gae(ro.rewards, ro.values, ro.terminated, ro.truncated, ro.final_values, last_values,
-                         p.gamma, p.gae_lambda)
-        returns = advantages + ro.values
-        b_obs = ro.obs.flatten(0, 1)
+            advantages = gae(ro.rewards, ro.values, ro.terminated, ro.truncated, ro.final_values, last_values,
+                             p.gamma, p.gae_lambda)
+            returns = advantages + ro.values
         b_actions, b_log_probs = ro.actions.flatten(), ro.log_probs.flatten()
         b_values, b_adv, b_returns = ro.values.flatten(), advantages.flatten(), returns.flatten()
         batch = b_actions.numel()
         minibatch = batch // p.minibatches
-        sums: dict[str, float] = {}
+        micro = p.microbatch_size or minibatch
+        sums: dict[str, torch.Tensor] = {}  # on the device: read back once per update, not per minibatch
         for epoch in range(p.epochs):
             order = torch.randperm(batch, device=self.device)
             for start in range(0, batch, minibatch):
                 mb = order[start:start + minibatch]
-                logits, values = self.model(b_obs[mb])
-                terms = ppo_loss(logits, values, b_actions[mb], b_log_probs[mb], b_values[mb], b_adv[mb],
-                                 b_returns[mb], p)
+                adv = normalize_advantages(b_adv[mb]) if p.normalize_advantages else b_adv[mb]
                 self.optimizer.zero_grad(set_to_none=True)
-                terms.total.backward()
-                grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), p.max_grad_norm)
-                for name, value in (("loss", terms.total), ("grad_norm", grad_norm)):
-                    if not torch.isfinite(value):
-                        raise TrainingError(f"non-finite {name} at iteration {self.iteration + 1}, epoch {epoch + 1}: "
-                                            f"{value.item()}; stopped before the optimiser step, last checkpoint kept")
-                self.optimizer.step()
-                for f in dataclasses.fields(terms):
-                    sums[f.name] = sums.get(f.name, 0.0) + getattr(terms, f.name).item()
-        updates = p.epochs * p.minibatches
-        stats = {f"loss_{k}" if k in ("policy", "value", "entropy", "total") else k: v / updates
-                 for k, v in sums.items()}
-        var_returns = b_returns.var()
-        stats["explained_variance"] = float("nan") if var_returns == 0 else \
-            (1 - (b_returns - b_values).var() / var_returns).item()
-        stats["learning_rate"] = self.optimizer.param_groups[0]["lr"]
+                terms = {}  # the minibatch's loss terms: microbatch means weighted by their share
+                for part, part_adv in zip(mb.split(micro), adv.split(micro), strict=True):
+                    share = len(part) / len(mb)
+                    with section("observations"):
+                        obs = ro.observations(part, self.env)
+                    with section("forward_loss"):
+                        logits, values = self.model(obs)
+                        part_terms = ppo_loss(logits, values, b_actions[part], b_log_probs[part], b_values[part],
+                                              part_adv, b_returns[part], p)
+                    with section("backward"):
+                        (share * part_terms.total).backward()  # gradients of the parts add up in .grad
+                    for f in dataclasses.fields(part_terms):
+                        terms[f.name] = terms.get(f.name, 0.0) + share * getattr(part_terms, f.name).detach()
+                with section("optimizer"):
+                    grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), p.max_grad_norm)
+                    # The one read-back per minibatch: a non-finite step must stop before it reaches the weights.
+                    for name, value in (("loss", terms["total"]), ("grad_norm", grad_norm)):
+                        if not torch.isfinite(value):
+                            raise TrainingError(f"non-finite {name} at iteration {self.iteration + 1}, epoch "
+                                                f"{epoch + 1}: {value.item()}; stopped before the optimiser step, "
+                                                "last checkpoint kept")
+                    self.optimizer.step()
+                for name, value in terms.items():
+                    sums[name] = sums.get(name, 0.0) + value.double()
+        with section("readback"):
+            updates = p.epochs * p.minibatches
+            stats = {f"loss_{k}" if k in ("policy", "value", "entropy", "total") else k: v.item() / updates
+                     for k, v in sums.items()}
+            var_returns = b_returns.var()
+            stats["explained_variance"] = float("nan") if var_returns == 0 else \
+                (1 - (b_returns - b_values).var() / var_returns).item()
+            stats["learning_rate"] = self.optimizer.param_groups[0]["lr"]
         return stats
 
     # ------------------------------------------------------------------ logging and checkpoints
@@ -255,6 +296,33 @@ class Trainer:
                                 f"({exc.strerror or exc}); the previous checkpoint is kept") from None
 
     # ------------------------------------------------------------------ the loop
+    def iterate(self, writer, metrics_file) -> tuple[list[dict], float]:
+        """One PPO iteration: rollout, update, checks, metrics lines and the periodic checkpoint.
+        Returns the metrics records written and the iteration's env-steps/s."""
+        p, section = self.config.ppo, self.sections
+        t0 = time.perf_counter()
+        with section("rollout"):
+            finished = self.collect()
+        with section("update"):
+            self.last_losses = self.update()
+        self.iteration += 1
+        with section("checks"):
+            bad = [name for name, w in self.model.named_parameters() if not torch.isfinite(w).all()]
+        if bad:  # caught before any checkpoint or rollout can use them
+            raise TrainingError(f"non-finite parameters {', '.join(bad)} after iteration {self.iteration}; "
+                                "stopped, the last checkpoint is kept")
+        self.episodes += len(finished)
+        self.pending = torch.cat([self.pending, finished])
+        sps = p.rollout_steps * p.num_envs / (time.perf_counter() - t0)
+        with section("logging"):
+            records = self.log_blocks(writer, metrics_file)
+            if writer is not None:  # one step axis, episodes, so a resume's purge_step applies to every tag
+                writer.add_scalar("charts/env_steps_per_s", sps, self.episodes)
+        if self.iteration % self.config.logger.checkpoint_every_iterations == 0:
+            with section("checkpoint"):
+                self.save_checkpoint()
+        return records, sps
+
     def run(self) -> dict:
         cfg, p = self.config, self.config.ppo
         metrics_path = self.run_dir / "metrics.jsonl"
@@ -271,26 +339,11 @@ class Trainer:
         last: dict = {}
         with open(metrics_path, "a") as metrics_file:
             while self.episodes < p.total_episodes:
-                t0 = time.perf_counter()
-                finished = self.collect()
-                self.last_losses = self.update()
-                self.iteration += 1
-                bad = [name for name, w in self.model.named_parameters() if not torch.isfinite(w).all()]
-                if bad:  # caught before any checkpoint or rollout can use them
-                    raise TrainingError(f"non-finite parameters {', '.join(bad)} after iteration {self.iteration}; "
-                                        "stopped, the last checkpoint is kept")
-                self.episodes += len(finished)
-                self.pending = torch.cat([self.pending, finished])
-                sps = p.rollout_steps * p.num_envs / (time.perf_counter() - t0)
-                records = self.log_blocks(writer, metrics_file)
+                records, sps = self.iterate(writer, metrics_file)
                 last = records[-1] if records else last
-                if writer is not None:  # one step axis, episodes, so a resume's purge_step applies to every tag
-                    writer.add_scalar("charts/env_steps_per_s", sps, self.episodes)
                 bar.update(min(self.episodes, p.total_episodes) - bar.n)
                 bar.set_postfix(sps=f"{sps:,.0f}", reached=f"{last.get('reached_all_rate', 0):.2f}",
                                 coll_free=f"{last.get('collision_free_rate', 0):.2f}")
-                if self.iteration % cfg.logger.checkpoint_every_iterations == 0:
-                    self.save_checkpoint()
         self.save_checkpoint()
         bar.close()
         if writer is not None:

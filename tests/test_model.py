@@ -26,3 +26,36 @@ def test_bf16_agrees_with_fp32():
     assert l16.dtype == torch.float32 and v16.dtype == torch.float32
     assert torch.allclose(l16, l32, atol=0.05) and torch.allclose(v16, v32, atol=0.05)
     assert not torch.equal(l16, l32)  # the lever is really on
+
+
+def test_channels_last_computes_the_same_function_and_gradients():
+    torch.manual_seed(0)
+    plain = ActorCritic(ModelConfig(), 1, (10, 10, 10), 12)
+    last = ActorCritic(ModelConfig(channels_last=True), 1, (10, 10, 10), 12)
+    last.load_state_dict(plain.state_dict())
+    assert last.features[2].weight.is_contiguous(memory_format=torch.channels_last_3d)  # the lever is really on
+    obs = torch.randint(0, 5, (16, 1, 10, 10, 10), dtype=torch.uint8)
+    outputs = []
+    for net in (plain, last):
+        logits, value = net(obs)
+        (logits.square().sum() + value.sum()).backward()
+        outputs.append((logits, value, [p.grad for p in net.parameters()]))
+    (l0, v0, g0), (l1, v1, g1) = outputs
+    assert torch.allclose(l0, l1, atol=1e-5) and torch.allclose(v0, v1, atol=1e-5)
+    for a, b in zip(g0, g1, strict=True):
+        assert torch.allclose(a, b, atol=1e-4, rtol=1e-4)
+
+
+def test_inference_chunks_give_the_one_pass_outputs():
+    torch.manual_seed(0)
+    whole = ActorCritic(ModelConfig(), 1, (10, 10, 10), 12)
+    chunked = ActorCritic(ModelConfig(inference_chunk=4), 1, (10, 10, 10), 12)
+    chunked.load_state_dict(whole.state_dict())
+    obs = torch.randint(0, 5, (10, 1, 10, 10, 10), dtype=torch.uint8)  # pieces of 4, 4 and 2
+    with torch.no_grad():
+        (l0, v0), (l1, v1) = whole(obs), chunked(obs)
+        assert torch.allclose(l0, l1, atol=1e-6) and torch.allclose(v0, v1, atol=1e-6)
+        assert torch.allclose(whole.value(obs), chunked.value(obs), atol=1e-6)
+    assert len(chunked._pieces(obs)) == 1  # with gradients on, the trainer splits, not the model
+    with torch.no_grad():
+        assert [len(p) for p in chunked._pieces(obs)] == [4, 4, 2]

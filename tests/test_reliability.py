@@ -19,8 +19,9 @@ from swarm_ppo.config import Config, ConfigError, DataConfig, EnvConfig, Trainin
 from swarm_ppo.train import train
 from tests.test_train import SMOKE, compose_config, read_metrics
 
-# Long enough (about 10 s) to be killed several times; checkpoints after every iteration.
-KILLABLE = ["experiment=exp1", "ppo.total_episodes=400", "ppo.num_envs=8", "ppo.rollout_steps=16",
+# Long enough (about 8 s of training on a quiet machine) to be killed several times; checkpoints after every
+# iteration.
+KILLABLE = ["experiment=exp1", "ppo.total_episodes=1000", "ppo.num_envs=8", "ppo.rollout_steps=16",
             "ppo.epochs=2", "ppo.minibatches=2", "env.max_steps=12", "data.num_maps=16", "logger.progress=false",
             "logger.log_every_episodes=5", "logger.tensorboard=false", "logger.checkpoint_every_iterations=1"]
 

@@ -15,7 +15,7 @@ from swarm_ppo import checkpoint
 from swarm_ppo.cli import CONFIG_DIR
 from swarm_ppo.config import ConfigError, validate
 from swarm_ppo.env import SwarmEnv
-from swarm_ppo.train import load_maps, train
+from swarm_ppo.train import Trainer, load_maps, train
 
 EXPERIMENTS = sorted(p.stem for p in Path(CONFIG_DIR, "experiment").glob("*.yaml"))
 # A few hundred env steps: short episodes so that 20^3 maps (slow convolutions on CPU) stay quick too.
@@ -69,15 +69,66 @@ def random_policy_reached_rate(config, episodes=400):
     return reached / finished
 
 
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])
-def test_short_exp1_run_learns(tmp_path, precision):
+# The fixed-seed learning regression test: the paper's fp32, the speed=fast preset, and each speed lever
+# alone (docs/performance.md). The single levers run under `make test-slow`; the fast suite checks each
+# against fp32 directly (test_model.py; microbatches and state storage below).
+@pytest.mark.parametrize("lever", ["model.precision=fp32", "speed=fast",
+                                   *(pytest.param(lever, marks=pytest.mark.slow) for lever in
+                                     ("model.precision=bf16", "model.channels_last=true", "ppo.microbatch_size=256"))])
+def test_short_exp1_run_learns(tmp_path, lever):
     cfg = compose_config("experiment=exp1", "ppo.total_episodes=2000", "logger.progress=false",
-                         "logger.tensorboard=false", f"model.precision={precision}")
+                         "logger.tensorboard=false", lever)
     train(cfg, tmp_path)
     learned = sum(m["reached_all_rate"] for m in read_metrics(tmp_path)[-3:]) / 3
     random_rate = random_policy_reached_rate(validate(cfg))
     assert random_rate < 0.1
     assert learned >= 0.8 and learned > random_rate + 0.7, (learned, random_rate)
+
+
+@pytest.mark.parametrize("obs_mode", ["paper", "channels"])
+def test_state_storage_rerenders_exactly_the_observations_obs_storage_holds(obs_mode, tmp_path):
+    # Short episodes, so that many environments reset inside the rollout.
+    common = ["experiment=exp1", "ppo.num_envs=8", "ppo.rollout_steps=16", "env.max_steps=5", "data.num_maps=16",
+              f"env.obs={obs_mode}"]
+    trainers = {}
+    for storage in ("obs", "state"):  # one after the other: each Trainer seeds the global generator
+        trainers[storage] = Trainer(validate(compose_config(*common, f"ppo.rollout_storage={storage}")),
+                                    tmp_path / storage)
+        trainers[storage].collect()
+    held, state = trainers["obs"].rollout, trainers["state"].rollout
+    assert state.obs is None and held.positions is None  # each holds only its own form
+    everything = torch.arange(8 * 16)
+    assert torch.equal(state.observations(everything, trainers["state"].env), held.obs.flatten(0, 1))
+    assert torch.equal(held.observations(everything, trainers["obs"].env), held.obs.flatten(0, 1))
+    # the sample order matters too: a shuffled minibatch picks the same rows
+    mb = torch.randperm(8 * 16)[:32]
+    assert torch.equal(state.observations(mb, trainers["state"].env), held.obs.flatten(0, 1)[mb])
+
+
+def test_state_storage_trains_to_identical_metrics(tmp_path):
+    common = ["experiment=exp1", *SMOKE, "ppo.total_episodes=40", "logger.tensorboard=false"]
+    for storage in ("obs", "state"):
+        train(compose_config(*common, f"ppo.rollout_storage={storage}"), tmp_path / storage)
+    assert read_metrics(tmp_path / "obs") == read_metrics(tmp_path / "state")
+    assert len(read_metrics(tmp_path / "obs")) >= 4
+
+
+def test_microbatches_give_the_minibatch_update(tmp_path):
+    # 7 does not divide the minibatch of 64: the last microbatch is shorter and must weigh less
+    common = ["experiment=exp1", "ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.epochs=2", "ppo.minibatches=2",
+              "data.num_maps=16"]
+    results = []
+    for micro in (0, 7):
+        trainer = Trainer(validate(compose_config(*common, f"ppo.microbatch_size={micro}")), tmp_path / str(micro))
+        trainer.collect()
+        stats = trainer.update()
+        results.append((stats, [w.detach().clone() for w in trainer.model.parameters()]))
+    (whole_stats, whole), (micro_stats, micro) = results
+    for a, b in zip(whole, micro, strict=True):
+        assert torch.allclose(a, b, atol=1e-6, rtol=1e-5)
+    assert not all(torch.equal(a, b) for a, b in zip(whole, micro, strict=True))  # float rounding differs: it ran
+    for key in ("loss_total", "loss_policy", "loss_value", "loss_entropy", "approx_kl", "clip_fraction"):
+        assert micro_stats[key] == pytest.approx(whole_stats[key], rel=1e-4, abs=1e-6), key
 
 
 def test_resume_gives_the_same_metrics(tmp_path):

@@ -1,0 +1,9 @@
+# @package _global_
+# The levers that paid on a 2-core AVX-512/AMX CPU (docs/performance.md): bf16 autocast, 256-sample
+# microbatches and inference pieces, state rollout storage. The same algorithm; float rounding differs.
+model:
+  precision: bf16
+  inference_chunk: 256
+ppo:
+  microbatch_size: 256
+  rollout_storage: state

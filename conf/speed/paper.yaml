@@ -1,0 +1,2 @@
+# @package _global_
+# The paper's computation: fp32, whole minibatches, rendered rollout storage (the dataclass defaults).
