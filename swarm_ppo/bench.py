@@ -127,8 +127,6 @@ def time_pathfinding(maps: dataset.MapSet, moves: np.ndarray, repeats: int) -> d
 # Speed levers by name (docs/performance.md); a variant joins them with "+", and "fp32" is none of them.
 LEVERS = {"bf16": "model.precision=bf16", "channels_last": "model.channels_last=true",
           "state": "ppo.rollout_storage=state"}
-
-
 SIZED_LEVERS = {"micro": "ppo.microbatch_size", "chunk": "model.inference_chunk"}  # micro256: 256 samples
 
 
@@ -239,9 +237,10 @@ def _training_row(experiment, variant, trainer, seconds, splits, peaks, args) ->
     obs = trainer.rollout.observations(torch.arange(steps // p.minibatches), trainer.env)  # a real minibatch
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-9)
 
-    def forward_backward():
-        logits, value = model(obs)
-        (logits.square().mean() + value.mean()).backward()
+    def forward_backward():  # in the variant's microbatches, as its update runs them
+        for piece in obs.split(p.microbatch_size or len(obs)):
+            logits, value = model(piece)
+            (logits.square().mean() + value.mean()).backward()
         optimizer.step()
         optimizer.zero_grad()
 
@@ -256,9 +255,9 @@ def _training_row(experiment, variant, trainer, seconds, splits, peaks, args) ->
         "num_envs": p.num_envs, "rollout_steps": p.rollout_steps, "epochs": p.epochs, "minibatches": p.minibatches,
         "iterations_timed": args.iterations, "train_env_steps_per_s": round(rate),
         "network_fwd_bwd_samples_per_s": round(net_rate),
-        # the update runs epochs x batch samples forward and backward: the share the network alone explains
         "rollout_s_per_iteration": round(med(s["rollout"] for s in splits), 4),
         "update_s_per_iteration": round(med(s["update"] for s in splits), 4),
+        # the update runs epochs x batch samples forward and backward: the share the network alone explains
         "network_share_of_update": round(p.epochs * steps / net_rate / med(s["update"] for s in splits), 3),
         **flops, "achieved_gflops": round(achieved, 2), "matmul_peak_gflops": peak,
         "share_of_matmul_peak": round(achieved / peak, 4),
