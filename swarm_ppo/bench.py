@@ -1,4 +1,6 @@
-"""Benchmarks that print JSON: `python -m swarm_ppo.bench env|train|memory|eval|vs-sb3` (docs/performance.md).
+"""Benchmarks that print JSON: `python -m swarm_ppo.bench env|train|network|memory|eval|vs-sb3`.
+
+What each measures, and the figures on the project machine: docs/performance.md.
 
 Every figure is a median over repeats, and every comparison is measured side by side in one run.
 """
@@ -19,7 +21,7 @@ import numpy as np
 import torch
 
 from swarm_ppo import dataset
-from swarm_ppo.config import DataConfig, EnvConfig
+from swarm_ppo.config import DataConfig, EnvConfig, obs_channels
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.model import ActorCritic
 from swarm_ppo.moves import move_set
@@ -162,10 +164,16 @@ def compose_config(experiment: str, variant: str, extra: list[str]):
                                                      *extra]))
 
 
-def matmul_peak_gflops(dtype: torch.dtype, n: int = 2048, repeats: int = 5) -> float:
-    """This machine's measured matrix-multiply rate: an n x n product, median of `repeats`."""
-    a, b = torch.randn(n, n).to(dtype), torch.randn(n, n).to(dtype)
-    return 2 * n**3 / 1e9 * median_rate(lambda: a @ b, 1, repeats)
+def matmul_peak_gflops(dtype: torch.dtype, device: str, n: int = 2048, repeats: int = 5) -> float:
+    """The device's measured matrix-multiply rate: an n x n product, median of `repeats`."""
+    a, b = (torch.randn(n, n, device=device).to(dtype) for _ in range(2))
+
+    def product():
+        a @ b
+        if device.startswith("cuda"):
+            torch.cuda.synchronize()
+
+    return 2 * n**3 / 1e9 * median_rate(product, 1, repeats)
 
 
 def training_flops(model: torch.nn.Module, obs: torch.Tensor, epochs: int, rollout_steps: int) -> dict:
@@ -190,8 +198,8 @@ def training_flops(model: torch.nn.Module, obs: torch.Tensor, epochs: int, rollo
 def bench_train(args) -> dict:
     """End-to-end PPO iterations in exp1 and exp2 settings for each variant, interleaved iteration by
     iteration so that machine noise falls on all alike; the network alone; FLOPs against the matmul peak."""
-    peaks = {"fp32": round(matmul_peak_gflops(torch.float32), 1),
-             "bf16": round(matmul_peak_gflops(torch.bfloat16), 1)}
+    peaks = {"fp32": round(matmul_peak_gflops(torch.float32, args.device), 1),
+             "bf16": round(matmul_peak_gflops(torch.bfloat16, args.device), 1)}
     return {"benchmark": "train", "machine": machine(), "device": args.device, "matmul_peak_gflops": peaks,
             "results": [row for experiment in args.experiments for row in _time_training(experiment, args, peaks)]}
 
@@ -206,8 +214,10 @@ def _time_training(experiment: str, args, peaks: dict) -> list[dict]:
         trainers = {}
         for variant in args.variants:
             trainers[variant] = trainer = Trainer(compose_config(experiment, variant, extra), Path(tmp, variant))
-            # always on: ~300 sections per iteration cost well under a millisecond of a >= 1 s iteration
+            # Always on: ~300 sections per iteration cost well under a millisecond of a >= 1 s iteration.
+            # Only --profile waits for a GPU at each section's end; without it the CUDA split is approximate.
             trainer.sections.enabled = True
+            trainer.sections.sync = trainer.sections.sync and args.profile
             # rendering happens inside env.step (and, with state storage, per minibatch): time it where it is
             trainer.env.observe = trainer.sections.wrap("render", trainer.env.observe)
         seconds = {v: [] for v in trainers}
@@ -281,12 +291,13 @@ def bench_network(args) -> dict:
     for experiment in args.experiments:
         config = compose_config(experiment, "fp32", [])
         size = tuple(config.data.size)
-        obs = (torch.rand(args.samples, 1, *size) < 0.1).to(torch.uint8)  # paper observations: 1 channel
+        channels = obs_channels(config.env)
+        obs = (torch.rand(args.samples, channels, *size) < 0.1).to(torch.uint8)
         for precision in ("fp32", "bf16"):
             for micro in args.microbatches:
                 for compiled in (False, True):
                     torch.manual_seed(0)
-                    model = ActorCritic(dataclasses.replace(config.model, precision=precision), 1, size,
+                    model = ActorCritic(dataclasses.replace(config.model, precision=precision), channels, size,
                                         len(move_set(config.env.moves)))
                     forward = torch.compile(model, dynamic=False) if compiled else model
                     optimizer = torch.optim.Adam(model.parameters(), lr=1e-9)
@@ -320,11 +331,13 @@ def bench_memory(args) -> dict:
                        *variant_overrides(variant), f"ppo.total_episodes={args.episodes}", f"device={args.device}",
                        "logger.progress=false", f"hydra.run.dir={tmp}"]
             t0 = time.perf_counter()
-            proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-            stderr = proc.stderr.read().decode()
-            _, status, usage = os.wait4(proc.pid, 0)  # the rusage of this child alone
-            if os.waitstatus_to_exitcode(status) != 0:
-                raise RuntimeError(f"training for variant {variant!r} failed: {stderr.strip().splitlines()[-1:]}")
+            with subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE) as proc:
+                stderr = proc.stderr.read().decode()  # to EOF first, so a chatty child cannot fill the pipe
+                _, status, usage = os.wait4(proc.pid, 0)  # the rusage of this child alone
+                proc.returncode = os.waitstatus_to_exitcode(status)
+            if proc.returncode != 0:
+                last = (stderr.strip().splitlines() or ["no output"])[-1]
+                raise ValueError(f"training for variant {variant!r} failed: {last}")
             config = compose_config(args.experiment, variant, [])
             results.append({"experiment": args.experiment, "variant": variant, "episodes": args.episodes,
                             "num_envs": config.ppo.num_envs, "wall_s": round(time.perf_counter() - t0, 1),
@@ -408,8 +421,8 @@ def main(argv: list[str] | None = None) -> None:
                ("steps", "iterations", "repeats", "episodes", "num_envs", "threads", "samples")),
                *getattr(args, "microbatches", [])]
     if min(numbers) < 1:
-        parser.error("--batch-sizes, --steps, --iterations, --repeats, --episodes, --num-envs and --threads "
-                     "must be >= 1")
+        parser.error("--batch-sizes, --steps, --iterations, --repeats, --episodes, --num-envs, --threads, "
+                     "--samples and --microbatches must be >= 1")
     for variant in getattr(args, "variants", []):
         try:
             variant_overrides(variant)

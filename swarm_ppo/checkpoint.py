@@ -121,16 +121,18 @@ def check_compatible(state: dict, config: dict, path: str | os.PathLike, keys: t
 def load_policy(path: str | os.PathLike, config: dict, device: str | torch.device = "cpu"):
     """The trained network of a checkpoint, checked against the run `config` (a plain dict) that will
     feed it observations; the particle count may differ (the network never sees it directly)."""
-    from swarm_ppo.config import ModelConfig
+    from swarm_ppo.config import EnvConfig, ModelConfig, obs_channels
     from swarm_ppo.model import ActorCritic
     from swarm_ppo.moves import move_set
 
     state = load(path)
     check_compatible(state, config, resolve(path), POLICY_KEYS)
     saved = saved_config(state)
-    # how the network computes (precision, memory layout) is the caller's choice; what it computes is saved
-    model_cfg = ModelConfig(**{**saved["model"], **{k: config["model"][k] for k in RUNTIME_MODEL_KEYS}})
-    channels = 1 if saved["env"]["obs"] == "paper" else 3
+    # How the network computes (precision, layout, pieces) is the caller's choice; what it computes is
+    # saved. A key missing on either side (an older checkpoint or config) takes the dataclass default.
+    model_cfg = ModelConfig(**{**saved["model"], **{k: config["model"][k] for k in RUNTIME_MODEL_KEYS
+                                                    if k in config.get("model", {})}})
+    channels = obs_channels(EnvConfig(obs=saved["env"]["obs"]))
     model = ActorCritic(model_cfg, channels, tuple(saved["data"]["size"]), len(move_set(saved["env"]["moves"])))
     model.load_state_dict(state["model"])
     return model.to(device).eval()

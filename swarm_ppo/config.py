@@ -278,6 +278,11 @@ def validate(cfg: Config | DictConfig) -> Config:
     return cfg
 
 
+def obs_channels(env: EnvConfig) -> int:
+    """Observation channels: 1 for the paper's single grid, 3 for obstacle/count/path (`env.obs`)."""
+    return 1 if env.obs == "paper" else 3
+
+
 def max_steps(env: EnvConfig, size: list[int] | tuple[int, ...]) -> int:
     """Episode length limit: n + m + l + 20 unless set (paper §3.2)."""
     return env.max_steps if env.max_steps is not None else int(sum(size)) + 20

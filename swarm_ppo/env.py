@@ -13,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from swarm_ppo.config import EnvConfig, max_steps
+from swarm_ppo.config import EnvConfig, max_steps, obs_channels
 from swarm_ppo.dataset import MapSet
 from swarm_ppo.moves import move_set
 from swarm_ppo.starts import box_cells, free_box_cells, sample_start_sets
@@ -64,7 +64,7 @@ class SwarmEnv:
         self.generator = torch.Generator(dev).manual_seed(seed)
         self._ones = torch.ones(self.num_particles, dtype=torch.uint8, device=dev)
         self._twos = 2 * self._ones
-        self.obs_channels = 1 if cfg.obs == "paper" else 3
+        self.obs_channels = obs_channels(cfg)
         self.obs_shape = (self.obs_channels, *self.size)
 
         b, p = num_envs, self.num_particles

@@ -111,7 +111,8 @@ def _compare(experiment: str, args) -> dict:
     value_heads = ("ours ends its value head in a Tanh (no parameters), SB3's is linear"
                    if config.model.value_head == "tanh" else "both value heads are linear")
     return {
-        "experiment": experiment, "num_envs": p.num_envs, "rollout_steps": p.rollout_steps, "epochs": p.epochs,
+        "experiment": experiment, "overrides": list(getattr(args, "overrides", [])),
+        "num_envs": p.num_envs, "rollout_steps": p.rollout_steps, "epochs": p.epochs,
         "minibatches": p.minibatches, "minibatch_size": steps // p.minibatches, "iterations_timed": args.iterations,
         "torch_threads": torch.get_num_threads(),
         "ours_env_steps_per_s": round(steps / ours_s), "sb3_env_steps_per_s": round(steps / sb3_s),
@@ -148,7 +149,9 @@ def _sb3_ppo(config, maps):
         def __init__(self, observation_space, model: ModelConfig, num_actions: int):
             super().__init__(observation_space, model.feature_dim)
             channels, *size = observation_space.shape
-            self.net = ActorCritic(model, channels, tuple(size), num_actions).features
+            # our computation levers stay on our side: SB3 gets the plain contiguous fp32 layers
+            plain = dataclasses.replace(model, precision="fp32", channels_last=False)
+            self.net = ActorCritic(plain, channels, tuple(size), num_actions).features
 
         def forward(self, obs: torch.Tensor) -> torch.Tensor:
             return self.net(obs.float())

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import logging
+import math
 import os
 import time
 from dataclasses import dataclass
@@ -72,7 +73,7 @@ class Rollout:
 
     The observations are held rendered (`obs`, ppo.rollout_storage=obs) or as the state they were
     rendered from (`positions`, `map_index`, ppo.rollout_storage=state), which `observations` renders
-    again per minibatch: 80 bytes per step instead of C*n*m*l (8,000 on 20^3)."""
+    again per minibatch: 24*P + 8 bytes per step (80 for 3 particles) instead of C*n*m*l (8,000 on 20^3)."""
 
     actions: torch.Tensor
     log_probs: torch.Tensor
@@ -240,11 +241,12 @@ class Trainer:
                 with section("optimizer"):
                     grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), p.max_grad_norm)
                     # The one read-back per minibatch: a non-finite step must stop before it reaches the weights.
-                    for name, value in (("loss", terms["total"]), ("grad_norm", grad_norm)):
-                        if not torch.isfinite(value):
-                            raise TrainingError(f"non-finite {name} at iteration {self.iteration + 1}, epoch "
-                                                f"{epoch + 1}: {value.item()}; stopped before the optimiser step, "
-                                                "last checkpoint kept")
+                    checked = torch.stack([terms["total"].float(), grad_norm.float()])
+                    if not torch.isfinite(checked).all():
+                        name, value = next((n, v) for n, v in zip(("loss", "grad_norm"), checked.tolist(), strict=True)
+                                           if not math.isfinite(v))
+                        raise TrainingError(f"non-finite {name} at iteration {self.iteration + 1}, epoch {epoch + 1}: "
+                                            f"{value}; stopped before the optimiser step, last checkpoint kept")
                     self.optimizer.step()
                 for name, value in terms.items():
                     sums[name] = sums.get(name, 0.0) + value.double()

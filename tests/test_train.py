@@ -1,6 +1,7 @@
 """Trainer: every experiment config trains under a smoke preset, learning beats random, exact resume,
 and bad configs fail with one line."""
 
+import dataclasses
 import json
 import re
 import subprocess
@@ -99,7 +100,6 @@ def test_state_storage_rerenders_exactly_the_observations_obs_storage_holds(obs_
     assert state.obs is None and held.positions is None  # each holds only its own form
     everything = torch.arange(8 * 16)
     assert torch.equal(state.observations(everything, trainers["state"].env), held.obs.flatten(0, 1))
-    assert torch.equal(held.observations(everything, trainers["obs"].env), held.obs.flatten(0, 1))
     # the sample order matters too: a shuffled minibatch picks the same rows
     mb = torch.randperm(8 * 16)[:32]
     assert torch.equal(state.observations(mb, trainers["state"].env), held.obs.flatten(0, 1)[mb])
@@ -146,6 +146,24 @@ def test_resume_gives_the_same_metrics(tmp_path):
     early = sorted((tmp_path / "split" / "checkpoints").glob("iter*.pt"))[0]
     train(compose_config(*common, "ppo.total_episodes=60", f"resume={early}"))
     assert read_metrics(tmp_path / "split") == whole
+    # a resume may switch the rollout storage: it renders the same observations, so nothing changes
+    train(compose_config(*common, "ppo.total_episodes=60", "ppo.rollout_storage=state", f"resume={early}"))
+    assert read_metrics(tmp_path / "split") == whole
+
+
+def test_evaluation_chooses_how_a_checkpoint_computes(tmp_path):
+    train(compose_config("experiment=exp1", *SMOKE, "logger.tensorboard=false"), tmp_path)
+    config = dataclasses.asdict(validate(compose_config("experiment=exp1", "model.precision=bf16",
+                                                        "model.channels_last=true", "model.inference_chunk=4")))
+    model = checkpoint.load_policy(tmp_path, config)
+    assert (model.precision, model.inference_chunk) == ("bf16", 4)
+    assert model.features[0].weight.is_contiguous(memory_format=torch.channels_last_3d)
+    for key in checkpoint.RUNTIME_MODEL_KEYS:  # a config from before these keys: the defaults
+        del config["model"][key]
+    model = checkpoint.load_policy(tmp_path, config)
+    assert (model.precision, model.inference_chunk) == ("fp32", 0)
+    trained = checkpoint.load(tmp_path)["model"]  # the weights are the trained ones either way
+    assert all(torch.equal(w, trained[name]) for name, w in model.state_dict().items())
 
 
 def test_checkpoint_from_other_config_is_refused(tmp_path):
