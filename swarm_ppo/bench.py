@@ -258,6 +258,7 @@ def _training_row(experiment, variant, trainer, seconds, splits, peaks, args) ->
     flops = training_flops(model, obs, p.epochs, p.rollout_steps)
     med = statistics.median
     rate = steps / med(seconds)
+    update_s = med(s["update"] for s in splits)
     achieved = flops["train_flops_per_env_step"] * rate / 1e9
     peak = peaks[config.model.precision]
     row = {
@@ -266,9 +267,9 @@ def _training_row(experiment, variant, trainer, seconds, splits, peaks, args) ->
         "iterations_timed": args.iterations, "train_env_steps_per_s": round(rate),
         "network_fwd_bwd_samples_per_s": round(net_rate),
         "rollout_s_per_iteration": round(med(s["rollout"] for s in splits), 4),
-        "update_s_per_iteration": round(med(s["update"] for s in splits), 4),
+        "update_s_per_iteration": round(update_s, 4),
         # the update runs epochs x batch samples forward and backward: the share the network alone explains
-        "network_share_of_update": round(p.epochs * steps / net_rate / med(s["update"] for s in splits), 3),
+        "network_share_of_update": round(p.epochs * steps / net_rate / update_s, 3),
         **flops, "achieved_gflops": round(achieved, 2), "matmul_peak_gflops": peak,
         "share_of_matmul_peak": round(achieved / peak, 4),
     }

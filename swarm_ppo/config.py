@@ -232,9 +232,9 @@ def validate(cfg: Config | DictConfig) -> Config:
     _choice("model.value_head", m.value_head, VALUE_HEADS)
     _choice("model.precision", m.precision, ("fp32", "bf16"))
     _positive("model.feature_dim", m.feature_dim)
+    _positive("model.head_dim", m.head_dim)
     if m.inference_chunk < 0:
         raise ConfigError(f"model.inference_chunk={m.inference_chunk} must be >= 0 (0: one pass)")
-    _positive("model.head_dim", m.head_dim)
     _choice("ppo.rollout_storage", p.rollout_storage, ROLLOUT_STORAGE)
     if p.microbatch_size < 0:
         raise ConfigError(f"ppo.microbatch_size={p.microbatch_size} must be >= 0 (0: the whole minibatch at once)")

@@ -71,14 +71,10 @@ class ActorCritic(nn.Module):
                 h = self.features(self._input(piece))
                 logits.append(self.actor(h).float())
                 values.append(self.critic(h).squeeze(-1).float())
-        return (logits[0], values[0]) if len(logits) == 1 else (torch.cat(logits), torch.cat(values))
+        return torch.cat(logits), torch.cat(values)
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
-        values = []
-        for piece in self._pieces(obs):
-            with self._autocast(piece):
-                values.append(self.critic(self.features(self._input(piece))).squeeze(-1).float())
-        return values[0] if len(values) == 1 else torch.cat(values)
+        return self(obs)[1]  # the actor head costs < 1% of the convolutions it shares them with
 
     def act(self, obs: torch.Tensor, greedy: bool = False):
         """Sampled (or greedy) actions with their log-probabilities and the values, all (B,)."""

@@ -126,7 +126,7 @@ class Trainer:
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=p.learning_rate, eps=1e-5)
         self.normalizer = ReturnNormalizer(p.num_envs, p.gamma, self.device)
         self.rollout = Rollout.allocate(p.rollout_steps, self.env, p.rollout_storage)
-        self.sections = Sections(device=self.device)  # enabled by `bench train --profile`
+        self.sections = Sections(device=self.device)  # enabled by `bench train` (the time split)
         self.obs = self.env.reset()
         b = p.num_envs
         self.episode_acc = torch.zeros(b, 3, dtype=torch.float64, device=self.device)  # reward, collisions, length
