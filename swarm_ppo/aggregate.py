@@ -1,6 +1,7 @@
 """`python -m swarm_ppo.aggregate RUN_DIR [RUN_DIR ...] [--last 10] [--out-md table.md] [--out-png fig.png]`
 
-Combines training runs of one experiment (its seeds). Each run's final value of a metric is the mean
+Combines training runs of one experiment (its seeds): runs whose configs (`config.yaml`) differ in
+anything but the seed, or the same run given twice, are refused. Each run's final value of a metric is the mean
 of its last K logged blocks (K = --last); across runs the table gives their mean and a 95% confidence
 interval from the t-distribution with n-1 degrees of freedom (none for a single run). The figure draws
 each metric per block: the mean over runs and its 95% band. Runs of different lengths are compared on
@@ -18,10 +19,15 @@ import numpy as np
 from scipy import stats
 
 from swarm_ppo.atomic import atomic_write
+from swarm_ppo.checkpoint import NOT_READ_BY_TRAINING, RESUME_MAY_CHANGE, saved_config
 from swarm_ppo.curves import read_metrics, running_mean, stack
 
 FINAL_METRICS = ("reached_all_rate", "collision_free_rate", "collisions", "episode_length", "reward_mean",
                  "loss_total")
+# Keys runs of one configuration may differ in: the seeds, and what changes neither the algorithm nor its
+# inputs (how long and where a run ran, how it logged; what training never reads). Unequal logging is
+# reported by the block check of load_runs.
+MAY_DIFFER = ("seed", "data.seed", *RESUME_MAY_CHANGE, *NOT_READ_BY_TRAINING)
 LABELS = {"reached_all_rate": "reached-all rate", "collision_free_rate": "collision-free rate",
           "collisions": "collisions per block", "episode_length": "episode length", "reward_mean": "episode reward",
           "loss_total": r"loss $L^{CLIP+VF+S}$"}
@@ -50,7 +56,50 @@ def load_metrics(run_dir: str | Path) -> list[dict]:
                  if isinstance(row[k], bool) or not isinstance(row[k], int | float)]
         if wrong:
             raise MetricsError(f"{path}:{number}: not a number: {', '.join(f'{k}={row[k]!r}' for k in wrong)}")
+        if row.get("block", number) != number:  # two writers interleaved, or lines were copied
+            raise MetricsError(f"{path}:{number}: block {row['block']} where block {number} belongs; the file "
+                               "repeats or skips blocks")
     return rows
+
+
+def _leaves(tree: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in tree.items():
+        out.update(_leaves(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value})
+    return out
+
+
+def run_config(run_dir: str | Path) -> dict:
+    """A run's saved config (config.yaml) as leaf keys, over today's defaults (keys added since a run
+    was trained read as the defaults that reproduce it)."""
+    import yaml
+
+    path = Path(run_dir) / "config.yaml"
+    if not path.is_file():
+        raise MetricsError(f"{path}: no such file (aggregate compares the runs' configs)")
+    try:
+        saved = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        raise MetricsError(f"{path}: not YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(saved, dict):
+        raise MetricsError(f"{path}: not a config mapping")
+    return _leaves(saved_config({"config": saved}))
+
+
+def check_same_config(run_dirs: list[str | Path]) -> None:
+    """Refuse a run given twice, and runs whose configs differ in anything but MAY_DIFFER."""
+    resolved = [Path(d).resolve() for d in run_dirs]
+    twice = next((d for i, d in enumerate(run_dirs) if resolved[i] in resolved[:i]), None)
+    if twice is not None:
+        raise MetricsError(f"{twice}: given twice; each run counts once")
+    first, *others = [run_config(d) for d in run_dirs]
+    for run_dir, config in zip(run_dirs[1:], others, strict=True):
+        differ = [f"{k}: {first.get(k)!r} vs {config.get(k)!r}" for k in sorted(first.keys() | config.keys())
+                  if not k.startswith(MAY_DIFFER) and first.get(k) != config.get(k)]
+        if differ:
+            raise MetricsError(f"{run_dir}: its config differs from {run_dirs[0]}'s in more than the seed "
+                               f"({'; '.join(differ)}); aggregate the seeds of one configuration, and compare "
+                               "configurations with swarm_ppo.curves")
 
 
 def load_runs(run_dirs: list[str | Path]) -> list[list[dict]]:
@@ -58,6 +107,7 @@ def load_runs(run_dirs: list[str | Path]) -> list[list[dict]]:
     if not run_dirs:
         raise MetricsError("no run directories given")
     runs = [load_metrics(d) for d in run_dirs]
+    check_same_config(run_dirs)
     episodes, _ = stack(runs, "episodes")
     for run_dir, run in zip(run_dirs[1:], runs[1:], strict=True):
         theirs = [row["episodes"] for row in run[: len(episodes)]]

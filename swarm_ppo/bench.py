@@ -1,4 +1,4 @@
-"""Benchmarks that print JSON: `python -m swarm_ppo.bench env|train|network|memory|eval|vs-sb3`.
+"""Benchmarks that print JSON: `python -m swarm_ppo.bench env|train|network|memory|eval|vs-sb3|planner`.
 
 What each measures, and the figures on the project machine: docs/performance.md.
 
@@ -407,6 +407,10 @@ def main(argv: list[str] | None = None) -> None:
     evaluation.add_argument("--variants", nargs="+", default=["fp32", "bf16"])
     evaluation.add_argument("--episodes", type=int, default=4096, help="held-out maps, one episode each")
     evaluation.add_argument("--num-envs", type=int, default=4096, help="maps stepped in parallel")
+    planner = sub.add_parser("planner", help="A*/Dijkstra per scenario on a large voxel map, beside scipy's Dijkstra")
+    from swarm_ppo import scenarios
+
+    scenarios.add_bench_arguments(planner)
     sb3 = sub.add_parser("vs-sb3", help="our trainer vs Stable-Baselines3 PPO, same env, network and settings")
     from swarm_ppo import sb3_bench  # imports this module's helpers, so it loads after them
 
@@ -415,7 +419,7 @@ def main(argv: list[str] | None = None) -> None:
         command.add_argument("--repeats", type=int, default=5)
     for command in (train, memory, evaluation):
         command.add_argument("--device", default="cpu")
-    for command in (train, memory, evaluation, sb3, network):
+    for command in (train, memory, evaluation, sb3, network, planner):
         command.add_argument("--out", help="also write the JSON here")
     args = parser.parse_args(argv)
     numbers = [*getattr(args, "batch_sizes", []), *(getattr(args, k, 1) for k in
@@ -430,7 +434,7 @@ def main(argv: list[str] | None = None) -> None:
         except ValueError as exc:
             parser.error(str(exc))
     run = {"env": bench_env, "train": bench_train, "network": bench_network, "memory": bench_memory, "eval": bench_eval,
-           "vs-sb3": sb3_bench.bench_vs_sb3}[args.which]
+           "vs-sb3": sb3_bench.bench_vs_sb3, "planner": scenarios.bench_planner}[args.which]
     try:
         result = run(args)
     except (ValueError, OSError) as exc:  # a bad checkpoint or config value: one line, no traceback

@@ -6,9 +6,11 @@ File layout: a magic line, the SHA-256 of the payload as a hex line, then the pa
 
 from __future__ import annotations
 
+import copy
 import hashlib
 import io
 import os
+from collections.abc import Collection
 from pathlib import Path
 
 import torch
@@ -21,7 +23,7 @@ MAGIC = b"swarm_ppo.checkpoint v2\n"
 LATEST = "latest.pt"
 # Keys that must agree between a checkpoint and the run that loads it: the network's shapes and the
 # meaning of its inputs and outputs depend on them.
-POLICY_KEYS = ("data.size", "env.moves", "env.obs", "model.kernel_size", "model.conv_channels",
+POLICY_KEYS = ("data.size", "env.moves", "env.obs", "env.ego_radius", "model.kernel_size", "model.conv_channels",
                "model.feature_dim", "model.head_dim", "model.value_head")
 # Model keys that change how the network computes, not what: an evaluation may pick them afresh.
 RUNTIME_MODEL_KEYS = ("precision", "channels_last", "inference_chunk")
@@ -30,6 +32,9 @@ RUNTIME_MODEL_KEYS = ("precision", "channels_last", "inference_chunk")
 # else (maps, reward, PPO values, seed) must match, or the "same run" would silently be another.
 RESUME_MAY_CHANGE = ("ppo.total_episodes", "ppo.rollout_storage", "logger.", "device", "torch_threads", "resume",
                      "experiment")
+# Keys training never reads (where `generate` writes, how to evaluate, the label of the run): they never
+# count as a mismatch, and a resume keeps the run's own values.
+NOT_READ_BY_TRAINING = ("data.out", "data.overwrite", "eval.", "experiment_name")
 
 
 class CheckpointError(ValueError):
@@ -103,10 +108,36 @@ def _leaves(tree: dict, prefix: str = "") -> list[str]:
                                                    else [f"{prefix}{key}"])]
 
 
-def check_resumable(state: dict, config: dict, path: str | os.PathLike) -> None:
-    """Resuming continues the same run: every key outside RESUME_MAY_CHANGE must match."""
-    keys = tuple(k for k in _leaves(config) if not k.startswith(RESUME_MAY_CHANGE))
-    check_compatible(state, config, path, keys)
+def _set(config: dict, dotted: str, value) -> None:
+    *parents, leaf = dotted.split(".")
+    for part in parents:
+        config = config[part]
+    config[leaf] = value
+
+
+def resume_config(state: dict, config: dict, path: str | os.PathLike, given: Collection[str] | None = None) -> dict:
+    """The config a resume continues with: the checkpoint's own, with the RESUME_MAY_CHANGE keys the user gave.
+
+    `given`: the dotted keys the user set (a key covers the keys under it); None: every key of `config`
+    counts as given, as when a whole config is passed. A given key outside RESUME_MAY_CHANGE and
+    NOT_READ_BY_TRAINING must equal the run's value, else the resume is refused listing every mismatch."""
+    saved = saved_config(state)
+    merged = copy.deepcopy(saved)
+    mismatches = []
+    for key in _leaves(config):
+        if key.startswith(NOT_READ_BY_TRAINING) or not (given is None or any(
+                key == k or key.startswith(f"{k}.") for k in given)):
+            continue
+        if key.startswith(RESUME_MAY_CHANGE):
+            _set(merged, key, _get(config, key))
+        elif _get(config, key) != _get(saved, key):
+            mismatches.append(f"{key}: checkpoint {_get(saved, key)} vs run {_get(config, key)}")
+    if mismatches:
+        may = ", ".join(k + "*" if k.endswith(".") else k for k in RESUME_MAY_CHANGE
+                        if k not in ("resume", "experiment"))
+        raise CheckpointError(f"checkpoint {path}: incompatible config ({'; '.join(mismatches)}); a resume continues "
+                              f"the run's saved config and may change only {may}")
+    return merged
 
 
 def check_compatible(state: dict, config: dict, path: str | os.PathLike, keys: tuple[str, ...]) -> None:
@@ -121,8 +152,8 @@ def check_compatible(state: dict, config: dict, path: str | os.PathLike, keys: t
 def load_policy(path: str | os.PathLike, config: dict, device: str | torch.device = "cpu"):
     """The trained network of a checkpoint, checked against the run `config` (a plain dict) that will
     feed it observations; the particle count may differ (the network never sees it directly)."""
-    from swarm_ppo.config import EnvConfig, ModelConfig, obs_channels
-    from swarm_ppo.model import ActorCritic
+    from swarm_ppo import model as network
+    from swarm_ppo.config import EnvConfig, ModelConfig
     from swarm_ppo.moves import move_set
 
     state = load(path)
@@ -132,7 +163,16 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
     # saved. A key missing on either side (an older checkpoint or config) takes the dataclass default.
     model_cfg = ModelConfig(**{**saved["model"], **{k: config["model"][k] for k in RUNTIME_MODEL_KEYS
                                                     if k in config.get("model", {})}})
-    channels = obs_channels(EnvConfig(obs=saved["env"]["obs"]))
-    model = ActorCritic(model_cfg, channels, tuple(saved["data"]["size"]), len(move_set(saved["env"]["moves"])))
+    env_cfg = EnvConfig(obs=saved["env"]["obs"], ego_radius=saved["env"].get("ego_radius", EnvConfig.ego_radius))
+    model = network.build(model_cfg, env_cfg, tuple(saved["data"]["size"]), len(move_set(saved["env"]["moves"])))
     model.load_state_dict(state["model"])
     return model.to(device).eval()
+
+
+def export_policy(source: str | os.PathLike, out: str | os.PathLike) -> Path:
+    """Write the network of a run (or checkpoint) with the config it needs, and nothing else (no optimiser, env
+    or RNG state): a small file for evaluation and figures that `load_policy` reads like a checkpoint. It
+    cannot be resumed from."""
+    state = load(source)
+    save({"config": state["config"], "model": state["model"], "policy_only": True}, out)
+    return Path(out)

@@ -2,7 +2,11 @@
 
 Hydra reports a bad override over several lines; `hydra_entry` first composes the config itself
 (the same composition Hydra does) so that a misspelt key, a wrong type or an unknown group option
-becomes one `error: ...` line naming the key and what is allowed, with exit status 2.
+becomes one `error: ...` line naming the key and what is allowed, with exit status 2. Every override
+is checked against the schema, `+key=value` too (Hydra would add an unknown key silently). An entry
+point may check more before Hydra starts (`prepare`), so that bad input leaves no run directory
+behind; a run directory Hydra made for a job that then failed is removed again if it holds nothing
+but Hydra's own files.
 """
 
 from __future__ import annotations
@@ -10,12 +14,16 @@ from __future__ import annotations
 import dataclasses
 import functools
 import os
+import re
+import shutil
 import sys
+import tempfile
 from collections.abc import Callable
 from pathlib import Path
 
 import hydra
 from hydra import compose, initialize_config_dir
+from hydra.core.override_parser.overrides_parser import OverridesParser
 from hydra.errors import HydraException, MissingConfigException
 from omegaconf import DictConfig
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
@@ -23,7 +31,20 @@ from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBase
 from swarm_ppo.config import Config, ConfigError, TrainingError, register_configs, validate
 
 CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
+CONFIG_GROUPS = frozenset(p.name for p in Path(CONFIG_DIR).iterdir() if p.is_dir())  # experiment, model, ...
 _HYDRA_FLAGS = ("-m", "--multirun", "--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i", "--version")
+# A prepare hook: checks of one entry point on the validated config and the command line's overrides,
+# before Hydra starts; returns Hydra overrides to add (such as the run directory).
+Prepare = Callable[[Config, list[str], list[str]], list[str]]
+
+
+class Stopped(Exception):
+    """An entry point stopped early on a signal after saving its state. The message says where and how
+    to continue; `code` is the exit status (128 + the signal number, as a shell reports it)."""
+
+    def __init__(self, message: str, code: int):
+        super().__init__(message)
+        self.code = code
 
 
 def _allowed_keys(full_key: str) -> str:
@@ -34,6 +55,51 @@ def _allowed_keys(full_key: str) -> str:
             return ""
         node = fields[part].default_factory  # type: ignore[assignment]
     return ", ".join(f.name for f in dataclasses.fields(node))
+
+
+def _in_schema(key: str) -> bool:
+    node: type = Config
+    *parents, leaf = key.split(".")
+    for part in parents:
+        field = next((f for f in dataclasses.fields(node) if f.name == part), None)
+        if field is None or not dataclasses.is_dataclass(field.default_factory):  # type: ignore[arg-type]
+            return False
+        node = field.default_factory  # type: ignore[assignment]
+    return any(f.name == leaf for f in dataclasses.fields(node))
+
+
+def _is_hydra_key(key: str) -> bool:
+    return key == "hydra" or key.startswith(("hydra.", "hydra/"))
+
+
+def check_keys(overrides: list[str]) -> None:
+    """Every override names a key of the schema or a config group, whether it is written `key=`, `+key=`,
+    `++key=` or `~key`; Hydra's own keys and groups (`hydra.*`, `hydra/launcher=...`) pass."""
+    for override in OverridesParser.create().parse_overrides(overrides):
+        key = override.key_or_group
+        if _is_hydra_key(key) or key in CONFIG_GROUPS or _in_schema(key):
+            continue
+        allowed = _allowed_keys(key)
+        raise ConfigError(f"unknown config key {key!r}" + (f"; allowed here: {allowed}" if allowed else ""))
+
+
+def given_keys(overrides: list[str]) -> set[str] | None:
+    """The dotted keys an override list sets, or None when it selects a config group (`experiment=exp1`),
+    which sets keys no list names."""
+    keys = set()
+    for override in OverridesParser.create().parse_overrides(overrides):
+        key = override.key_or_group
+        if _is_hydra_key(key):
+            continue
+        if key in CONFIG_GROUPS:
+            return None
+        keys.add(key)
+    return keys
+
+
+def hydra_value(value: str) -> str:
+    """`value` as one Hydra override value: quoted unless it is plain (paths with spaces, commas, ...)."""
+    return value if re.fullmatch(r"[\w./${}:%-]+", value) else "'" + value.replace("'", r"\'") + "'"
 
 
 def describe(exc: BaseException) -> str:
@@ -59,34 +125,82 @@ def _fail(exc: BaseException) -> None:
     sys.exit(2)
 
 
+def unwritable(target: str | os.PathLike) -> str | None:
+    """Why the directory `target` cannot be created or written, or None if it can. Tries it for real
+    (a temporary directory in the nearest existing ancestor): permission bits do not stop root, and
+    some file systems (/proc) refuse writes whatever they say."""
+    target = path = Path(target).absolute()
+    while not path.exists():
+        path = path.parent
+    if not path.is_dir():
+        return "not a directory" if path == target else f"cannot be created under {path} (not a directory)"
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".probe.", dir=path))
+    except OSError as exc:
+        why = exc.strerror or str(exc)
+        return f"not writable ({why})" if path == target else f"cannot be created under {path} (not writable: {why})"
+    return None
+
+
 def check_output_dir(argv: list[str]) -> None:
     """Hydra creates the run directory before our code runs: refuse one that cannot be created."""
     given = [a.split("=", 1)[1] for a in argv if a.startswith(("hydra.run.dir=", "hydra.sweep.dir="))]
     for target in given or ["."]:
-        path = Path(target).absolute()
-        while not path.exists():
-            path = path.parent
-        if not path.is_dir() or not os.access(path, os.W_OK):
-            print(f"error: output directory {target}: cannot be created under {path} "
-                  f"({'not a directory' if not path.is_dir() else 'not writable'})", file=sys.stderr)
+        reason = unwritable(target.strip("'"))
+        if reason:
+            print(f"error: output directory {target}: {reason}", file=sys.stderr)
             sys.exit(2)
 
 
-def precheck(argv: list[str]) -> None:
-    """Compose and validate the config for a single run; exit with one line on any error."""
-    check_output_dir(argv)
+def precheck(argv: list[str], prepare: Prepare | None = None) -> list[str]:
+    """Compose and validate the config for a single run and run the entry point's own checks; exit with
+    one line on any error. Returns the Hydra overrides `prepare` adds."""
+    from swarm_ppo.checkpoint import CheckpointError
+    from swarm_ppo.dataset import DatasetError
+
+    try:
+        check_keys([a for a in argv if not a.startswith("-") and ("=" in a or a.startswith("~"))])
+    except (HydraException, ConfigError) as exc:
+        _fail(exc)
     if any(a in _HYDRA_FLAGS or a.startswith("--") for a in argv):
-        return  # Hydra's own modes (multirun sweeps, --cfg, ...) report through Hydra
-    overrides = [a for a in argv if not a.lstrip("+~").startswith(("hydra.", "hydra/"))]
+        check_output_dir(argv)
+        return []  # Hydra's own modes (multirun sweeps, --cfg, ...) report through Hydra
+    overrides = [a for a in argv if not _is_hydra_key(a.lstrip("+~"))]
     try:
         with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
-            validate(compose("config", overrides=overrides))
-    except (HydraException, OmegaConfBaseException, ConfigError) as exc:
+            config = validate(compose("config", overrides=overrides))
+        extra = prepare(config, overrides, argv) if prepare else []
+    except (HydraException, OmegaConfBaseException, ConfigError, CheckpointError, DatasetError, TrainingError,
+            OSError) as exc:
         _fail(exc)
+    check_output_dir([*argv, *extra])
+    return extra
 
 
-def hydra_entry(task: Callable[[DictConfig], object]) -> Callable[[], None]:
-    """`main()` for a `python -m swarm_ppo.X` module: precheck, then Hydra runs `task`."""
+def _discard_hydra_dir() -> None:
+    """Remove the run directory Hydra made for a job that failed, if it holds only Hydra's own files
+    (its config record and the job's log), and the folders above it that are left empty, up to the
+    working directory."""
+    from hydra.core.hydra_config import HydraConfig
+
+    hc = HydraConfig.get()
+    out = Path(hc.runtime.output_dir)
+    own = {hc.output_subdir, f"{hc.job.name}.log"}
+    if not hc.output_subdir or not out.is_dir() or any(p.name not in own for p in out.iterdir()):
+        return
+    shutil.rmtree(out)
+    cwd = Path.cwd()
+    for parent in out.parents:
+        if parent == cwd or cwd not in parent.parents:
+            break
+        try:
+            parent.rmdir()
+        except OSError:  # not empty: someone else's runs
+            break
+
+
+def hydra_entry(task: Callable[[DictConfig], object], prepare: Prepare | None = None) -> Callable[[], None]:
+    """`main()` for a `python -m swarm_ppo.X` module: precheck (with `prepare`), then Hydra runs `task`."""
     from swarm_ppo.checkpoint import CheckpointError
     from swarm_ppo.dataset import DatasetError
 
@@ -94,12 +208,25 @@ def hydra_entry(task: Callable[[DictConfig], object]) -> Callable[[], None]:
     def guarded(cfg: DictConfig):
         try:
             return task(cfg)
+        except Stopped as exc:
+            print(exc, file=sys.stderr)
+            sys.exit(exc.code)
+        except KeyboardInterrupt:
+            _discard_hydra_dir()
+            print("error: interrupted", file=sys.stderr)
+            sys.exit(130)
         except (ConfigError, DatasetError, CheckpointError, TrainingError, OmegaConfBaseException, OSError) as exc:
+            _discard_hydra_dir()
             _fail(exc)
 
     def main() -> None:
-        precheck(sys.argv[1:])
-        hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")(guarded)()
+        try:
+            extra = precheck(sys.argv[1:], prepare)
+            sys.argv = [sys.argv[0], *sys.argv[1:], *extra]
+            hydra.main(version_base="1.3", config_path=CONFIG_DIR, config_name="config")(guarded)()
+        except KeyboardInterrupt:  # before Hydra ran the task: nothing was written yet
+            print("error: interrupted", file=sys.stderr)
+            sys.exit(130)
 
     return main
 

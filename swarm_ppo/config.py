@@ -7,7 +7,8 @@ live in `validate`, which every entry point calls before doing any work.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, fields, is_dataclass
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
@@ -15,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 
 MOVE_SETS = ("paper12", "face6", "edge18", "moore26")
 OBSTACLE_MODES = ("pass", "block")
-OBS_MODES = ("paper", "channels")
+OBS_MODES = ("paper", "channels", "ego")
 PLANNERS = ("astar", "dijkstra")
 START_MODES = ("random", "dataset")
 VALUE_HEADS = ("tanh", "linear")
@@ -45,6 +46,8 @@ class DataConfig:
     max_obstacle_size: int = 3
     num_maps: int = 1000  # maps in the training data set
     planner: str = "astar"  # astar | dijkstra: optimal single-particle path (0,0,0) -> t
+    path_cost: str = "moves"  # moves: each move costs 1 (paper) | octile: 1, √2, √3 by axes changed (Moving AI)
+    corner_cutting: bool = True  # true: a move needs only its destination walkable (paper) | false: its whole box
     footprint: list[int] = field(default_factory=lambda: [1, 1, 1])  # the paper's "walkable function"
     seed: int = 0  # generator seed of the training data set
     path: str | None = None  # load this data set file instead of generating one
@@ -52,6 +55,7 @@ class DataConfig:
     crop: list[int] | None = None  # source: box x0 y0 z0 sx sy sz cut from each volume before down-sampling
     clear_corners: bool = False  # source: free (0,0,0) and t where a volume blocks them (else it is refused)
     out: str = "data/${experiment_name}_seed${data.seed}.npz"  # where `generate` writes
+    overwrite: bool = False  # generate: replace an existing data.out (runs trained on it can then not resume)
 
 
 @dataclass
@@ -63,7 +67,9 @@ class EnvConfig:
     max_steps: int | None = None  # None: n + m + l + 20 (paper §3.2)
     moves: str = "paper12"  # paper12 | face6 | edge18 | moore26
     obstacles: str = "pass"  # pass: particles may enter obstacles (paper) | block: obstacles stop them
-    obs: str = "paper"  # paper: one channel, obstacle 1 + 2 per particle | channels: obstacle/count/path
+    # paper: one channel, obstacle 1 + 2 per particle | channels: obstacle/count/path | ego: per-particle views of
+    # obstacles, map border and cost-to-go around each particle, read by a shared Conv3d (ours, docs/paper.md)
+    obs: str = "paper"
     starts: str = "random"  # random: fresh start set each episode | dataset: the data set's start sets
     reward_target: float = 100.0  # eq. 8 weight of a(s)
     reward_path: float = 20.0  # weight of b(s)
@@ -72,6 +78,13 @@ class EnvConfig:
     # every_step: delivered particles keep earning a(s) and b(s) each step, as eq. 8 reads (the paper).
     # once: they earn them on arrival only, so holding the last particle back no longer pays (ours).
     delivered_reward: str = "every_step"
+    # Our navigation recipe (docs/paper.md, experiments/nav.md); the defaults are the paper's setup.
+    # Potential-based shaping F = w * (gamma * Phi(s') - Phi(s)), Phi(s) = -sum over particles of the cost-to-go
+    # D (steps + potential_collision_cost * collisions to t, one particle alone); 0: off (the paper)
+    reward_potential: float = 0.0
+    potential_gamma: float = 0.99  # the gamma of F; must equal ppo.gamma for the shaping to keep the optimal policy
+    potential_collision_cost: float = 10.0  # cost of one collision in D, in steps (shaping and obs=ego)
+    ego_radius: int = 2  # obs=ego: each particle sees the (2r+1)^3 box around itself
 
 
 @dataclass
@@ -143,6 +156,10 @@ class EvalConfig:
     timing: bool = False  # exp4 (Table 1): also time one map at a time, and A*/Dijkstra/scipy on the same maps
     report: str | None = None  # write a Markdown report here (exp4: the paper's Table 1 layout)
     out: str = "eval.json"  # relative paths land in the run directory
+    # Evaluate on this file instead of maps generated from data_seed: a data set (.npz) or real maps (.npy, .3dmap
+    # or a directory of them; docs/maps.md). data.path / data.source name training maps and are not used here.
+    maps: str | None = None
+    allow_training_maps: bool = False  # evaluate even on the checkpoint's training maps (eval.json says so)
 
 
 @dataclass
@@ -178,6 +195,26 @@ def _positive(key: str, value: int | float) -> None:
         raise ConfigError(f"{key}={value} must be > 0")
 
 
+MAX_SEED = 2**32 - 1  # every generator here takes 64-bit seeds; 32 bits leave room for the per-count offsets
+
+
+def _check_numbers(node: Any, prefix: str = "") -> None:
+    """Every float of every config group must be finite (NaN passes `> 0` and `<= 1` checks), and every
+    seed (a key named `seed` or `*_seed`) must lie in 0..MAX_SEED. Walks the dataclasses, so keys added
+    later are covered without being listed."""
+    for f in fields(node):
+        key, value = f"{prefix}{f.name}", getattr(node, f.name)
+        if is_dataclass(value):
+            _check_numbers(value, f"{key}.")
+            continue
+        for item in value if isinstance(value, list) else [value]:
+            if isinstance(item, float) and not math.isfinite(item):
+                raise ConfigError(f"{key}={item} must be a finite number")
+        if (f.name == "seed" or f.name.endswith("_seed")) and isinstance(value, int) and \
+                not 0 <= value <= MAX_SEED:
+            raise ConfigError(f"{key}={value} must be in 0..{MAX_SEED}")
+
+
 def start_cells(env: EnvConfig) -> int:
     """Voxels in the start box {0..k}^3 of eq. 13."""
     return (env.start_box + 1) ** 3
@@ -187,6 +224,7 @@ def validate(cfg: Config | DictConfig) -> Config:
     """Reject values that cannot work together, before any work starts. Returns a typed `Config`."""
     if isinstance(cfg, DictConfig):
         cfg = OmegaConf.to_object(cfg)  # type: ignore[assignment]
+    _check_numbers(cfg)
     d, e, m, p = cfg.data, cfg.env, cfg.model, cfg.ppo
     if len(d.size) != 3 or min(d.size) < 2:
         raise ConfigError(f"data.size={list(d.size)} must be three map extents, each >= 2")
@@ -203,11 +241,18 @@ def validate(cfg: Config | DictConfig) -> Config:
     if d.max_obstacle_size > voxels - 2:
         raise ConfigError(f"data.max_obstacle_size={d.max_obstacle_size} does not fit data.size={list(d.size)}: "
                           f"a blob must leave (0,0,0) and t free, so at most {voxels - 2} voxels")
+    # Beyond this many objects they cannot all be disjoint: more only overlap and multiply the generator's work.
+    most_obstacles = max(voxels - 2, 0) // max(d.min_obstacle_size, 1)
+    if d.max_obstacles > most_obstacles:
+        raise ConfigError(f"data.max_obstacles={d.max_obstacles} does not fit data.size={list(d.size)}: at most "
+                          f"{most_obstacles} objects of data.min_obstacle_size={d.min_obstacle_size} voxels fit "
+                          "beside (0,0,0) and t")
     if d.source and d.path:
         raise ConfigError(f"data.source={d.source!r} and data.path={d.path!r} both set; choose one map source")
     if d.crop is not None and (len(d.crop) != 6 or min(d.crop[:3]) < 0 or min(d.crop[3:]) < 1):
         raise ConfigError(f"data.crop={list(d.crop)} must be six integers x0 y0 z0 sx sy sz, origin >= 0, extent >= 1")
     _choice("data.planner", d.planner, PLANNERS)
+    _choice("data.path_cost", d.path_cost, ("moves", "octile"))
     _choice("env.moves", e.moves, MOVE_SETS)
     _choice("env.obstacles", e.obstacles, OBSTACLE_MODES)
     _choice("env.obs", e.obs, OBS_MODES)
@@ -223,8 +268,19 @@ def validate(cfg: Config | DictConfig) -> Config:
                           f"{{0..{e.start_box}}}^3 (env.start_box={e.start_box})")
     if e.max_steps is not None:
         _positive("env.max_steps", e.max_steps)
+    if not e.reward_potential >= 0 or not e.potential_collision_cost >= 0:  # also refuses NaN
+        raise ConfigError(f"env.reward_potential={e.reward_potential} and env.potential_collision_cost="
+                          f"{e.potential_collision_cost} must be finite and >= 0")
+    if e.reward_potential and e.potential_gamma != p.gamma:
+        raise ConfigError(f"env.potential_gamma={e.potential_gamma} must equal ppo.gamma={p.gamma}: shaping with "
+                          "another discount changes the optimal policy (Ng et al. 1999)")
+    if e.ego_radius < 1:
+        raise ConfigError(f"env.ego_radius={e.ego_radius} must be >= 1")
     reach = 2 * (m.kernel_size - 1)
-    if m.kernel_size < 1 or min(d.size) - reach < 1:
+    if e.obs == "ego" and (m.kernel_size < 1 or 2 * e.ego_radius + 1 - reach < 1):
+        raise ConfigError(f"model.kernel_size={m.kernel_size} does not fit env.ego_radius={e.ego_radius}: two unpadded "
+                          f"convolutions need a view of more than {reach} voxels (2r+1)")
+    if e.obs != "ego" and (m.kernel_size < 1 or min(d.size) - reach < 1):
         raise ConfigError(f"model.kernel_size={m.kernel_size} does not fit data.size={list(d.size)}: two unpadded "
                           f"convolutions need every extent > {reach}")
     if len(m.conv_channels) != 2 or min(m.conv_channels) < 1:
@@ -278,9 +334,12 @@ def validate(cfg: Config | DictConfig) -> Config:
     return cfg
 
 
+EGO_CHANNELS = 5  # obs=ego, per voxel of a particle's view: obstacle, outside, cost-to-go step, active, own distance
+
+
 def obs_channels(env: EnvConfig) -> int:
-    """Observation channels: 1 for the paper's single grid, 3 for obstacle/count/path (`env.obs`)."""
-    return 1 if env.obs == "paper" else 3
+    """Observation channels: 1 for the paper's single grid, 3 for obstacle/count/path, 5 per view for ego."""
+    return {"paper": 1, "channels": 3, "ego": EGO_CHANNELS}[env.obs]
 
 
 def max_steps(env: EnvConfig, size: list[int] | tuple[int, ...]) -> int:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -16,7 +17,7 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from swarm_ppo.atomic import atomic_write
+from swarm_ppo.atomic import atomic_write, strict_json
 from swarm_ppo.config import DataConfig, EnvConfig, start_cells
 from swarm_ppo.maps import random_obstacles
 from swarm_ppo.moves import move_set
@@ -26,6 +27,8 @@ from swarm_ppo.starts import draw_start_sets, free_box_cells
 FORMAT = "swarm_ppo.mapset"
 VERSION = 1
 _ARRAYS = ("obstacles", "paths", "path_lengths", "starts")
+MAX_ROUNDS = 1000  # resampling rounds before generation gives up
+PROGRESS_DELAY_S = 1.0  # the progress bar appears once generation has run this long: quick sets stay quiet
 
 
 class DatasetError(ValueError):
@@ -69,11 +72,12 @@ def generate(data: DataConfig, env: EnvConfig, seed: int | None = None, num_maps
     num_maps = data.num_maps if num_maps is None else num_maps
     rng = np.random.default_rng(seed)
     kept_obstacles, kept_paths = [], []
-    bar = tqdm(total=num_maps, desc="maps", unit="map", disable=not progress)
-    for _ in range(1000):  # rounds of resampling; settings that (almost) never give a usable map end here
+    bar = tqdm(total=num_maps, desc="maps", unit="map", disable=not progress, delay=PROGRESS_DELAY_S)
+    for round_ in range(MAX_ROUNDS):  # rounds of resampling; settings that (almost) never give a usable map end here
         if len(kept_paths) >= num_maps:
             break
-        batch = random_obstacles(rng, num_maps - len(kept_paths), tuple(data.size), data.max_obstacles,
+        drawn = num_maps - len(kept_paths)
+        batch = random_obstacles(rng, drawn, tuple(data.size), data.max_obstacles,
                                  data.min_obstacle_size, data.max_obstacle_size)
         roomy = free_box_cells(batch, env.start_box).sum(1) >= env.num_particles
         batch = batch[roomy]
@@ -82,19 +86,41 @@ def generate(data: DataConfig, env: EnvConfig, seed: int | None = None, num_maps
                 kept_obstacles.append(grid)
                 kept_paths.append(path)
                 bar.update(1)
+        if round_ == 0:
+            _check_feasible(len(kept_paths), drawn, env)
     bar.close()
     if len(kept_paths) < num_maps:
         raise DatasetError(f"data: only {len(kept_paths)} of {num_maps} random maps had a path (0,0,0) -> t and "
-                           f"{env.num_particles} free start cells after 1000 rounds; lower data.max_obstacles or "
-                           "data.max_obstacle_size")
+                           f"{env.num_particles} free start cells after {MAX_ROUNDS} rounds; lower "
+                           "data.max_obstacles or data.max_obstacle_size")
     return assemble(np.stack(kept_obstacles), kept_paths, data, env, seed)
+
+
+def _check_feasible(kept: int, drawn: int, env: EnvConfig) -> None:
+    """Fail after the first round, not after MAX_ROUNDS, when too few random maps are usable.
+
+    The first round draws all `drawn` maps; round r then draws the ones still missing, so about
+    drawn * (1 - a)^r are missing after it (a: the share usable), and the set is complete once that is
+    below one map. `a` is taken at the 95% upper confidence bound of `kept` of `drawn` (Clopper-Pearson),
+    so a small first round that kept none by chance does not fail."""
+    from scipy.stats import beta
+
+    if kept == drawn:
+        return
+    share = float(beta.ppf(0.975, kept + 1, drawn - kept))
+    rounds = math.log(drawn) / -math.log1p(-share)
+    if rounds > MAX_ROUNDS:
+        raise DatasetError(f"data: {kept} of the first {drawn} random maps had a path (0,0,0) -> t and "
+                           f"{env.num_particles} free start cells; at that rate (at most {share:.2%}) {drawn} maps "
+                           f"would take about {rounds:,.0f} rounds of resampling, more than {MAX_ROUNDS}; lower "
+                           "data.max_obstacles or data.max_obstacle_size")
 
 
 def plan_paths(grids: np.ndarray, data: DataConfig, env: EnvConfig) -> list[np.ndarray | None]:
     """Optimal single-particle path (0,0,0) -> t of each (N, X, Y, Z) grid, None where there is none."""
     target = tuple(s - 1 for s in grids.shape[1:])
     moves = move_set(env.moves)
-    return [shortest_path(walk, moves, (0, 0, 0), target, data.planner)
+    return [shortest_path(walk, moves, (0, 0, 0), target, data.planner, data.path_cost, data.corner_cutting)
             for walk in walkable_mask(grids, data.footprint)]
 
 
@@ -122,12 +148,27 @@ def _checksum(arrays: dict[str, np.ndarray]) -> str:
     return digest.hexdigest()
 
 
+def fingerprint(mapset: MapSet) -> dict:
+    """Content hashes of a map set: `sha256` over every array (as in a data set file's header: what a
+    resume must find again), `maps_sha256` over the obstacle grids alone, and `map_digests`, one 64-bit
+    digest per grid (start sets and paths follow from other keys, so held-out checks compare grids)."""
+    arrays = {name: getattr(mapset, name) for name in _ARRAYS}
+    grids = np.ascontiguousarray(mapset.obstacles)
+    shape = f"{grids.shape[1:]}".encode()
+    maps = hashlib.sha256(shape)
+    maps.update(grids.tobytes())
+    digests = [int.from_bytes(hashlib.blake2b(shape + grid.tobytes(), digest_size=8).digest(), "little", signed=True)
+               for grid in grids]
+    return {"sha256": _checksum(arrays), "maps_sha256": maps.hexdigest(), "num_maps": mapset.num_maps,
+            "map_digests": digests}
+
+
 def save(mapset: MapSet, path: str | os.PathLike) -> Path:
     """Write atomically: an interrupted save leaves any previous file untouched."""
     arrays = {name: getattr(mapset, name) for name in _ARRAYS}
     header = {"format": FORMAT, "version": VERSION, "sha256": _checksum(arrays), "meta": mapset.meta}
     with atomic_write(path) as fh:
-        np.savez(fh, header=np.frombuffer(json.dumps(header).encode(), dtype=np.uint8), **arrays)
+        np.savez(fh, header=np.frombuffer(strict_json(header).encode(), dtype=np.uint8), **arrays)
     return Path(path)
 
 

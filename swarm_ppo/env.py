@@ -13,7 +13,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from swarm_ppo.config import EnvConfig, max_steps, obs_channels
+from swarm_ppo.config import EGO_CHANNELS, EnvConfig, max_steps, obs_channels
+from swarm_ppo.cost_to_go import cost_to_go
 from swarm_ppo.dataset import MapSet
 from swarm_ppo.moves import move_set
 from swarm_ppo.starts import box_cells, free_box_cells, sample_start_sets
@@ -66,6 +67,16 @@ class SwarmEnv:
         self._twos = 2 * self._ones
         self.obs_channels = obs_channels(cfg)
         self.obs_shape = (self.obs_channels, *self.size)
+        self.obs_dtype = torch.uint8
+        if cfg.obs == "ego" or cfg.reward_potential:
+            # (N*X*Y*Z,) single-particle cost-to-go, the shaping potential and what the ego views show
+            self.cost_flat = cost_to_go(self.obstacles, self.moves, cfg.obstacles,
+                                        cfg.potential_collision_cost).reshape(-1)
+        if cfg.obs == "ego":
+            k = 2 * cfg.ego_radius + 1
+            self.obs_shape = (self.num_particles, self.obs_channels, k, k, k)
+            self.obs_dtype = torch.float32
+            self.view_offsets = box_cells(2 * cfg.ego_radius, dev) - cfg.ego_radius  # (k^3, 3) in flat order
 
         b, p = num_envs, self.num_particles
         self.positions = torch.zeros(b, p, 3, dtype=torch.long, device=dev)
@@ -88,6 +99,8 @@ class SwarmEnv:
         paper: one channel, obstacle voxels 1 plus 2 per particle in the voxel (§3.2).
         channels: obstacles, particle counts, optimal-path voxels as separate channels.
         """
+        if self.cfg.obs == "ego":
+            return self._ego_views(positions, map_index)
         b, p = positions.shape[:2]
         cell = (positions * self.strides).sum(-1)  # (B, P) voxel index within the map
         # index_select copies whole maps; it is many times faster than advanced indexing here.
@@ -98,6 +111,27 @@ class SwarmEnv:
         counts = torch.zeros_like(obstacles)
         counts.view(b, -1).scatter_add_(1, cell, self._ones.expand(b, p))
         return torch.stack([obstacles, counts, self.path_u8.index_select(0, map_index)], dim=1)
+
+    def _ego_views(self, positions: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
+        """(B, P, 5, k, k, k) float32: each particle's view of the box of radius r around it (ours).
+
+        Channels: obstacle; outside the map (a move there is clamped); the cost-to-go step D(q) - D(p) from the
+        particle's voxel p, clipped to [-3, 3] (0 outside); active (not yet delivered), constant over the view;
+        the particle's own D(p) / max_steps, constant over the view. Delivered particles sit on t with D = 0."""
+        b, p = positions.shape[:2]
+        k = 2 * self.cfg.ego_radius + 1
+        seen = positions[:, :, None, :] + self.view_offsets  # (B, P, k^3, 3)
+        inside = ((seen >= 0) & (seen <= self.upper)).all(-1)  # (B, P, k^3)
+        clamped = torch.minimum(torch.maximum(seen, torch.zeros_like(self.upper)), self.upper)
+        flat = map_index[:, None, None] * self.voxels + (clamped * self.strides).sum(-1)
+        obstacle = self.obstacles_flat[flat] & inside
+        own = self._lookup(self.cost_flat, positions, map_index)  # (B, P)
+        step = torch.where(inside, (self.cost_flat[flat] - own[..., None]).clamp(-3.0, 3.0), 0.0)
+        active = ~positions.eq(self.upper).all(-1)  # (B, P)
+        views = torch.stack([obstacle.float(), (~inside).float(), step,
+                             active[..., None].float().expand_as(step),
+                             (own / self.max_steps)[..., None].expand_as(step)], dim=2)  # (B, P, 5, k^3)
+        return views.view(b, p, EGO_CHANNELS, k, k, k)
 
     # ---------------------------------------------------------------- reset
     def _start_sets(self, map_index: torch.Tensor) -> torch.Tensor:
@@ -128,6 +162,7 @@ class SwarmEnv:
     def step(self, actions: torch.Tensor):
         """actions: (B,) int64 in [0, A). Returns obs, reward (B,), terminated (B,), truncated (B,), info."""
         move = self.moves[actions][:, None, :]  # (B, 1, 3)
+        before = self.positions
         active = ~self.delivered  # (B, P) delivered particles are static
         dest = torch.minimum(torch.maximum(self.positions + move, torch.zeros_like(self.upper)), self.upper)
         if self.cfg.obstacles == "pass":
@@ -154,6 +189,11 @@ class SwarmEnv:
         c = self.cfg
         reward = (c.reward_target * target + c.reward_path * on_path + c.reward_collision * collisions
                   + c.reward_distance * distance)
+        if c.reward_potential:
+            # F = w (gamma Phi(s') - Phi(s)), Phi = -sum_p D(p): policy-invariant shaping (Ng et al. 1999)
+            phi_before = -self._lookup(self.cost_flat, before, self.map_index).sum(1)
+            phi_after = -self._lookup(self.cost_flat, new_positions, self.map_index).sum(1)
+            reward = reward + c.reward_potential * (c.potential_gamma * phi_after - phi_before)
 
         terminated = self.delivered.all(1)
         truncated = (self.steps >= self.max_steps) & ~terminated

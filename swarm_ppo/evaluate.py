@@ -1,16 +1,20 @@
 """`python -m swarm_ppo.evaluate eval.controller=NAME [eval.checkpoint=RUN] [experiment=...]`.
 
-Runs one controller over held-out maps (generated from `eval.data_seed`, never from the training
-seed), each map once from a fixed start set per particle count, and writes `eval.json` plus a
-printed table: reached-all rate, collision-free rate, collisions per episode, steps to deliver and
-return, each with a 95% confidence interval, per particle count.
+Runs one controller over held-out maps (generated from `eval.data_seed`, or the file `eval.maps`),
+each map once from a fixed start set per particle count, and writes `eval.json` plus a printed
+table: reached-all rate, collision-free rate, collisions per episode, steps to deliver and return,
+each with a 95% confidence interval, per particle count. A checkpoint's training maps are refused as
+evaluation maps (their fingerprints are in the checkpoint) unless `eval.allow_training_maps=true`;
+`eval.json` records where the maps came from and the training data's fingerprint. Run directories
+go to `outputs/<experiment>/eval/<controller>/<time>/`, apart from training runs.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
+import hashlib
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -19,7 +23,7 @@ import torch
 from omegaconf import DictConfig
 
 from swarm_ppo import checkpoint, dataset
-from swarm_ppo.atomic import atomic_write
+from swarm_ppo.atomic import atomic_write, strict_json
 from swarm_ppo.bench import machine, time_pathfinding
 from swarm_ppo.cli import hydra_entry
 from swarm_ppo.config import Config, ConfigError, validate
@@ -58,14 +62,84 @@ def make_controller(config: Config, device: torch.device):
 
 def held_out_maps(config: Config, particle_counts: list[int]) -> dataset.MapSet:
     """`eval.num_maps` maps from `eval.data_seed` with room for the largest swarm evaluated; or the first
-    `eval.num_maps` maps of `data.path` / `data.source` when one is given (the user's held-out set)."""
+    `eval.num_maps` maps of the file `eval.maps` (a data set or real maps) when one is named. `data.path`
+    and `data.source` name training maps and are never used here."""
     env = dataclasses.replace(config.env, num_particles=max(particle_counts))
-    if config.data.path or config.data.source:
-        from swarm_ppo.train import load_maps
+    source = config.eval.maps
+    if source is None:
+        return dataset.generate(config.data, env, seed=config.eval.data_seed, num_maps=config.eval.num_maps,
+                                progress=config.logger.progress)
+    if Path(source).suffix == ".npz":
+        maps = dataset.load(source)
+        dataset.check_compatible(maps, config.data, env, f"eval.maps={source}")
+    else:
+        from swarm_ppo import realmaps
 
-        maps = load_maps(dataclasses.replace(config, env=env))
-        return maps.subset(slice(0, config.eval.num_maps))
-    return dataset.generate(config.data, env, seed=config.eval.data_seed, num_maps=config.eval.num_maps)
+        maps = realmaps.mapset_from_source(source, config.data, env, crop=config.data.crop,
+                                           clear_corners=config.data.clear_corners)
+    return maps.subset(slice(0, config.eval.num_maps))
+
+
+def _file_sha256(path: Path) -> str:
+    """SHA-256 of a file's bytes (what `sha256sum` prints), or of a directory's map files (each name and
+    its bytes, sorted by name)."""
+    from swarm_ppo.realmaps import SUFFIXES
+
+    if not path.is_dir():
+        return hashlib.sha256(path.read_bytes()).hexdigest()
+    digest = hashlib.sha256()
+    for file in sorted(p for p in path.iterdir() if p.suffix in SUFFIXES):
+        digest.update(file.name.encode() + b"\0" + file.read_bytes())
+    return digest.hexdigest()
+
+
+def maps_record(config: Config, maps: dataset.MapSet) -> dict:
+    """Where the evaluation maps came from, exactly: the seed, or the file and its content hash."""
+    shape = {"num_maps": maps.num_maps, "maps_sha256": dataset.fingerprint(maps)["maps_sha256"],
+             "start_seed": config.eval.data_seed}
+    if config.eval.maps is None:
+        return {"source": "generated", "seed": config.eval.data_seed, **shape}
+    path = Path(config.eval.maps).absolute()
+    return {"source": "file", "path": str(path), "file_sha256": _file_sha256(path), **shape}
+
+
+def training_fingerprint(config: Config) -> dict | None:
+    """The data fingerprint saved in the evaluated checkpoint (None: no checkpoint, or one from before
+    fingerprints)."""
+    if config.eval.controller != "checkpoint" or not config.eval.checkpoint:
+        return None
+    return checkpoint.load(config.eval.checkpoint).get("data_fingerprint")
+
+
+def check_held_out(config: Config, maps: dataset.MapSet, training: dict | None) -> dict:
+    """Refuse evaluation maps that are the checkpoint's training maps, unless eval.allow_training_maps:
+    maps generated from the seed its training maps were generated from, or maps that all occur in its
+    training data (same obstacle grids). Returns the `held_out` record of eval.json."""
+    if training is None:
+        return {"checked": False, "maps_in_training": None, "allowed_training_maps": config.eval.allow_training_maps}
+    trained_on = training["source"]
+    seen = set(training["map_digests"])
+    in_training = sum(d in seen for d in dataset.fingerprint(maps)["map_digests"])
+    reason = None
+    if config.eval.maps is None and trained_on["kind"] == "generated" and trained_on["seed"] == config.eval.data_seed:
+        reason = f"eval.data_seed={config.eval.data_seed} is the seed the checkpoint's training maps came from"
+    elif in_training == maps.num_maps:
+        source = config.eval.maps or f"eval.data_seed={config.eval.data_seed}"
+        reason = f"all {maps.num_maps} evaluation maps ({source}) are training maps of the checkpoint"
+    if reason and not config.eval.allow_training_maps:
+        raise ConfigError(f"{reason}; evaluate on held-out maps (another eval.data_seed, or eval.maps=FILE), or set "
+                          "eval.allow_training_maps=true to evaluate on them anyway")
+    return {"checked": True, "held_out": reason is None, "maps_in_training": in_training,
+            "allowed_training_maps": config.eval.allow_training_maps, **({"reason": reason} if reason else {})}
+
+
+def held_out_line(record: dict, num_maps: int) -> str | None:
+    """One line on how held out the maps were; None when there is nothing to say (no checkpoint)."""
+    if not record["checked"]:
+        return None
+    if not record["held_out"]:
+        return f"WARNING: not held-out maps (eval.allow_training_maps=true): {record['reason']}"
+    return f"held out: {record['maps_in_training']} of {num_maps} evaluation maps occur in the training data"
 
 
 def with_start_sets(maps: dataset.MapSet, start_box: int, num_particles: int, seed: int) -> dataset.MapSet:
@@ -154,9 +228,18 @@ def timed(fn, *args):
     return out, time.perf_counter() - t0
 
 
-def setting_name(config: Config) -> str:
+def setting_name(config: Config, maps: dataset.MapSet | None = None) -> str:
+    """The table's label of the maps: the random generator's settings, or the file(s) of eval.maps and the crop."""
     d = config.data
-    return f"{'x'.join(map(str, d.size))} <= {d.max_obstacles} obst. of <= {d.max_obstacle_size}"
+    size = "x".join(map(str, d.size))
+    if config.eval.maps is None:
+        return f"{size} <= {d.max_obstacles} obst. of <= {d.max_obstacle_size}"
+    if Path(config.eval.maps).suffix == ".npz":
+        return f"{Path(config.eval.maps).name} ({size})"
+    files = [Path(s).name for s in (maps.meta.get("sources", []) if maps is not None else [])]
+    listed = ", ".join(files[:3]) + (f" +{len(files) - 3} more" if len(files) > 3 else "")
+    crop = f" crop {','.join(map(str, d.crop))}" if d.crop is not None else ""
+    return f"{listed or Path(config.eval.maps).name}{crop} -> {size}"
 
 
 def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
@@ -168,6 +251,11 @@ def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dic
     device = torch.device(config.device)
     counts = list(config.eval.particles) or [config.env.num_particles]
     maps = held_out_maps(config, counts)
+    if maps.num_maps < config.eval.num_maps:  # a single file is one map: say so rather than run fewer silently
+        print(f"warning: eval.num_maps={config.eval.num_maps} but eval.maps={config.eval.maps} holds "
+              f"{maps.num_maps} map(s); evaluating {maps.num_maps}", file=sys.stderr)
+    training = training_fingerprint(config)
+    held_out = check_held_out(config, maps, training)
     rows = []
     for count in counts:
         # Fresh seeds and controller per count: a row does not depend on which rows ran before it.
@@ -177,7 +265,7 @@ def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dic
         env_maps = with_start_sets(maps, config.env.start_box, count, config.eval.data_seed)
         env = SwarmEnv(env_cfg, env_maps, min(config.eval.num_envs, maps.num_maps), device, seed=config.seed)
         records, seconds = timed(run_episodes, env, controller, maps.num_maps)
-        row = {"setting": setting_name(config), "num_particles": count, "summary": summarize(records),
+        row = {"setting": setting_name(config, maps), "num_particles": count, "summary": summarize(records),
                "seconds_per_map_batched": seconds / maps.num_maps,
                "episodes": {k: v.tolist() for k, v in records.items()}}
         if config.eval.timing:  # the paper's protocol: one map after the other
@@ -188,22 +276,29 @@ def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dic
                 / maps.num_maps
         rows.append(row)
     result = {"controller": config.eval.controller, "checkpoint": config.eval.checkpoint, "greedy": config.eval.greedy,
-              "data_seed": config.eval.data_seed, "data": dataclasses.asdict(config.data),
-              "env": dataclasses.asdict(config.env), "machine": machine(), "rows": rows}
+              "data_seed": config.eval.data_seed if config.eval.maps is None else None,
+              "maps": maps_record(config, maps), "held_out": held_out,
+              "training_data": None if training is None else {k: v for k, v in training.items() if k != "map_digests"},
+              "data": dataclasses.asdict(config.data), "env": dataclasses.asdict(config.env), "machine": machine(),
+              "rows": rows}
     if config.eval.timing:
         result["pathfinding"] = time_pathfinding(maps, move_set(config.env.moves), repeats=3)
     out = Path(config.eval.out)
     out = out if out.is_absolute() else Path(run_dir) / out
     with atomic_write(out) as fh:
-        fh.write(json.dumps(result, indent=1).encode())
+        fh.write(strict_json(result, indent=1).encode())  # undefined statistics (no episode reached t) are null
+    note = held_out_line(held_out, maps.num_maps)
     print(f"controller={config.eval.controller}" + (f" checkpoint={config.eval.checkpoint}" if config.eval.checkpoint
                                                    else ""))
+    if note:
+        print(note)
     print(format_table(rows))
     print(f"wrote {out}")
     if config.eval.report:
         report = Path(config.eval.report)
+        text = table1_markdown(result) if config.eval.timing else format_table(rows)
         with atomic_write(report) as fh:
-            fh.write((table1_markdown(result) if config.eval.timing else format_table(rows)).encode())
+            fh.write(((f"**{note}**\n\n" if note and not held_out["held_out"] else "") + text).encode())
         print(f"wrote {report}")
     return result
 
@@ -243,7 +338,14 @@ def table1_markdown(result: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-main = hydra_entry(evaluate)
+def prepare(config: Config, overrides: list[str], argv: list[str]) -> list[str]:
+    """Evaluation runs get their own tree, apart from training runs (outputs/<experiment>/seed<seed>/)."""
+    if any(a.startswith("hydra.run.dir=") for a in argv):
+        return []
+    return ["hydra.run.dir=outputs/${experiment_name}/eval/${eval.controller}/${now:%Y%m%d-%H%M%S-%f}"]
+
+
+main = hydra_entry(evaluate, prepare)
 
 if __name__ == "__main__":
     main()

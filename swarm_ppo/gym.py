@@ -44,15 +44,16 @@ from swarm_ppo.train import load_maps
 ENV_ID = "SwarmNav-v0"
 TERMS = ("target", "on_path", "collisions", "distance")  # eq. 8 terms a, b, c, d summed over particles
 _GROUPS = {"data": DataConfig, "env": EnvConfig}
-_SKIPPED = {"out"}  # where the `generate` command writes; an environment writes no data set
+_SKIPPED = {"out", "overwrite"}  # how the `generate` command writes; an environment writes no data set
 # keyword -> (group, field); bare names are unambiguous because the two groups share no field name
 KEYS = {alias: (group, f.name) for group, cls in _GROUPS.items() for f in fields(cls) if f.name not in _SKIPPED
         for alias in (f.name, f"{group}_{f.name}")}
 
 
-def make_config(**kwargs: Any) -> Config:
-    """A validated `Config` whose data and env groups take the keyword arguments (see module doc)."""
-    groups: dict[str, dict[str, Any]] = {"data": {}, "env": {}}
+def make_config(device: str | torch.device = "cpu", **kwargs: Any) -> Config:
+    """A validated `Config` whose data and env groups take the keyword arguments (see module doc), on
+    `device` (checked like the `device` key: cuda needs a CUDA build and a GPU)."""
+    groups: dict[str, Any] = {"data": {}, "env": {}, "device": str(device)}
     for key, value in kwargs.items():
         if key not in KEYS:
             allowed = {g: ", ".join(name for alias, (group, name) in KEYS.items() if group == g and alias == name)
@@ -70,8 +71,8 @@ def make_config(**kwargs: Any) -> Config:
         raise ConfigError(f"{ENV_ID}: {describe(exc)}") from None
 
 
-def _build(maps: MapSet | None, kwargs: dict[str, Any]) -> tuple[Config, MapSet]:
-    config = make_config(**kwargs)
+def _build(maps: MapSet | None, device: str | torch.device, kwargs: dict[str, Any]) -> tuple[Config, MapSet]:
+    config = make_config(device, **kwargs)
     if maps is None:
         return config, load_maps(config)  # the file data.path, or maps generated from data.seed, as in training
     if config.data.path:
@@ -108,7 +109,7 @@ class SwarmNavEnv(gymnasium.Env):
                  **kwargs: Any):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode={render_mode!r}; choose one of {self.metadata['render_modes']} or None")
-        self.config, self.maps = _build(maps, kwargs)
+        self.config, self.maps = _build(maps, device, kwargs)
         self.swarm = SwarmEnv(self.config.env, self.maps, num_envs=1, device=device)
         self.observation_space = _observation_space(self.swarm)
         self.action_space = spaces.Discrete(self.swarm.num_actions)
@@ -182,7 +183,7 @@ class SwarmNavVectorEnv(VectorEnv):
             raise ValueError(f"render_mode={render_mode!r}; choose one of {self.metadata['render_modes']} or None")
         if num_envs < 1:
             raise ConfigError(f"{ENV_ID}: num_envs={num_envs} must be >= 1")
-        self.config, self.maps = _build(maps, kwargs)
+        self.config, self.maps = _build(maps, device, kwargs)
         self.swarm = SwarmEnv(self.config.env, self.maps, num_envs=num_envs, device=device)
         self.num_envs = num_envs
         self.render_mode = render_mode

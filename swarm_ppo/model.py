@@ -4,6 +4,8 @@ features: Conv3d(C->4) -> ReLU -> Conv3d(4->8) -> ReLU -> flatten -> Linear(-> f
 actor:    Linear(feature_dim -> head_dim) -> ReLU -> Linear(head_dim -> |A|)   (softmax via Categorical)
 critic:   Linear(feature_dim -> head_dim) -> ReLU -> Linear(head_dim -> 1) -> Tanh (model.value_head)
 Stride 1, no padding. The ReLU after the feature layer is our reading (docs/paper.md).
+With env.obs=ego (ours) the feature network is `EgoEncoder`: the same two Conv3d layers over each particle's
+view, pooled over the particles; actor and critic are unchanged.
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
-from swarm_ppo.config import ModelConfig
+from swarm_ppo.config import EnvConfig, ModelConfig, obs_channels
 
 
 def _init(layer: nn.Module, gain: float = math.sqrt(2)) -> nn.Module:
@@ -24,26 +26,61 @@ def _init(layer: nn.Module, gain: float = math.sqrt(2)) -> nn.Module:
     return layer
 
 
-class ActorCritic(nn.Module):
-    def __init__(self, cfg: ModelConfig, in_channels: int, map_size: tuple[int, int, int], num_actions: int):
+def _conv_stack(cfg: ModelConfig, in_channels: int, extent: list[int]) -> tuple[nn.Sequential, int]:
+    """The two unpadded Conv3d layers of Figure 1, flattened; returns the stack and its output width."""
+    k = cfg.kernel_size
+    c1, c2 = cfg.conv_channels
+    conv_out = [s - 2 * (k - 1) for s in extent]
+    stack = nn.Sequential(_init(nn.Conv3d(in_channels, c1, k)), nn.ReLU(),
+                          _init(nn.Conv3d(c1, c2, k)), nn.ReLU(), nn.Flatten())
+    return stack, c2 * math.prod(conv_out)
+
+
+class EgoEncoder(nn.Module):
+    """obs=ego (ours): one Conv3d encoder shared by every particle's view, pooled over the active particles.
+
+    (B, P, 5, k, k, k) -> (B, 2 * feature_dim + 1): the max and the mean of the per-particle features over
+    the particles not yet delivered, and the active fraction. Max pooling lets one particle's obstacle veto a
+    move for the whole swarm; pooling makes the network independent of the particle count and map size."""
+
+    def __init__(self, cfg: ModelConfig, view: int):
         super().__init__()
-        k = cfg.kernel_size
-        c1, c2 = cfg.conv_channels
+        self.convs, width = _conv_stack(cfg, 3, [view] * 3)  # obstacle, outside, cost-to-go step
+        self.particle = nn.Sequential(_init(nn.Linear(width + 2, cfg.feature_dim)), nn.ReLU())
+        self.out_dim = 2 * cfg.feature_dim + 1
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        b, p, c, k = obs.shape[:4]
+        r = k // 2
+        grids = self.convs(obs[:, :, :3].reshape(b * p, 3, k, k, k))  # (B*P, width)
+        scalars = obs[:, :, 3:, r, r, r].reshape(b * p, c - 3)  # active, own distance
+        h = self.particle(torch.cat([grids, scalars], 1)).view(b, p, -1)  # (B, P, F)
+        active = obs[:, :, 3, r, r, r] > 0.5  # (B, P)
+        count = active.sum(1, keepdim=True)  # (B, 1)
+        pooled_max = torch.where(active[..., None], h, 0.0).amax(1)  # features are >= 0 after the ReLU
+        pooled_mean = torch.where(active[..., None], h, 0.0).sum(1) / count.clamp(min=1)
+        return torch.cat([pooled_max, pooled_mean, count / p], 1)
+
+
+class ActorCritic(nn.Module):
+    def __init__(self, cfg: ModelConfig, in_channels: int, map_size: tuple[int, int, int], num_actions: int,
+                 ego_view: int = 0):
+        super().__init__()
         self.precision = cfg.precision
         # channels-last-3d: oneDNN's Conv3d kernels for these 4-8 channel layers are faster in fp32 with the
         # channels innermost (docs/performance.md); the layout changes memory order only, not the function.
-        self.memory_format = torch.channels_last_3d if cfg.channels_last else torch.contiguous_format
+        self.memory_format = torch.channels_last_3d if cfg.channels_last and not ego_view else torch.contiguous_format
         self.inference_chunk = cfg.inference_chunk
-        conv_out = [s - 2 * (k - 1) for s in map_size]
-        self.features = nn.Sequential(
-            _init(nn.Conv3d(in_channels, c1, k)), nn.ReLU(),
-            _init(nn.Conv3d(c1, c2, k)), nn.ReLU(),
-            nn.Flatten(),
-            _init(nn.Linear(c2 * math.prod(conv_out), cfg.feature_dim)), nn.ReLU(),
-        )
-        self.actor = nn.Sequential(_init(nn.Linear(cfg.feature_dim, cfg.head_dim)), nn.ReLU(),
+        if ego_view:  # obs=ego: views of side ego_view around each particle
+            self.features = EgoEncoder(cfg, ego_view)
+            width = self.features.out_dim
+        else:
+            convs, conv_width = _conv_stack(cfg, in_channels, list(map_size))
+            self.features = nn.Sequential(*convs, _init(nn.Linear(conv_width, cfg.feature_dim)), nn.ReLU())
+            width = cfg.feature_dim
+        self.actor = nn.Sequential(_init(nn.Linear(width, cfg.head_dim)), nn.ReLU(),
                                    _init(nn.Linear(cfg.head_dim, num_actions), gain=0.01))
-        self.critic = nn.Sequential(_init(nn.Linear(cfg.feature_dim, cfg.head_dim)), nn.ReLU(),
+        self.critic = nn.Sequential(_init(nn.Linear(width, cfg.head_dim)), nn.ReLU(),
                                     _init(nn.Linear(cfg.head_dim, 1), gain=1.0),
                                     nn.Tanh() if cfg.value_head == "tanh" else nn.Identity())
         self.features.to(memory_format=self.memory_format)
@@ -54,6 +91,8 @@ class ActorCritic(nn.Module):
         return torch.autocast(obs.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
 
     def _input(self, obs: torch.Tensor) -> torch.Tensor:
+        if obs.dim() != 5:  # ego views (B, P, C, k, k, k)
+            return obs.float()
         return obs.float().contiguous(memory_format=self.memory_format)
 
     def _pieces(self, obs: torch.Tensor) -> tuple[torch.Tensor, ...]:
@@ -64,7 +103,7 @@ class ActorCritic(nn.Module):
         return (obs,)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """obs: (B, C, X, Y, Z) uint8 -> action logits (B, A), value (B,), both fp32."""
+        """obs: (B, C, X, Y, Z) uint8 (or ego views) -> action logits (B, A), value (B,), both fp32."""
         logits, values = [], []
         for piece in self._pieces(obs):
             with self._autocast(piece):
@@ -82,3 +121,9 @@ class ActorCritic(nn.Module):
         dist = Categorical(logits=logits)
         action = logits.argmax(-1) if greedy else dist.sample()
         return action, dist.log_prob(action), value
+
+
+def build(cfg: ModelConfig, env: EnvConfig, map_size: tuple[int, int, int], num_actions: int) -> ActorCritic:
+    """The actor-critic that reads the observations of `env` (`env.obs` picks the feature network)."""
+    view = 2 * env.ego_radius + 1 if env.obs == "ego" else 0
+    return ActorCritic(cfg, obs_channels(env), map_size, num_actions, ego_view=view)

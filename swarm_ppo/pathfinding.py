@@ -1,22 +1,66 @@
-"""A* and Dijkstra over a voxel grid, written from scratch (paper §2).
+"""A* and Dijkstra over a voxel grid, written from scratch (paper §2), for maps of any size that fits memory.
 
-Unit cost per move, the environment's own move set, and the paper's "walkable function": a voxel is
-walkable for an agent of footprint (x, y, z) when the box of that size anchored at it, clipped to the
-map, holds no obstacle. Both searches share one binary-heap loop over flat voxel indices, compiled
-with numba: Dijkstra is the same loop with a zero heuristic.
+Two cost models (docs/maps.md):
 
-Heap entries pack (f, h, node) into one int64 so that ties on f pop the entry closest to the goal
-first, which keeps A* from flooding the many equal-cost plateaus of a unit-cost grid.
+- `path_cost="moves"` (the paper's, and the default): every move costs 1, so a path's cost is its move count.
+  This is what the reward path b(s) is planned with unless a run asks otherwise.
+- `path_cost="octile"` (the Moving AI 3D voxel benchmark's): a move that changes one, two or three
+  coordinates costs 1, √2 or √3.
+
+and two move rules:
+
+- `corner_cutting=True` (the paper's, the default): a move is legal when its destination is walkable.
+- `corner_cutting=False` (the benchmark's, as in Sturtevant's HOG2 `VoxelGrid::CanMove`): a move is legal
+  only when every voxel of the box spanned by its two ends is walkable; outside the map is blocked.
+
+The paper's "walkable function": a voxel is walkable for an agent of footprint (x, y, z) when the box of
+that size anchored at it, clipped to the map, holds no obstacle (`walkable_mask`).
+
+`VoxelPlanner` holds one map and a search workspace that is allocated once and reset lazily (a per-voxel
+search stamp), so a query touches only the voxels it explores: on a 93 M-voxel map a typical query takes
+under a millisecond, where clearing per-voxel arrays alone would take about a second. Both searches share one binary-heap loop
+compiled with numba; Dijkstra is that loop with a zero heuristic. Heap entries are ordered by
+(f, h, voxel id): ties on f pop the entry closest to the goal first, which keeps A* from flooding the
+equal-cost plateaus of a grid, and the voxel id makes the order total, so results are deterministic.
+
+Memory: `BYTES_PER_VOXEL` bytes per voxel of the map padded by one blocked voxel on every side, plus
+`HEAP_ENTRY_BYTES` per heap entry (the heap grows with the search frontier). A map that would not fit the
+memory available raises `PlannerError` before anything is allocated.
 """
 
 from __future__ import annotations
 
+import functools
+import math
+import os
+from dataclasses import dataclass
+
 import numba
 import numpy as np
 
-_NODE_BITS = 21  # up to 2**21 voxels (128^3) per map
-_MASK = (1 << _NODE_BITS) - 1
-MAX_VOXELS = 1 << _NODE_BITS
+from swarm_ppo.config import ConfigError
+
+PLANNERS = ("astar", "dijkstra")
+PATH_COSTS = ("moves", "octile")
+# padded walkable (1 byte) + search stamp (uint32) + cost so far (int64) + parent move (uint8)
+BYTES_PER_VOXEL = 1 + 4 + 8 + 1
+HEAP_ENTRY_BYTES = 8 + 8 + 4  # f and h (int64 cost units), voxel id (uint32)
+# Costs are integers in units of 2**-32, the move costs 1, √2, √3 rounded once: sums are then exact, so
+# paths of equal cost tie exactly and the (f, h) tie-break steers A* straight through open space; float sums
+# differ in their last bits by the order of the moves, which breaks the ties and floods the search (80x
+# slower per query on the tiled open map of docs/maps.md). The rounding is below 1.2e-10 per move.
+COST_UNIT = 1 << 32
+_AXIS_COSTS = np.array([0, COST_UNIT, round(math.sqrt(2) * COST_UNIT), round(math.sqrt(3) * COST_UNIT)], np.int64)
+MAX_PADDED_VOXELS = 1 << 32  # voxel ids are uint32
+_INITIAL_HEAP = 1 << 12
+_ALWAYS_FITS = 1 << 26  # bytes; smaller workspaces are not checked against the memory available
+_NO_HEURISTIC, _MOVE_COUNT, _OCTILE = 0, 1, 2
+
+
+class PlannerError(ConfigError):
+    """A planning request that cannot run (bad key value, a point outside the map, a map too large for memory).
+
+    A ConfigError, so every command-line entry point reports it in one line with exit status 2."""
 
 
 def walkable_mask(obstacles: np.ndarray, footprint: tuple[int, int, int] | list[int]) -> np.ndarray:
@@ -36,6 +80,7 @@ def walkable_mask(obstacles: np.ndarray, footprint: tuple[int, int, int] | list[
     return ~blocked
 
 
+# ---------------------------------------------------------------- the packed int64 heap of swarm_ppo.oracle
 @numba.njit(cache=True, inline="always")
 def _heap_push(heap, size, key):
     i = size
@@ -70,90 +115,309 @@ def _heap_pop(heap, size):
     return top, size
 
 
-@numba.njit(cache=True)
-def _heuristic(x, y, z, gx, gy, gz, max_step_l1):
-    # max(Chebyshev, ceil(L1 / max_step_l1)) is admissible and consistent for any set of unit moves
-    # that change each axis by at most 1 and the L1 norm by at most max_step_l1.
-    dx = abs(gx - x)
-    dy = abs(gy - y)
-    dz = abs(gz - z)
-    cheb = max(dx, max(dy, dz))
-    l1 = (dx + dy + dz + max_step_l1 - 1) // max_step_l1
-    return max(cheb, l1)
+# ---------------------------------------------------------------- the planner's (f, h, voxel) heap
+@numba.njit(cache=True, inline="always")
+def _before(fa, ha, na, fb, hb, nb):
+    return fa < fb or (fa == fb and (ha < hb or (ha == hb and na < nb)))
 
 
-@numba.njit(cache=True)
-def _search(walkable, moves, start, goal, use_heuristic):
-    """Shortest path on a (X, Y, Z) bool grid; returns (L, 3) int64 voxels start..goal, or (0, 3)."""
-    nx, ny, nz = walkable.shape
-    flat_walkable = walkable.ravel()
-    n = nx * ny * nz
-    num_moves = moves.shape[0]
-    max_step_l1 = 1
-    for a in range(num_moves):
-        max_step_l1 = max(max_step_l1, abs(moves[a, 0]) + abs(moves[a, 1]) + abs(moves[a, 2]))
-    stride_x = ny * nz
-    s = start[0] * stride_x + start[1] * nz + start[2]
-    t = goal[0] * stride_x + goal[1] * nz + goal[2]
-    if not flat_walkable[s] or not flat_walkable[t]:
-        return np.empty((0, 3), np.int64)
-    cost = np.full(n, np.iinfo(np.int32).max, np.int32)
-    parent = np.full(n, -1, np.int32)
-    closed = np.zeros(n, np.bool_)
-    heap = np.empty(n * num_moves + 1, np.int64)  # every relaxation pushes at most once per edge
-    h0 = _heuristic(start[0], start[1], start[2], goal[0], goal[1], goal[2], max_step_l1) if use_heuristic else 0
-    cost[s] = 0
-    size = _heap_push(heap, 0, (np.int64(h0) << (2 * _NODE_BITS)) | (np.int64(h0) << _NODE_BITS) | s)
-    found = False
-    while size > 0:
-        key, size = _heap_pop(heap, size)
-        node = key & _MASK
-        if closed[node]:
-            continue  # a stale entry: this voxel was already settled with a lower cost
-        closed[node] = True
-        if node == t:
-            found = True
+@numba.njit(cache=True, inline="always")
+def _push(hf, hh, hn, size, f, h, n):
+    i = size
+    while i > 0:
+        parent = (i - 1) >> 1
+        if not _before(f, h, n, hf[parent], hh[parent], hn[parent]):
             break
-        x = node // stride_x
-        y = (node // nz) % ny
-        z = node % nz
-        next_cost = cost[node] + 1
+        hf[i], hh[i], hn[i] = hf[parent], hh[parent], hn[parent]
+        i = parent
+    hf[i], hh[i], hn[i] = f, h, n
+    return size + 1
+
+
+@numba.njit(cache=True, inline="always")
+def _pop(hf, hh, hn, size):
+    """Removes the first entry; returns its voxel id and the new size."""
+    top = hn[0]
+    size -= 1
+    lf, lh, ln = hf[size], hh[size], hn[size]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= size:
+            break
+        if child + 1 < size and _before(hf[child + 1], hh[child + 1], hn[child + 1], hf[child], hh[child], hn[child]):
+            child += 1
+        if not _before(hf[child], hh[child], hn[child], lf, lh, ln):
+            break
+        hf[i], hh[i], hn[i] = hf[child], hh[child], hn[child]
+        i = child
+    hf[i], hh[i], hn[i] = lf, lh, ln
+    return top, size
+
+
+@numba.njit(cache=True)
+def _heuristic(kind, dx, dy, dz, max_step_l1, axis_costs):
+    """Lower bound, in cost units, on the cost to a voxel |(dx, dy, dz)| away; consistent for its cost model."""
+    dx, dy, dz = abs(dx), abs(dy), abs(dz)
+    if kind == _MOVE_COUNT:
+        # max(Chebyshev, ceil(L1 / max_step_l1)): no unit move changes an axis by more than 1 or the L1
+        # norm by more than max_step_l1; both bounds change by at most 1 per move, so the max is consistent.
+        return max(max(dx, max(dy, dz)), (dx + dy + dz + max_step_l1 - 1) // max_step_l1) * axis_costs[1]
+    if kind == _OCTILE:
+        # The octile distance: the free-space distance of the 26 moves costing 1, √2, √3 (as rounded). A metric
+        # that no move undercuts (a move is a free-space path), hence admissible and consistent for every move
+        # set under the octile costs, with or without corner cutting.
+        lo = min(dx, min(dy, dz))
+        hi = max(dx, max(dy, dz))
+        mid = dx + dy + dz - lo - hi
+        return lo * axis_costs[3] + (mid - lo) * axis_costs[2] + (hi - mid) * axis_costs[1]
+    return 0
+
+
+@numba.njit(cache=True)
+def _search(walk, stride_x, stride_y, deltas, move_nb, move_cost, move_shift, box, box_len, needed, s, t,
+            kind, max_step_l1, axis_costs, stamp, g, parent, mark, hf, hh, hn):
+    """One search on the padded flat grid `walk`; returns (found, cost, expanded, hf, hh, hn).
+
+    `stamp[v] == mark` means g[v] holds this search's best cost to v, `mark + 1` that v is settled;
+    anything lower is left over from earlier searches. The heap arrays come back possibly grown."""
+    closed = mark + 1
+    tx, ty, tz = t // stride_x, (t // stride_y) % (stride_x // stride_y), t % stride_y
+    sx, sy, sz = s // stride_x, (s // stride_y) % (stride_x // stride_y), s % stride_y
+    free = np.zeros(27, np.bool_)
+    num_moves = move_nb.shape[0]
+    h0 = _heuristic(kind, tx - sx, ty - sy, tz - sz, max_step_l1, axis_costs)
+    g[s] = 0
+    stamp[s] = mark
+    size = _push(hf, hh, hn, 0, h0, h0, np.uint32(s))
+    expanded = 0
+    while size > 0:
+        top, size = _pop(hf, hh, hn, size)
+        node = np.int64(top)
+        if stamp[node] == closed:
+            continue  # a stale entry: this voxel was already settled with a lower cost
+        stamp[node] = closed
+        expanded += 1
+        if node == t:
+            return True, g[node], expanded, hf, hh, hn
+        x, y, z = node // stride_x, (node // stride_y) % (stride_x // stride_y), node % stride_y
+        for k in range(needed.shape[0]):
+            free[needed[k]] = walk[node + deltas[needed[k]]]
+        base = g[node]
         for a in range(num_moves):
-            vx = x + moves[a, 0]
-            vy = y + moves[a, 1]
-            vz = z + moves[a, 2]
-            if vx < 0 or vy < 0 or vz < 0 or vx >= nx or vy >= ny or vz >= nz:
+            legal = True
+            for j in range(box_len[a]):
+                if not free[box[a, j]]:
+                    legal = False
+                    break
+            if not legal:
                 continue
-            v = vx * stride_x + vy * nz + vz
-            if closed[v] or not flat_walkable[v] or next_cost >= cost[v]:
+            v = node + deltas[move_nb[a]]
+            seen = stamp[v]
+            if seen == closed:
                 continue
-            cost[v] = next_cost
-            parent[v] = node
-            h = _heuristic(vx, vy, vz, goal[0], goal[1], goal[2], max_step_l1) if use_heuristic else 0
-            size = _heap_push(heap, size, (np.int64(next_cost + h) << (2 * _NODE_BITS))
-                              | (np.int64(h) << _NODE_BITS) | v)
-    if not found:
-        return np.empty((0, 3), np.int64)
-    length = cost[t] + 1
+            cost = base + move_cost[a]
+            if seen == mark and cost >= g[v]:
+                continue
+            g[v] = cost
+            stamp[v] = mark
+            parent[v] = a
+            h = _heuristic(kind, tx - x - move_shift[a, 0], ty - y - move_shift[a, 1], tz - z - move_shift[a, 2],
+                           max_step_l1, axis_costs)
+            if size == hf.shape[0]:  # grow the heap; the workspace keeps the larger arrays for later searches
+                hf2, hh2, hn2 = np.empty(2 * size, hf.dtype), np.empty(2 * size, hh.dtype), np.empty(2 * size, hn.dtype)
+                hf2[:size], hh2[:size], hn2[:size] = hf, hh, hn
+                hf, hh, hn = hf2, hh2, hn2
+            size = _push(hf, hh, hn, size, cost + h, h, np.uint32(v))
+    return False, -1, expanded, hf, hh, hn
+
+
+@numba.njit(cache=True)
+def _trace(parent, deltas, move_nb, s, t, stride_x, stride_y):
+    """(L, 3) int64 voxels s..t of the padded grid, unpadded, from the parent moves."""
+    length = 1
+    node = t
+    while node != s:
+        node -= deltas[move_nb[parent[node]]]
+        length += 1
     path = np.empty((length, 3), np.int64)
     node = t
     for i in range(length - 1, -1, -1):
-        path[i, 0] = node // stride_x
-        path[i, 1] = (node // nz) % ny
-        path[i, 2] = node % nz
-        node = parent[node]
+        path[i, 0] = node // stride_x - 1
+        path[i, 1] = (node // stride_y) % (stride_x // stride_y) - 1
+        path[i, 2] = node % stride_y - 1
+        if i:
+            node -= deltas[move_nb[parent[node]]]
     return path
 
 
-def shortest_path(walkable: np.ndarray, moves: np.ndarray, start, goal, algorithm: str = "astar") -> np.ndarray | None:
-    """Optimal unit-cost path as (L, 3) int64 voxels from `start` to `goal` inclusive, or None.
+# ---------------------------------------------------------------- move tables
+# The 3x3x3 neighbourhood: offset (ox, oy, oz) has index 9 (ox+1) + 3 (oy+1) + (oz+1).
+_NEIGHBOURHOOD = np.array([(i // 9 - 1, i // 3 % 3 - 1, i % 3 - 1) for i in range(27)], np.int64)
 
-    `walkable` is (X, Y, Z) bool (see `walkable_mask`); `moves` is (A, 3) from `swarm_ppo.moves`.
+
+@functools.lru_cache(maxsize=64)
+def _move_tables(moves_bytes: bytes, corner_cutting: bool, path_cost: str):
+    """Per move set: each move's destination in the neighbourhood, the neighbourhood voxels it needs free
+    besides its start (its destination, or its whole box without corner cutting) as (A, 8) with lengths,
+    the union of those, the move costs and the largest L1 step."""
+    moves = np.frombuffer(moves_bytes, np.int64).reshape(-1, 3)
+    boxes = []
+    for m in moves:
+        spans = [range(min(c, 0), max(c, 0) + 1) for c in m] if not corner_cutting else [[c] for c in m]
+        boxes.append([(ox + 1) * 9 + (oy + 1) * 3 + oz + 1 for ox in spans[0] for oy in spans[1] for oz in spans[2]
+                      if (ox, oy, oz) != (0, 0, 0)])
+    box = np.zeros((len(boxes), 8), np.int64)
+    for a, b in enumerate(boxes):
+        box[a, : len(b)] = b
+    box_len = np.array([len(b) for b in boxes], np.int64)
+    needed = np.unique(np.concatenate([np.array(b, np.int64) for b in boxes]))
+    move_nb = ((moves + 1) @ np.array([9, 3, 1])).astype(np.int64)
+    units = _AXIS_COSTS[(moves != 0).sum(1)] if path_cost == "octile" else np.full(len(moves), COST_UNIT, np.int64)
+    return move_nb, box, box_len, needed, units, _max_step_l1(moves)
+
+
+# ---------------------------------------------------------------- public interface
+def move_costs(moves: np.ndarray, path_cost: str = "moves") -> np.ndarray:
+    """(A,) float64 cost of each move: 1 (moves), or sqrt(number of coordinates it changes) (octile)."""
+    _check_choice("data.path_cost", path_cost, PATH_COSTS)
+    moves = np.asarray(moves)
+    return np.ones(len(moves)) if path_cost == "moves" else np.sqrt((moves != 0).sum(1).astype(np.float64))
+
+
+def path_cost_of(path: np.ndarray, path_cost: str = "moves") -> float:
+    """Cost of an (L, 3) voxel path under `path_cost` (0 for a single voxel)."""
+    return float(move_costs(np.diff(np.asarray(path), axis=0), path_cost).sum())
+
+
+def heuristic(a, b, moves: np.ndarray, path_cost: str = "moves") -> float:
+    """The A* heuristic from voxel `a` to voxel `b` (a lower bound on their path cost)."""
+    _check_choice("data.path_cost", path_cost, PATH_COSTS)
+    d = np.asarray(b, np.int64) - np.asarray(a, np.int64)
+    kind = _MOVE_COUNT if path_cost == "moves" else _OCTILE
+    return _heuristic(kind, int(d[0]), int(d[1]), int(d[2]), _max_step_l1(moves), _AXIS_COSTS) / COST_UNIT
+
+
+def planner_bytes(shape) -> int:
+    """Bytes a `VoxelPlanner` allocates for a map of `shape` (X, Y, Z), before its heap grows."""
+    padded = math.prod(int(s) + 2 for s in shape)
+    return padded * BYTES_PER_VOXEL + _INITIAL_HEAP * HEAP_ENTRY_BYTES
+
+
+def available_memory() -> int:
+    """Bytes of memory available to this process now (Linux MemAvailable; else the physical memory)."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+
+
+@dataclass
+class SearchResult:
+    path: np.ndarray  # (L, 3) int64 voxels start..goal inclusive
+    cost: float  # under the planner's path_cost
+    expanded: int  # voxels settled by the search
+
+
+class VoxelPlanner:
+    """Optimal paths on one (X, Y, Z) walkable grid, any number of queries, with a reused workspace.
+
+    `moves` is (A, 3) unit shifts (`swarm_ppo.moves`); `path_cost` and `corner_cutting` as in the module doc.
     """
-    if algorithm not in ("astar", "dijkstra"):
-        raise ValueError(f"data.planner={algorithm!r} is not allowed; choose astar or dijkstra")
-    if walkable.ndim != 3 or walkable.size > MAX_VOXELS:
-        raise ValueError(f"walkable must be (X, Y, Z) with at most {MAX_VOXELS} voxels, got {walkable.shape}")
-    path = _search(np.ascontiguousarray(walkable, dtype=np.bool_), np.ascontiguousarray(moves, dtype=np.int64),
-                   np.asarray(start, np.int64), np.asarray(goal, np.int64), algorithm == "astar")
-    return path if len(path) else None
+
+    def __init__(self, walkable: np.ndarray, moves: np.ndarray, path_cost: str = "moves",
+                 corner_cutting: bool = True):
+        _check_choice("data.path_cost", path_cost, PATH_COSTS)
+        walkable = np.asarray(walkable)
+        if walkable.ndim != 3 or min(walkable.shape) < 1:
+            raise PlannerError(f"walkable must be a non-empty (X, Y, Z) grid, got shape {walkable.shape}")
+        moves = np.ascontiguousarray(moves, dtype=np.int64)
+        if moves.ndim != 2 or moves.shape[1] != 3 or len(moves) > 255 or not len(moves) \
+                or np.abs(moves).max() > 1 or not np.abs(moves).sum(1).all():
+            raise PlannerError(f"moves must be (A, 3) unit shifts with 1 <= A <= 255, got {moves.tolist()}")
+        self.shape = tuple(int(s) for s in walkable.shape)
+        padded_shape = tuple(s + 2 for s in self.shape)
+        padded = math.prod(padded_shape)
+        label = "x".join(map(str, self.shape))
+        if padded >= MAX_PADDED_VOXELS:
+            raise PlannerError(f"the {label} map has too many voxels to plan on: at most {MAX_PADDED_VOXELS - 1} "
+                               "including a one-voxel border; crop or down-sample it (data.crop, data.size)")
+        need = planner_bytes(self.shape)
+        free = available_memory() if need > _ALWAYS_FITS else need  # skip the look-up for the many small maps
+        if need > free:
+            raise PlannerError(f"planning on the {label} map needs {need / 2**30:.2f} GiB ({BYTES_PER_VOXEL} bytes "
+                               f"per voxel) but {free / 2**30:.2f} GiB of memory is available; crop or down-sample "
+                               "it (data.crop, data.size)")
+        self.moves, self.path_cost, self.corner_cutting = moves, path_cost, bool(corner_cutting)
+        walk = np.zeros(padded_shape, np.bool_)  # the border stays blocked: outside the map is never legal
+        walk[1:-1, 1:-1, 1:-1] = walkable
+        self._walk = walk.ravel()
+        self._stride_y = padded_shape[2]
+        self._stride_x = padded_shape[1] * padded_shape[2]
+        self._deltas = _NEIGHBOURHOOD @ np.array([self._stride_x, self._stride_y, 1], np.int64)
+        self._move_nb, self._box, self._box_len, self._needed, self._move_cost, self._max_step_l1 = \
+            _move_tables(moves.tobytes(), self.corner_cutting, path_cost)
+        # Allocated untouched (calloc / empty): pages cost memory only once a search visits them.
+        self._stamp = np.zeros(padded, np.uint32)
+        self._g = np.empty(padded, np.int64)
+        self._parent = np.empty(padded, np.uint8)
+        self._search_id = 0
+        self._heap = (np.empty(_INITIAL_HEAP, np.int64), np.empty(_INITIAL_HEAP, np.int64),
+                      np.empty(_INITIAL_HEAP, np.uint32))
+
+    def _voxel_id(self, point, name: str) -> int:
+        p = tuple(point)
+        if len(p) != 3 or not all(isinstance(c, int | np.integer) and 0 <= c < s
+                                  for c, s in zip(p, self.shape, strict=True)):
+            raise PlannerError(f"{name} {list(p)} must be three integer coordinates inside the "
+                               f"{'x'.join(map(str, self.shape))} map (0-based)")
+        return int((p[0] + 1) * self._stride_x + (p[1] + 1) * self._stride_y + p[2] + 1)
+
+    def search(self, start, goal, algorithm: str = "astar") -> SearchResult | None:
+        """Optimal path from `start` to `goal` (voxel coordinates), or None if either is blocked or none exists."""
+        _check_choice("data.planner", algorithm, PLANNERS)
+        s, t = self._voxel_id(start, "start"), self._voxel_id(goal, "goal")
+        if not self._walk[s] or not self._walk[t]:
+            return None
+        self._search_id += 1
+        if 2 * self._search_id + 1 >= 1 << 32:  # the stamps would wrap: start the count afresh
+            self._stamp.fill(0)
+            self._search_id = 1
+        kind = (_MOVE_COUNT if self.path_cost == "moves" else _OCTILE) if algorithm == "astar" else _NO_HEURISTIC
+        try:
+            found, cost, expanded, *heap = _search(
+                self._walk, self._stride_x, self._stride_y, self._deltas, self._move_nb, self._move_cost, self.moves,
+                self._box, self._box_len, self._needed, s, t, kind, self._max_step_l1, _AXIS_COSTS, self._stamp,
+                self._g, self._parent, np.uint32(2 * self._search_id), *self._heap)
+        except MemoryError:
+            raise PlannerError(f"the search on the {'x'.join(map(str, self.shape))} map ran out of memory growing "
+                               f"its heap ({HEAP_ENTRY_BYTES} bytes per entry)") from None
+        self._heap = tuple(heap)
+        if not found:
+            return None
+        path = _trace(self._parent, self._deltas, self._move_nb, s, t, self._stride_x, self._stride_y)
+        return SearchResult(path, cost / COST_UNIT, int(expanded))
+
+
+def shortest_path(walkable: np.ndarray, moves: np.ndarray, start, goal, algorithm: str = "astar",
+                  path_cost: str = "moves", corner_cutting: bool = True) -> np.ndarray | None:
+    """Optimal path as (L, 3) int64 voxels from `start` to `goal` inclusive, or None.
+
+    `walkable` is (X, Y, Z) bool (see `walkable_mask`); `moves` is (A, 3) from `swarm_ppo.moves`. For many
+    queries on one map, build a `VoxelPlanner` once instead.
+    """
+    result = VoxelPlanner(walkable, moves, path_cost, corner_cutting).search(start, goal, algorithm)
+    return None if result is None else result.path
+
+
+def _check_choice(key: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise PlannerError(f"{key}={value!r} is not allowed; choose one of {', '.join(allowed)}")
+
+
+def _max_step_l1(moves: np.ndarray) -> int:
+    return int(np.abs(np.asarray(moves)).sum(1).max())

@@ -13,20 +13,26 @@ anything else is an error naming the file, the line and the reason. A voxel list
 
 from __future__ import annotations
 
+import math
 import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
 
+import numba
 import numpy as np
 
+from swarm_ppo.atomic import atomic_write
 from swarm_ppo.config import ConfigError, DataConfig, EnvConfig
 from swarm_ppo.dataset import DatasetError, MapSet, assemble, plan_paths
 from swarm_ppo.starts import free_box_cells
 
 SUFFIXES = (".npy", ".3dmap")
-_HEADER = re.compile(r"\s*voxel\s+(-?[0-9]+)\s+(-?[0-9]+)\s+(-?[0-9]+)\s*")
-_VOXEL = re.compile(r"\s*-?[0-9]+\s+-?[0-9]+\s+-?[0-9]+\s*")
+_HEADER = re.compile(rb"\s*voxel\s+(-?[0-9]+)\s+(-?[0-9]+)\s+(-?[0-9]+)\s*")
+_LINE = re.compile(rb"([^\r\n]*)(\r\n|\r|\n|$)")
+# The largest map a file may describe, checked before anything is allocated: 2**30 voxels (1024^3) is a
+# 1 GiB occupancy volume and about 15 GiB of planner workspace (docs/maps.md), 15x the largest Warframe map.
+MAX_MAP_VOXELS = 1 << 30
 
 
 class MapFileError(DatasetError):
@@ -46,11 +52,15 @@ def load_volume(path: str | os.PathLike) -> np.ndarray:
 
 def _read_npy(path: Path) -> np.ndarray:
     try:
-        array = np.load(path, allow_pickle=False)
+        array = np.load(path, mmap_mode="r", allow_pickle=False)  # the shape first, the voxels once it is checked
     except Exception as exc:  # NumPy raises several types on truncated or foreign bytes
         raise MapFileError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
     if array.ndim != 3 or min(array.shape) < 1:
         raise MapFileError(f"{path}: expected a 3-D (X, Y, Z) array, got shape {array.shape}")
+    if array.size > MAX_MAP_VOXELS:
+        raise MapFileError(f"{path}: the {'x'.join(map(str, array.shape))} map has {array.size:,} voxels, more "
+                           f"than the limit of {MAX_MAP_VOXELS:,} (realmaps.MAX_MAP_VOXELS)")
+    array = np.array(array)
     if array.dtype == bool:
         return array
     if not np.issubdtype(array.dtype, np.integer):
@@ -63,43 +73,130 @@ def _read_npy(path: Path) -> np.ndarray:
 
 
 def _read_3dmap(path: Path) -> np.ndarray:
-    try:
-        lines = path.read_text().splitlines()
-    except UnicodeDecodeError:
-        raise MapFileError(f"{path}: not a text file") from None
-    numbered = [(n, line) for n, line in enumerate(lines, 1) if line.strip()]
-    if not numbered:
+    raw = path.read_bytes()
+    if not raw.isascii():
+        try:
+            raw.decode("utf-8")
+        except UnicodeDecodeError:
+            raise MapFileError(f"{path}: not a text file") from None
+    pos, n = 0, 1
+    while True:  # the header is the first line that is not blank
+        line = _LINE.match(raw, pos)
+        if line.group(1).strip() or line.end() == len(raw):
+            break
+        pos, n = line.end(), n + 1
+    header = line.group(1)
+    if not header.strip():
         raise MapFileError(f"{path}:1: expected the header 'voxel X Y Z', the file is empty")
-    n, header = numbered[0]
     match = _HEADER.fullmatch(header)
     if not match or min(int(g) for g in match.groups()) < 1:
         raise MapFileError(f"{path}:{n}: expected the header 'voxel X Y Z' with three positive integers, "
-                           f"got {header.strip()!r}")
+                           f"got {_text(header)!r}")
     shape = tuple(int(g) for g in match.groups())
-    rows = numbered[1:]
-    # One regex per line checks the syntax; NumPy then parses all numbers at once (maps run to millions of lines).
-    bad = next((i for i, (_, line) in enumerate(rows) if not _VOXEL.fullmatch(line)), None)
-    if bad is not None:
-        n, line = rows[bad]
-        raise MapFileError(f"{path}:{n}: expected three integers 'x y z', got {line.strip()!r}")
-    voxels = np.array(" ".join(line for _, line in rows).split(), dtype=np.int64).reshape(-1, 3)
-    outside = np.flatnonzero(((voxels < 0) | (voxels >= shape)).any(1))
-    if outside.size:
-        n = rows[outside[0]][0]
-        raise MapFileError(f"{path}:{n}: voxel {tuple(int(c) for c in voxels[outside[0]])} lies outside the "
-                           f"{shape[0]}x{shape[1]}x{shape[2]} map of the header (coordinates are 0-based)")
+    if math.prod(shape) > MAX_MAP_VOXELS:
+        raise MapFileError(f"{path}:{n}: the header's {shape[0]}x{shape[1]}x{shape[2]} map has {math.prod(shape):,} "
+                           f"voxels, more than the limit of {MAX_MAP_VOXELS:,} (realmaps.MAX_MAP_VOXELS)")
     volume = np.zeros(shape, dtype=bool)
-    volume[voxels[:, 0], voxels[:, 1], voxels[:, 2]] = True
+    status, n, start, voxel = _fill_volume(np.frombuffer(raw, np.uint8), line.end(), n + 1, volume.reshape(-1),
+                                           *shape)
+    if status == _SYNTAX:
+        raise MapFileError(f"{path}:{n}: expected three integers 'x y z', got {_text(_LINE.match(raw, start)[1])!r}")
+    if status == _OUTSIDE:
+        raise MapFileError(f"{path}:{n}: voxel {tuple(int(c) for c in voxel)} lies outside the "
+                           f"{shape[0]}x{shape[1]}x{shape[2]} map of the header (coordinates are 0-based)")
     return volume
 
 
+def _text(line: bytes) -> str:
+    return line.decode("utf-8", errors="replace").strip()
+
+
+_OK, _SYNTAX, _OUTSIDE = 0, 1, 2
+
+
+@numba.njit(cache=True)
+def _fill_volume(buf, pos, line, flat, nx, ny, nz):
+    """Block the voxel of every line `x y z` of buf[pos:] (line numbers from `line`) in the flat volume.
+
+    Returns (status, line number, offset of that line, voxel): _OK, or the first line that is not three
+    integers (_SYNTAX) or lists a voxel outside the map (_OUTSIDE). One pass in compiled code: maps run
+    to millions of lines, and this reads them at about the speed of np.loadtxt or faster (docs/maps.md)."""
+    n = buf.shape[0]
+    voxel = np.zeros(3, np.int64)
+    i = pos
+    while i < n:
+        start = i
+        count = 0
+        while i < n and buf[i] != 10 and buf[i] != 13:  # \n and \r end a line
+            c = buf[i]
+            if c == 32 or c == 9 or c == 11 or c == 12:  # space, \t, \v, \f
+                i += 1
+                continue
+            negative = c == 45  # '-'
+            if negative:
+                i += 1
+            if count == 3 or i >= n or not 48 <= buf[i] <= 57:
+                return _SYNTAX, line, start, voxel
+            value = 0
+            while i < n and 48 <= buf[i] <= 57:
+                if value < 1 << 58:  # saturate rather than overflow: such a voxel is outside the map anyway
+                    value = value * 10 + (buf[i] - 48)
+                i += 1
+            if i < n and not (buf[i] == 32 or 9 <= buf[i] <= 13):  # a token ends at white space or a line end
+                return _SYNTAX, line, start, voxel
+            voxel[count] = -value if negative else value
+            count += 1
+        if count == 3:
+            x, y, z = voxel[0], voxel[1], voxel[2]
+            if x < 0 or y < 0 or z < 0 or x >= nx or y >= ny or z >= nz:
+                return _OUTSIDE, line, start, voxel
+            flat[(x * ny + y) * nz + z] = True
+        elif count:
+            return _SYNTAX, line, start, voxel
+        if i < n:
+            i += 2 if buf[i] == 13 and i + 1 < n and buf[i + 1] == 10 else 1
+        line += 1
+    return _OK, line, i, voxel
+
+
 def save_3dmap(volume: np.ndarray, path: str | os.PathLike) -> Path:
-    """Write a (X, Y, Z) occupancy volume in the .3dmap format (x-major order of the blocked voxels)."""
+    """Write a (X, Y, Z) occupancy volume in the .3dmap format (x-major order of the blocked voxels), atomically."""
     path = Path(path)
-    lines = [f"voxel {' '.join(str(s) for s in volume.shape)}"]
-    lines += [f"{x} {y} {z}" for x, y, z in np.argwhere(volume)]
-    path.write_text("\n".join(lines) + "\n")
+    volume = np.ascontiguousarray(volume, dtype=bool)
+    width = len(str(max(volume.shape) - 1))
+    body = _format_voxels(volume, int(np.count_nonzero(volume)) * (3 * width + 3))
+    with atomic_write(path) as fh:
+        fh.write(f"voxel {' '.join(str(s) for s in volume.shape)}\n".encode())
+        fh.write(body.tobytes())
     return path
+
+
+@numba.njit(cache=True)
+def _format_voxels(volume, capacity):
+    """The lines `x y z\\n` of the blocked voxels as ASCII bytes (compiled: maps have millions of them)."""
+    out = np.empty(capacity, np.uint8)
+    digits = np.empty(20, np.uint8)
+    k = 0
+    nx, ny, nz = volume.shape
+    for x in range(nx):
+        for y in range(ny):
+            for z in range(nz):
+                if not volume[x, y, z]:
+                    continue
+                for axis, value in enumerate((x, y, z)):
+                    d = 0
+                    while True:
+                        digits[d] = 48 + value % 10
+                        value //= 10
+                        d += 1
+                        if value == 0:
+                            break
+                    for j in range(d - 1, -1, -1):
+                        out[k] = digits[j]
+                        k += 1
+                    out[k] = 32 if axis < 2 else 10  # a space between coordinates, a newline after the last
+                    k += 1
+    return out[:k]
 
 
 # ---------------------------------------------------------------- crop and down-sample
@@ -189,6 +286,12 @@ def mapset_from_source(source: str | os.PathLike, data: DataConfig, env: EnvConf
     files = sorted(p for p in source.iterdir() if p.suffix in SUFFIXES) if source.is_dir() else [source]
     if not files:
         raise MapFileError(f"{source}: the directory holds no {' or '.join(SUFFIXES)} files")
-    volumes = [prepare(load_volume(f), crop, data.size) for f in files]
+    volumes = []
+    for f in files:
+        volume = load_volume(f)
+        try:
+            volumes.append(prepare(volume, crop, data.size))
+        except ConfigError as exc:  # name the file: in a directory, the volumes' shapes differ
+            raise ConfigError(f"{f}: data.{exc}") from None
     return mapset_from_volumes(volumes, data, env, seed, clear_corners, names=[str(f) for f in files])
 

@@ -4,18 +4,25 @@ The loop follows PPO: collect a rollout of `rollout_steps` x `num_envs` -> GAE -
 shuffled minibatches through the clipped loss of eq. 7. Training stops after `ppo.total_episodes`
 finished episodes. The run directory holds the resolved config, `metrics.jsonl` (one line per
 `logger.log_every_episodes` episodes; no wall-clock values, so two runs with one seed are
-byte-identical on CPU), `tensorboard/` and `checkpoints/` (written atomically; `resume=PATH`
-continues a run exactly).
+byte-identical on CPU), `tensorboard/` and `checkpoints/` (written atomically; `resume=RUN_DIR`
+alone continues a run exactly from its saved config). One process at a time writes a run directory
+(an OS file lock); SIGINT and SIGTERM stop after the current update with a checkpoint; the end of
+training prints where the run is, how it did and how to evaluate it (docs/reliability.md).
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import logging
 import math
 import os
+import shlex
+import signal
+import threading
 import time
+from collections.abc import Collection, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,16 +30,20 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from swarm_ppo import checkpoint, dataset
-from swarm_ppo.cli import hydra_entry
+from swarm_ppo import checkpoint, dataset, model
+from swarm_ppo.atomic import LockedError, exclusive_lock, strict_json
+from swarm_ppo.cli import CONFIG_DIR, Stopped, given_keys, hydra_entry, hydra_value, unwritable
 from swarm_ppo.config import Config, TrainingError, validate
 from swarm_ppo.env import SwarmEnv
-from swarm_ppo.model import ActorCritic
 from swarm_ppo.ppo import ReturnNormalizer, gae, normalize_advantages, ppo_loss
 from swarm_ppo.sections import Sections
 
 log = logging.getLogger(__name__)
 EPISODE_FIELDS = ("reward", "reached_all", "collisions", "length")
+SUMMARY_EPISODES = 1000  # the final rates of the end-of-training summary are over this many last episodes
+# Keys evaluation does not need to match: how the training set was made or stored, how the network computes.
+EVALUATION_IGNORES = ("data.num_maps", "data.out", "data.overwrite", "data.path", "data.source", "data.crop",
+                      "data.clear_corners", *(f"model.{k}" for k in checkpoint.RUNTIME_MODEL_KEYS))
 
 
 def default_threads() -> int:
@@ -64,7 +75,16 @@ def load_maps(config: Config) -> dataset.MapSet:
         maps = dataset.load(config.data.path)
         dataset.check_compatible(maps, config.data, config.env, config.data.path)
         return maps
-    return dataset.generate(config.data, config.env)
+    return dataset.generate(config.data, config.env, progress=config.logger.progress)
+
+
+def map_source(config: Config) -> dict:
+    """Where the training maps come from, as recorded beside their fingerprint."""
+    if config.data.source:
+        return {"kind": "source", "path": str(Path(config.data.source).absolute())}
+    if config.data.path:
+        return {"kind": "file", "path": str(Path(config.data.path).absolute())}
+    return {"kind": "generated", "seed": config.data.seed, "num_maps": config.data.num_maps}
 
 
 @dataclass
@@ -82,7 +102,7 @@ class Rollout:
     terminated: torch.Tensor
     truncated: torch.Tensor
     final_values: torch.Tensor  # V(final observation) where truncated, else 0
-    obs: torch.Tensor | None  # (T, B, C, X, Y, Z) uint8
+    obs: torch.Tensor | None  # (T, B, *obs_shape): (T, B, C, X, Y, Z) uint8 grids, or float ego views
     positions: torch.Tensor | None  # (T, B, P, 3) int64
     map_index: torch.Tensor | None  # (T, B) int64
 
@@ -93,7 +113,7 @@ class Rollout:
         per_step = (zeros(b, dtype=torch.long), zeros(b), zeros(b), zeros(b), zeros(b, dtype=torch.bool),
                     zeros(b, dtype=torch.bool), zeros(b))
         if storage == "obs":
-            return cls(*per_step, zeros(b, *env.obs_shape, dtype=torch.uint8), None, None)
+            return cls(*per_step, zeros(b, *env.obs_shape, dtype=env.obs_dtype), None, None)
         return cls(*per_step, None, zeros(b, env.num_particles, 3, dtype=torch.long), zeros(b, dtype=torch.long))
 
     def store_observation(self, t: int, obs: torch.Tensor, env: SwarmEnv) -> None:
@@ -120,8 +140,10 @@ class Trainer:
         torch.manual_seed(config.seed)
         p = config.ppo
         self.maps = load_maps(config)
+        # Content hashes of the maps: a resume refuses other maps, an evaluation refuses these as held-out maps.
+        self.data_fingerprint = {**dataset.fingerprint(self.maps), "source": map_source(config)}
         self.env = SwarmEnv(config.env, self.maps, p.num_envs, self.device, seed=config.seed)
-        self.model = ActorCritic(config.model, self.env.obs_channels, self.maps.size, self.env.num_actions)
+        self.model = model.build(config.model, config.env, self.maps.size, self.env.num_actions)
         self.model.to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=p.learning_rate, eps=1e-5)
         self.normalizer = ReturnNormalizer(p.num_envs, p.gamma, self.device)
@@ -139,6 +161,7 @@ class Trainer:
         env = self.env
         return {
             "config": dataclasses.asdict(self.config),
+            "data_fingerprint": self.data_fingerprint,
             "model": self.model.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "normalizer": self.normalizer.state_dict(),
@@ -246,7 +269,7 @@ class Trainer:
                         name, value = next((n, v) for n, v in zip(("loss", "grad_norm"), checked.tolist(), strict=True)
                                            if not math.isfinite(v))
                         raise TrainingError(f"non-finite {name} at iteration {self.iteration + 1}, epoch {epoch + 1}: "
-                                            f"{value}; stopped before the optimiser step, last checkpoint kept")
+                                            f"{value}; stopped before the optimiser step, {self.kept()}")
                     self.optimizer.step()
                 for name, value in terms.items():
                     sums[name] = sums.get(name, 0.0) + value.double()
@@ -276,7 +299,7 @@ class Trainer:
                    "collisions": block[:, 2].sum().item(),
                    "episode_length": block[:, 3].mean().item(),
                    **self.last_losses}
-            metrics_file.write(json.dumps(rec) + "\n")
+            metrics_file.write(strict_json(rec) + "\n")  # an undefined value (explained variance) is null
             records.append(rec)
             if writer is not None:
                 step = rec["episodes"]
@@ -288,6 +311,11 @@ class Trainer:
                     writer.add_scalar(f"losses/{k}", v, step)
         metrics_file.flush()
         return records
+
+    def kept(self) -> str:
+        """What a stop leaves to resume from."""
+        latest = self.run_dir / "checkpoints" / checkpoint.LATEST
+        return "the last checkpoint is kept" if latest.is_file() else "no checkpoint was written yet"
 
     def save_checkpoint(self) -> None:
         folder = self.run_dir / "checkpoints"
@@ -312,7 +340,7 @@ class Trainer:
             bad = [name for name, w in self.model.named_parameters() if not torch.isfinite(w).all()]
         if bad:  # caught before any checkpoint or rollout can use them
             raise TrainingError(f"non-finite parameters {', '.join(bad)} after iteration {self.iteration}; "
-                                "stopped, the last checkpoint is kept")
+                                f"stopped, {self.kept()}")
         self.episodes += len(finished)
         self.pending = torch.cat([self.pending, finished])
         sps = p.rollout_steps * p.num_envs / (time.perf_counter() - t0)
@@ -325,38 +353,152 @@ class Trainer:
                 self.save_checkpoint()
         return records, sps
 
-    def run(self) -> dict:
+    def run(self, started: float | None = None) -> dict:
+        """Train until `ppo.total_episodes` (or a stop signal); returns the summary it prints.
+        `started`: perf_counter() when this session began (default: now), for the wall time."""
         cfg, p = self.config, self.config.ppo
+        started = time.perf_counter() if started is None else started
+        self.first_iteration = self.iteration  # > 0: resumed
         metrics_path = self.run_dir / "metrics.jsonl"
         _truncate_lines(metrics_path, self.metrics_lines)  # a resumed run rewrites what came after its checkpoint
-        writer = None
-        if cfg.logger.tensorboard:
-            from torch.utils.tensorboard import SummaryWriter
-
-            writer = SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self.metrics_lines
-                                   * cfg.logger.log_every_episodes or None)
-            writer.add_text("config", "```\n" + OmegaConf.to_yaml(OmegaConf.structured(cfg)) + "\n```")
+        if self.episodes >= p.total_episodes:  # a finished run resumed: nothing to train, rewrite or log again
+            return self.finish(time.perf_counter() - started, trained=False)
+        writer = self.open_writer() if cfg.logger.tensorboard else None
         bar = tqdm(total=p.total_episodes, initial=min(self.episodes, p.total_episodes), unit="ep",
                    disable=not cfg.logger.progress, dynamic_ncols=True)
         last: dict = {}
-        with open(metrics_path, "a") as metrics_file:
-            while self.episodes < p.total_episodes:
+        with open(metrics_path, "a") as metrics_file, StopSignals() as stop:
+            while self.episodes < p.total_episodes and stop.received is None:
                 records, sps = self.iterate(writer, metrics_file)
                 last = records[-1] if records else last
                 bar.update(min(self.episodes, p.total_episodes) - bar.n)
-                bar.set_postfix(sps=f"{sps:,.0f}", reached=f"{last.get('reached_all_rate', 0):.2f}",
-                                coll_free=f"{last.get('collision_free_rate', 0):.2f}")
-        self.save_checkpoint()
+                # "-" until the first block: 0.00 would read as a measurement
+                rates = {name: f"{last[key]:.2f}" if key in last else "–"
+                         for name, key in (("reached", "reached_all_rate"), ("coll_free", "collision_free_rate"))}
+                bar.set_postfix(sps=f"{sps:,.0f}", **rates)
+            self.save_checkpoint()
         bar.close()
         if writer is not None:
-            # HParams plugin: every scalar config value against the final block, so runs compare in one table
-            hparams = {k: v for k, v in _flatten(dataclasses.asdict(cfg)).items() if isinstance(v, int | float | str)}
-            final = {f"final/{k}": last[k] for k in ("reached_all_rate", "collision_free_rate", "reward_mean")
-                     if k in last}
-            writer.add_hparams(hparams, final, run_name="hparams")
+            if stop.received is None:
+                self.write_hparams(writer)
             writer.close()
-        return {"run_dir": str(self.run_dir), "iterations": self.iteration, "episodes": self.episodes,
-                "env_steps": self.env_steps, "last": last}
+        if stop.received is not None:
+            latest = self.run_dir / "checkpoints" / checkpoint.LATEST
+            raise Stopped(f"stopped by {stop.received.name} after iteration {self.iteration} ({self.episodes} "
+                          f"episodes); checkpoint {latest}; continue with: python -m swarm_ppo.train "
+                          f"resume={shlex.quote(str(self.run_dir))}", 128 + stop.received.value)
+        return self.finish(time.perf_counter() - started, trained=True)
+
+    def open_writer(self):
+        from torch.utils.tensorboard import SummaryWriter
+
+        # A resumed run drops only what a killed process logged after its checkpoint: every point of this
+        # run is logged at a step of at most its episode count, and the first one after it at a larger step.
+        resumed = self.iteration > 0
+        writer = SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self.episodes + 1 if resumed else None)
+        if not resumed:
+            writer.add_text("config", "```\n" + OmegaConf.to_yaml(OmegaConf.structured(self.config)) + "\n```")
+        return writer
+
+    def write_hparams(self, writer) -> None:
+        """HParams plugin: every scalar config value against the final block, so runs compare in one table.
+        One entry per run: a resumed run replaces the entry of its earlier session."""
+        hparams = {k: v for k, v in _flatten(dataclasses.asdict(self.config)).items()
+                   if isinstance(v, int | float | str)}
+        rows = _metrics_rows(self.run_dir)
+        final = {f"final/{k}": rows[-1][k] for k in ("reached_all_rate", "collision_free_rate", "reward_mean")
+                 if rows and rows[-1].get(k) is not None}
+        for old in (self.run_dir / "tensorboard" / "hparams").glob("events.out.tfevents.*"):
+            old.unlink()
+        writer.add_hparams(hparams, final, run_name="hparams")
+
+    def finish(self, seconds: float, trained: bool) -> dict:
+        """Print and return the summary: run directory, episodes, final rates over the last
+        SUMMARY_EPISODES episodes (whole metrics blocks), wall time and the command to evaluate the run."""
+        n = self.config.logger.log_every_episodes
+        rows = _metrics_rows(self.run_dir)
+        tail = rows[-max(1, round(SUMMARY_EPISODES / n)):]
+        final = {"episodes": len(tail) * n, **{key: sum(r[key] for r in tail) / len(tail) if tail else None
+                                              for key in ("reached_all_rate", "collision_free_rate")}}
+        summary = {"run_dir": str(self.run_dir), "iterations": self.iteration, "episodes": self.episodes,
+                   "env_steps": self.env_steps, "last": rows[-1] if rows else {}, "final": final,
+                   "seconds": seconds, "evaluate": evaluate_command(self.config, self.run_dir)}
+        session = f"{self.iteration - self.first_iteration} of them in this session, " if self.first_iteration else ""
+        head = (f"training finished: {self.episodes} episodes, {self.iteration} iterations ({session}"
+                f"{_duration(seconds)})" if trained else f"nothing to train: the run already has {self.episodes} "
+                f"episodes (ppo.total_episodes={self.config.ppo.total_episodes}); raise ppo.total_episodes to train on")
+        rates = (f"reached-all {final['reached_all_rate']:.3f}, collision-free {final['collision_free_rate']:.3f} "
+                 f"over the last {final['episodes']} episodes" if tail else f"no block of {n} episodes logged yet")
+        print(f"{head}\n  {rates}\n  run directory: {self.run_dir}\n  evaluate it: {summary['evaluate']}")
+        return summary
+
+
+class StopSignals:
+    """While active, SIGINT (Ctrl-C) and SIGTERM (a SLURM preemption) ask the training loop to stop after
+    the current update: `received` holds the first one. A second signal ends the process at once."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __enter__(self) -> StopSignals:
+        self.received: signal.Signals | None = None
+        self.previous = {}
+        if threading.current_thread() is threading.main_thread():  # only the main thread may set handlers
+            self.previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def _handle(self, signum: int, frame) -> None:
+        self.received = signal.Signals(signum)
+        for s in self.SIGNALS:
+            signal.signal(s, signal.SIG_DFL)
+
+    def __exit__(self, *exc) -> None:
+        for s, handler in self.previous.items():
+            signal.signal(s, handler)
+
+
+def _metrics_rows(run_dir: Path) -> list[dict]:
+    path = run_dir / "metrics.jsonl"
+    return [json.loads(line) for line in path.read_text().splitlines()] if path.exists() else []
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    minutes, rest = divmod(round(seconds), 60)
+    return f"{minutes} min {rest:02d} s" if minutes < 60 else f"{minutes // 60} h {minutes % 60:02d} min"
+
+
+def _override(value) -> str:
+    """`value` written as a Hydra override value."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, list | tuple):
+        return "[" + ",".join(_override(v) for v in value) + "]"
+    return hydra_value(value) if isinstance(value, str) else repr(value)
+
+
+def _compose(overrides: list[str]) -> Config:
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():  # inside a Hydra app: its search path holds conf/
+        return validate(compose("config", overrides=overrides))
+    with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
+        return validate(compose("config", overrides=overrides))
+
+
+def evaluate_command(config: Config, run_dir: Path) -> str:
+    """A command that evaluates the run's checkpoint on held-out maps of its own setting: its experiment
+    preset plus every data, env and model key the run set otherwise (those evaluation must match)."""
+    preset = config.experiment_name if (Path(CONFIG_DIR) / "experiment" / f"{config.experiment_name}.yaml").is_file() \
+        else None
+    group = [f"experiment={preset}"] if preset else []
+    ours, base = _flatten(dataclasses.asdict(config)), _flatten(dataclasses.asdict(_compose(group)))
+    keys = [f"{k}={_override(v)}" for k, v in ours.items() if k.startswith(("data.", "env.", "model."))
+            and not k.startswith(EVALUATION_IGNORES) and v != base.get(k)]
+    return shlex.join(["python", "-m", "swarm_ppo.evaluate", *group, *keys, f"eval.checkpoint={run_dir}"])
 
 
 def _flatten(tree: dict, prefix: str = "") -> dict:
@@ -377,19 +519,60 @@ def _truncate_lines(path: Path, keep: int) -> None:
         path.write_text("".join(lines[:keep]))
 
 
-def train(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
+def open_resume(resume: str) -> tuple[Path, dict, Path]:
+    """The checkpoint file `resume` names (a run directory or a file in its checkpoints/), its state and
+    the run directory it belongs to."""
+    path = checkpoint.resolve(resume)
+    state = checkpoint.load(path)
+    if path.parent.name != "checkpoints":
+        raise checkpoint.CheckpointError(f"checkpoint {path}: resume continues the run it belongs to, but it is not "
+                                         "in a run's checkpoints/ folder; give the run directory")
+    return path, state, path.parent.parent
+
+
+def resumed_config(config: Config, state: dict, path: Path, overrides: list[str] | None) -> Config:
+    """The run's saved config with what `overrides` (the command line) may change on a resume; None:
+    every key of `config` counts as given (a whole config passed in code)."""
+    given: Collection[str] | None = None if overrides is None else given_keys(overrides)
+    merged = checkpoint.resume_config(state, dataclasses.asdict(config), path, given)
+    return validate(OmegaConf.merge(OmegaConf.structured(Config), merged))
+
+
+def check_same_maps(config: Config, state: dict, now: dict, run_dir: Path) -> None:
+    """A resume continues on the maps the run trained on: refuse others, naming where they came from."""
+    then = state.get("data_fingerprint")
+    if then is None:  # a checkpoint from before fingerprints
+        log.warning("checkpoint of %s has no data fingerprint: the maps cannot be checked", run_dir)
+        return
+    if then["sha256"] != now["sha256"]:
+        where = {"file": f"data set {config.data.path}", "source": f"map source {config.data.source}",
+                 "generated": f"the maps generated from data.seed={config.data.seed}"}[now["source"]["kind"]]
+        raise dataset.DatasetError(f"{where}: not the maps run {run_dir} trained on ({now['num_maps']} maps, sha256 "
+                                   f"{now['sha256'][:12]} now; {then['num_maps']} maps, {then['sha256'][:12]} then); "
+                                   "they changed since the run started: resume with the original maps")
+
+
+@contextlib.contextmanager
+def run_lock(run_dir: str | Path) -> Iterator[None]:
+    """Hold the run directory's lock; a second writer gets one TrainingError naming the directory."""
+    with contextlib.ExitStack() as stack:
+        try:
+            stack.enter_context(exclusive_lock(run_dir))
+        except LockedError as exc:
+            raise TrainingError(f"run directory {exc}") from None
+        yield
+
+
+def train(cfg: DictConfig | Config, run_dir: str | Path | None = None, overrides: list[str] | None = None) -> dict:
     """Train with a composed config. `run_dir` defaults to Hydra's output directory; a resumed run
-    continues in the directory of its checkpoint."""
+    continues in the directory of its checkpoint, from its saved config with what `overrides` (the
+    command line's, None: the whole `cfg`) may change."""
+    started = time.perf_counter()
     config = validate(cfg)
     state = None
     if config.resume:
-        ckpt_path = checkpoint.resolve(config.resume)
-        state = checkpoint.load(ckpt_path)
-        checkpoint.check_resumable(state, dataclasses.asdict(config), ckpt_path)
-        if ckpt_path.parent.name != "checkpoints":
-            raise checkpoint.CheckpointError(f"checkpoint {ckpt_path}: resume continues the run it belongs to, but "
-                                             "it is not in a run's checkpoints/ folder; give the run directory")
-        run_dir = ckpt_path.parent.parent
+        path, state, run_dir = open_resume(config.resume)
+        config = resumed_config(config, state, path, overrides)
     if run_dir is None:
         from hydra.core.hydra_config import HydraConfig
 
@@ -397,20 +580,55 @@ def train(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
     run_dir = Path(run_dir)
     try:
         run_dir.mkdir(parents=True, exist_ok=True)
-        if state is None:
-            (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(config)))
     except OSError as exc:
         raise TrainingError(f"output directory {run_dir} is not writable ({exc.strerror or exc})") from None
-    for stale in (run_dir / "checkpoints").glob(".*.tmp"):  # left by a write that was killed mid-way
-        stale.unlink()
-    trainer = Trainer(config, run_dir)
-    if state is not None:
-        trainer.load_state_dict(state)
-    return trainer.run()
+    reason = unwritable(run_dir)  # before any thread (TensorBoard's) finds out on its own
+    if reason:
+        raise TrainingError(f"output directory {run_dir} is {reason}")
+    with run_lock(run_dir):
+        if state is None:
+            (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(config)))
+        for stale in (run_dir / "checkpoints").glob(".*.tmp"):  # left by a write that was killed mid-way
+            stale.unlink()
+        trainer = Trainer(config, run_dir)
+        if state is not None:
+            check_same_maps(config, state, trainer.data_fingerprint, run_dir)
+            trainer.load_state_dict(state)
+        return trainer.run(started)
 
 
-main = hydra_entry(train)
+def prepare(config: Config, overrides: list[str], argv: list[str]) -> list[str]:
+    """Checks before Hydra starts. A resume is checked against its run (config, lock) and continues in the
+    run's directory, where Hydra records nothing (so no stray directory appears under outputs/); a run
+    directory given as hydra.run.dir must not be in use by another training."""
+    given = {a.split("=", 1)[0]: a.split("=", 1)[1] for a in argv if a.startswith("hydra.")}
+    target = given.get("hydra.run.dir")
+    extra = []
+    if config.resume:
+        path, state, run_dir = open_resume(config.resume)
+        resumed_config(config, state, path, overrides)
+        reason = unwritable(run_dir)
+        if reason:
+            raise TrainingError(f"run directory {run_dir} is {reason}; a resume writes on in it")
+        if target is None:
+            target = str(run_dir)
+            extra.append(f"hydra.run.dir={hydra_value(target)}")
+        if Path(target).absolute() == run_dir.absolute() and "hydra.output_subdir" not in given:
+            extra.append("hydra.output_subdir=null")
+    if target is not None and Path(target).is_dir():
+        with run_lock(target):
+            pass
+    return extra
+
+
+def _cli_train(cfg: DictConfig) -> dict:
+    from hydra.core.hydra_config import HydraConfig
+
+    hydra_config = HydraConfig.get()
+    return train(cfg, hydra_config.runtime.output_dir, overrides=list(hydra_config.overrides.task))
+
+
+main = hydra_entry(_cli_train, prepare)
 
 if __name__ == "__main__":
     main()
-

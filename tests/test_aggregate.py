@@ -1,21 +1,30 @@
 """Aggregating seeds: final values and t-intervals against hand computations, alignment of runs of
-different lengths, the CLI's table and figure, and clear errors for bad metrics files."""
+different lengths, the CLI's table and figure, clear errors for bad metrics files, and refusal of runs
+that are not seeds of one configuration."""
 
+import itertools
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+from omegaconf import OmegaConf
 from scipy import stats
 
 from swarm_ppo.aggregate import FINAL_METRICS, main, markdown_table, mean_ci, summarize
+from swarm_ppo.config import Config
 
 T_975_2 = 4.302652729911275  # t_{0.975} with 2 degrees of freedom, from a t table
+SEEDS = itertools.count()
+RESULTS = Path(__file__).resolve().parent.parent / "experiments" / "results"
 
 
-def write_run(path, blocks, every=100, **fixed):
-    """A metrics.jsonl of `blocks` lines; `fixed[key]` lists per-block values of a metric (others 1.0)."""
+def write_run(path, blocks, every=100, config=None, **fixed):
+    """A run directory: config.yaml (`config`, default: the defaults with a seed of its own) and a
+    metrics.jsonl of `blocks` lines; `fixed[key]` lists per-block values of a metric (others 1.0)."""
     path.mkdir()
+    (path / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(config or Config(seed=next(SEEDS)))))
     with open(path / "metrics.jsonl", "w") as fh:
         for i in range(blocks):
             row = {"block": i + 1, "episodes": every * (i + 1), **{k: 1.0 for k in FINAL_METRICS}}
@@ -111,3 +120,43 @@ def test_missing_run_and_mismatched_blocks(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main([str(a), str(b)])
     assert "b/metrics.jsonl:1: logged at episode 50" in capsys.readouterr().err
+
+
+def test_runs_of_other_configurations_or_twice_are_refused(tmp_path, capsys):
+    base = write_run(tmp_path / "base", 3)
+    # seeds, logging, the data set file generate writes, the length of the run: still one configuration
+    same = Config(seed=7)
+    same.data.seed, same.data.out, same.logger.progress, same.ppo.total_episodes = 3, "elsewhere.npz", False, 10
+    assert summarize([base, write_run(tmp_path / "same", 3, config=same)])["n"] == 2
+    other = Config(seed=8)
+    other.model.value_head, other.ppo.learning_rate = "linear", 1e-3
+    (tmp_path / "link").symlink_to(base)
+    for runs, needle in [([base, write_run(tmp_path / "other", 3, config=other)],
+                          "other: its config differs from"),
+                         ([base, tmp_path / "base"], "base: given twice"),
+                         ([base, tmp_path / "link"], "link: given twice")]:
+        with pytest.raises(SystemExit) as exit_info:
+            main([str(r) for r in runs])
+        err = capsys.readouterr().err
+        assert exit_info.value.code == 2 and needle in err and len(err.strip().splitlines()) == 1, err
+    with pytest.raises(SystemExit):
+        main([str(base), str(tmp_path / "other")])
+    err = capsys.readouterr().err
+    assert "model.value_head: 'tanh' vs 'linear'" in err and "ppo.learning_rate: 8e-05 vs 0.001" in err
+    assert "seed:" not in err  # the seeds differ too, but they may
+
+
+def test_the_shipped_baseline_and_linear_runs_are_not_seeds_of_one_experiment(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(RESULTS / "exp1_seed0"), str(RESULTS / "exp1_linear_seed0")])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "model.value_head: 'tanh' vs 'linear'" in err, err
+
+
+def test_repeated_blocks_from_two_writers_are_refused(tmp_path, capsys):
+    run = write_run(tmp_path / "run", 2)
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    (run / "metrics.jsonl").write_text("\n".join([lines[0], lines[0], lines[1], lines[1]]) + "\n")  # 1, 1, 2, 2
+    with pytest.raises(SystemExit):
+        main([str(run)])
+    assert "metrics.jsonl:2: block 1 where block 2 belongs" in capsys.readouterr().err

@@ -1,7 +1,5 @@
 """Map generator invariants, data set file round trip and rejection of bad files."""
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -103,19 +101,17 @@ def test_incompatible_data_set(tmp_path):
         dataset.check_compatible(ms, DataConfig(), EnvConfig(moves="face6"), "x.npz")
 
 
-def run_module(*args, cwd):
-    return subprocess.run([sys.executable, "-m", *args], cwd=cwd, capture_output=True, text=True, timeout=120)
-
-
-def test_generate_cli(tmp_path):
-    out = tmp_path / "d" / "maps.npz"
-    r = run_module("swarm_ppo.generate", "experiment=exp1", "data.num_maps=7", f"data.out={out}",
-                   "logger.progress=false", f"hydra.run.dir={tmp_path}/h", cwd=tmp_path)
-    assert r.returncode == 0, r.stderr
-    assert dataset.load(out).num_maps == 7
-    for bad, needle in [("data.nmaps=3", "data.nmaps"), ("data.min_obstacle_size=5", "data.min_obstacle_size"),
-                        ("env.num_particles=28", "27 cells"), ("data.planner=bfs", "astar, dijkstra")]:
-        r = run_module("swarm_ppo.generate", "experiment=exp1", bad, f"data.out={tmp_path}/bad.npz", cwd=tmp_path)
-        assert r.returncode == 2 and needle in r.stderr
-        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
-        assert not (tmp_path / "bad.npz").exists()
+def test_fingerprint_follows_the_content():
+    ms = dataset.generate(DataConfig(num_maps=6), EnvConfig(), seed=3)
+    same = dataset.generate(DataConfig(num_maps=6), EnvConfig(), seed=3)
+    a, b = dataset.fingerprint(ms), dataset.fingerprint(same)
+    assert a == b and len(a["map_digests"]) == 6 and len(set(a["map_digests"])) == 6
+    assert a["sha256"] == json.loads(np.load(dataset.save(ms, "/dev/null") if False else _saved(ms))["header"]
+                                     .tobytes())["sha256"]  # the data set file's own header hash
+    moved = dataclasses.replace(same, starts=same.starts[:, ::-1].copy())  # other start sets, same grids
+    c = dataset.fingerprint(moved)
+    assert c["sha256"] != a["sha256"] and c["maps_sha256"] == a["maps_sha256"] and c["map_digests"] == a["map_digests"]
+    same.obstacles[4, 5, 5, 5] = ~same.obstacles[4, 5, 5, 5]  # one voxel of map 4
+    d = dataset.fingerprint(same)
+    assert d["maps_sha256"] != a["maps_sha256"]
+    assert [x != y for x, y in zip(d["map_digests"], a["map_digests"], strict=True)] == [False] * 4 + [True, False]

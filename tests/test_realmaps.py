@@ -1,7 +1,10 @@
 """Real voxel maps: .3dmap and .npy readers against hand-written files, crop and max-pool by hand,
 data sets identical to dataset.generate on the same grids, refusals, and docs/maps.md as written."""
 
+import dataclasses
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -9,7 +12,7 @@ import pytest
 import torch
 
 from swarm_ppo import dataset, realmaps
-from swarm_ppo.config import ConfigError, DataConfig, EnvConfig
+from swarm_ppo.config import Config, ConfigError, DataConfig, EnvConfig, EvalConfig, LoggerConfig
 from swarm_ppo.dataset import DatasetError
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.realmaps import MapFileError
@@ -75,6 +78,61 @@ def test_3dmap_binary_and_missing_files(tmp_path):
 def test_3dmap_save_load_round_trip(tmp_path):
     volume = np.random.default_rng(0).random((5, 3, 4)) < 0.3
     np.testing.assert_array_equal(realmaps.load_volume(realmaps.save_3dmap(volume, tmp_path / "r.3dmap")), volume)
+
+
+def test_3dmap_reader_matches_pythons_own_parse_on_a_large_file(tmp_path):
+    rng = np.random.default_rng(4)
+    volume = rng.random((64, 50, 40)) < 0.2
+    voxels = np.argwhere(volume)
+    rng.shuffle(voxels)  # any order; a voxel listed twice is blocked once
+    lines = [f"{x}{rng.choice([' ', '  ', chr(9)])}{y} {z}" for x, y, z in np.concatenate([voxels, voxels[:50]])]
+    breaks = rng.choice(["\n", "\r\n", "\r", "\n\n"], size=len(lines))
+    path = tmp_path / "big.3dmap"
+    path.write_bytes(("voxel 64 50 40\n" + "".join(a + b for a, b in zip(lines, breaks, strict=True))).encode())
+    reference = np.zeros(volume.shape, bool)
+    parsed = np.array([line.split() for line in lines], dtype=np.int64)  # Python's own parse of the same lines
+    reference[tuple(parsed.T)] = True
+    np.testing.assert_array_equal(realmaps.load_volume(path), reference)
+    np.testing.assert_array_equal(reference, volume)
+
+
+def test_3dmap_line_numbers_count_every_kind_of_line_break(tmp_path):
+    path = write(tmp_path, "voxel 4 4 4\r\n1 1 1\r2 2 2\n\r\n3 3\n")
+    with pytest.raises(MapFileError, match=r"a\.3dmap:5: expected three integers 'x y z', got '3 3'"):
+        realmaps.load_volume(path)
+
+
+def test_3dmap_save_writes_the_format_by_hand(tmp_path):
+    volume = np.zeros((11, 2, 3), bool)
+    volume[10, 1, 2] = volume[0, 0, 0] = volume[3, 1, 0] = True
+    assert realmaps.save_3dmap(volume, tmp_path / "h.3dmap").read_text() == "voxel 11 2 3\n0 0 0\n3 1 0\n10 1 2\n"
+    empty = realmaps.save_3dmap(np.zeros((2, 2, 2), bool), tmp_path / "e.3dmap")
+    assert empty.read_text() == "voxel 2 2 2\n" and not realmaps.load_volume(empty).any()
+
+
+def test_map_size_limit_is_checked_before_allocating(tmp_path, monkeypatch):
+    # 10^15 voxels: an attempt to allocate would raise MemoryError, not this message
+    path = write(tmp_path, "voxel 100000 100000 100000\n1 1 1\n")
+    with pytest.raises(MapFileError, match=re.escape(f"{path}:1: the header's 100000x100000x100000 map has "
+                                                     "1,000,000,000,000,000 voxels, more than the limit of "
+                                                     "1,073,741,824 (realmaps.MAX_MAP_VOXELS)")):
+        realmaps.load_volume(path)
+    monkeypatch.setattr(realmaps, "MAX_MAP_VOXELS", 63)
+    np.save(tmp_path / "v.npy", np.zeros((4, 4, 4), bool))
+    with pytest.raises(MapFileError, match=r"v\.npy: the 4x4x4 map has 64 voxels, more than the limit of 63"):
+        realmaps.load_volume(tmp_path / "v.npy")
+    with pytest.raises(MapFileError, match="more than the limit of 63"):
+        realmaps.load_volume(write(tmp_path, "voxel 4 4 4\n"))
+
+
+def test_oversized_map_in_evaluate_is_one_line_exit_2(tmp_path):
+    path = write(tmp_path, "voxel 100000 100000 100000\n1 1 1\n")
+    done = subprocess.run([sys.executable, "-m", "swarm_ppo.evaluate", f"eval.maps={path}", "eval.controller=corner",
+                           f"hydra.run.dir={tmp_path / 'run'}"], capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [
+        f"error: {path}:1: the header's 100000x100000x100000 map has 1,000,000,000,000,000 voxels, more than the "
+        "limit of 1,073,741,824 (realmaps.MAX_MAP_VOXELS)"]
 
 
 # ---------------------------------------------------------------- .npy
@@ -195,6 +253,40 @@ def test_mapset_from_source_directory_saves_and_runs(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(MapFileError, match=r"empty: the directory holds no \.npy or \.3dmap files"):
         realmaps.mapset_from_source(tmp_path / "empty", data, env)
+
+
+def test_crop_and_size_errors_name_the_file(tmp_path):
+    np.save(tmp_path / "a.npy", np.zeros((20, 20, 20), bool))
+    np.save(tmp_path / "b.npy", np.zeros((20, 20, 12), bool))
+    with pytest.raises(ConfigError, match=re.escape(f"{tmp_path / 'b.npy'}: data.size=[10, 10, 10] cannot be "
+                                                    "reached from the [20, 20, 12] volume")):
+        realmaps.mapset_from_source(tmp_path, DataConfig(size=[10, 10, 10]), EnvConfig())
+    with pytest.raises(ConfigError, match=re.escape(f"{tmp_path / 'b.npy'}: data.crop=[0, 0, 0, 14, 14, 14] does "
+                                                    "not fit the [20, 20, 12] volume")):
+        realmaps.mapset_from_source(tmp_path, DataConfig(size=[7, 7, 7]), EnvConfig(), crop=[0, 0, 0, 14, 14, 14])
+
+
+def test_real_map_evaluation_labels_and_the_map_count_warning(tmp_path, capsys):
+    from swarm_ppo import evaluate
+
+    simple = ROOT / "tests" / "data" / "Simple.3dmap"
+    config = Config(data=DataConfig(size=[10, 13, 10], crop=[0, 0, 0, 100, 130, 100]),
+                    eval=EvalConfig(controller="corner", maps=str(simple), num_maps=5, out=str(tmp_path / "e.json")),
+                    logger=LoggerConfig(progress=False))
+    result = evaluate.evaluate(config, run_dir=tmp_path)
+    captured = capsys.readouterr()
+    assert "warning: eval.num_maps=5 but eval.maps=" in captured.err and "holds 1 map(s); evaluating 1" in captured.err
+    assert result["rows"][0]["setting"] == "Simple.3dmap crop 0,0,0,100,130,100 -> 10x13x10"
+    assert result["rows"][0]["summary"]["episodes"] == 1
+    assert "Simple.3dmap crop 0,0,0,100,130,100 -> 10x13x10" in captured.out
+    many = dataset.MapSet(np.zeros((1, 2, 2, 2), bool), np.zeros((1, 1, 3), np.int16), np.ones(1, np.int32),
+                          np.zeros((1, 1, 3), np.int16), {"sources": [f"d/m{i}.npy" for i in range(5)]})
+    folder = dataclasses.replace(config, data=DataConfig(size=[2, 2, 2]), eval=EvalConfig(maps="d"))
+    assert evaluate.setting_name(folder, many) == "m0.npy, m1.npy, m2.npy +2 more -> 2x2x2"
+    npz = dataclasses.replace(config, eval=EvalConfig(maps="held_out.npz"))
+    assert evaluate.setting_name(npz, many) == "held_out.npz (10x13x10)"
+    generated = dataclasses.replace(config, eval=EvalConfig())
+    assert evaluate.setting_name(generated) == "10x13x10 <= 8 obst. of <= 3"
 
 
 # ---------------------------------------------------------------- docs/maps.md runs as written

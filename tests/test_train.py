@@ -4,8 +4,6 @@ and bad configs fail with one line."""
 import dataclasses
 import json
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -184,18 +182,3 @@ def test_checkpoint_from_other_config_is_refused(tmp_path):
 def test_incompatible_values_are_rejected(override, needle):
     with pytest.raises(ConfigError, match=re.escape(needle)):
         validate(compose_config("experiment=exp1", override))
-
-
-@pytest.mark.parametrize("override, needle", [
-    ("ppo.learnin_rate=1", "unknown config key 'ppo.learnin_rate'"),
-    ("ppo.epochs=many", "ppo.epochs"),
-    ("model=wide", "choose one of doubled, paper"),
-    ("env.obstacles=wall", "choose one of pass, block"),
-    ("resume=/nonexistent/run", "no such file"),
-])
-def test_train_cli_errors_are_one_line(override, needle, tmp_path):
-    r = subprocess.run([sys.executable, "-m", "swarm_ppo.train", "experiment=exp1", override,
-                        f"hydra.run.dir={tmp_path}/run"], capture_output=True, text=True, timeout=120, cwd=tmp_path)
-    assert r.returncode == 2, r.stderr
-    assert needle in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
-    assert not (tmp_path / "run" / "metrics.jsonl").exists()

@@ -1,0 +1,124 @@
+"""Tables of experiments/nav.md, computed from the JSON files under experiments/results/nav/ (nothing typed
+by hand): `python experiments/nav_report.py > /tmp/tables.md`.
+
+Per setting: each training seed's held-out result (sampled and greedy), the mean over seeds with its spread
+(min-max and sample standard deviation), the baselines on the same maps, the per-map gap to the oracle, and
+the ablation table with each run's last-1,000-episode training diagnostics."""
+
+from __future__ import annotations
+
+import json
+import statistics
+import sys
+from pathlib import Path
+
+RESULTS = Path(__file__).resolve().parent / "results" / "nav"
+
+
+def load(path: Path) -> dict | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def rate(row: dict, key: str) -> str:
+    s = row["summary"][key]
+    return f"{s['mean']:.3f} [{s['ci95'][0]:.3f}, {s['ci95'][1]:.3f}]"
+
+
+def per_count(result: dict) -> dict[int, dict]:
+    return {row["num_particles"]: row for row in result["rows"]}
+
+
+def spread(values: list[float]) -> str:
+    if len(values) < 2:
+        return f"{values[0]:.3f} (1 seed)"
+    return (f"{statistics.mean(values):.3f} (min {min(values):.3f}, max {max(values):.3f}, "
+            f"sd {statistics.stdev(values):.3f}, {len(values)} seeds)")
+
+
+def training_tail(run: Path) -> dict:
+    lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    tail = lines[-10:]
+    return {k: statistics.mean(r[k] for r in tail) for k in
+            ("reached_all_rate", "collision_free_rate", "episode_length", "loss_entropy", "explained_variance")}
+
+
+def setting_table(prefix: str, baseline_tag: str, out) -> None:
+    seeds = sorted(RESULTS.glob(f"{prefix}_seed*"))
+    seeds = [s for s in seeds if (s / "eval_greedy.json").is_file()]
+    if not seeds:
+        return
+    counts = list(per_count(load(seeds[0] / "eval_sampled.json")))
+    print(f"\n#### {prefix}\n", file=out)
+    print("| controller | P | reached-all [95% CI] | collision-free [95% CI] | collisions / episode | steps |", file=out)
+    print("|---|---|---|---|---|---|", file=out)
+    for seed in seeds:
+        for mode in ("sampled", "greedy"):
+            for p, row in per_count(load(seed / f"eval_{mode}.json")).items():
+                steps = row["summary"]["steps_to_deliver"]["mean"]
+                print(f"| policy {seed.name.split('_')[-1]}, {mode} | {p} | {rate(row, 'reached_all_rate')} | "
+                      f"{rate(row, 'collision_free_rate')} | {row['summary']['collisions_per_episode']['mean']:.3f} | "
+                      f"{steps:.2f} |", file=out)
+    for name in ("corner", "follow_path", "static_shortest_path", "move_to_extremum", "random", "oracle"):
+        base = load(RESULTS / "baselines" / f"{baseline_tag}_{name}.json")
+        if base is None:
+            continue
+        for p, row in per_count(base).items():
+            steps = row["summary"]["steps_to_deliver"]["mean"]
+            print(f"| `{name}` | {p} | {rate(row, 'reached_all_rate')} | {rate(row, 'collision_free_rate')} | "
+                  f"{row['summary']['collisions_per_episode']['mean']:.3f} | {steps:.2f} |", file=out)
+    print("\nAcross seeds (mean of the per-seed held-out rates):\n", file=out)
+    print("| P | actions | reached-all | collision-free |", file=out)
+    print("|---|---|---|---|", file=out)
+    for p in counts:
+        for mode in ("sampled", "greedy"):
+            rows = [per_count(load(s / f"eval_{mode}.json"))[p]["summary"] for s in seeds]
+            print(f"| {p} | {mode} | {spread([r['reached_all_rate']['mean'] for r in rows])} | "
+                  f"{spread([r['collision_free_rate']['mean'] for r in rows])} |", file=out)
+    oracle = load(RESULTS / "baselines" / f"{baseline_tag}_oracle.json")
+    if oracle is not None:
+        print("\nGap to the oracle per map (same maps and start sets; greedy policy of each seed):\n", file=out)
+        print("| P | seed | maps where the policy collides more | extra collisions / map | extra steps / map "
+              "(both delivered) |", file=out)
+        print("|---|---|---|---|---|", file=out)
+        for p, orow in per_count(oracle).items():
+            for s in seeds:
+                prow = per_count(load(s / "eval_greedy.json"))[p]["episodes"]
+                o = orow["episodes"]
+                extra = [a - b for a, b in zip(prow["collisions"], o["collisions"], strict=True)]
+                both = [a - b for a, b, ra, rb in zip(prow["steps"], o["steps"], prow["reached_all"],
+                                                       o["reached_all"], strict=True) if ra and rb]
+                worse = sum(e > 0 for e in extra)
+                print(f"| {p} | {s.name.split('_')[-1]} | {worse} / {len(extra)} | {statistics.mean(extra):.3f} | "
+                      f"{statistics.mean(both) if both else float('nan'):.3f} |", file=out)
+
+
+def ablation_table(setting: str, full: str, out) -> None:
+    runs = [RESULTS / full] + sorted(RESULTS.glob(f"abl_{setting}_*"))
+    runs = [r for r in runs if (r / "eval_greedy.json").is_file()]
+    if len(runs) < 2:
+        return
+    print(f"\n#### ablation, {setting} (seed 0)\n", file=out)
+    print("| run | held-out reached-all (sampled / greedy) | held-out collision-free (sampled / greedy) | "
+          "train: collision-free | entropy | explained var. |", file=out)
+    print("|---|---|---|---|---|---|", file=out)
+    for run in runs:
+        s = next(iter(per_count(load(run / "eval_sampled.json")).values()))["summary"]
+        g = next(iter(per_count(load(run / "eval_greedy.json")).values()))["summary"]
+        t = training_tail(run)
+        name = "full recipe" if run.name == full else run.name.removeprefix(f"abl_{setting}_")
+        print(f"| {name} | {s['reached_all_rate']['mean']:.3f} / {g['reached_all_rate']['mean']:.3f} | "
+              f"{s['collision_free_rate']['mean']:.3f} / {g['collision_free_rate']['mean']:.3f} | "
+              f"{t['collision_free_rate']:.3f} | {t['loss_entropy']:.3f} | {t['explained_variance']:.3f} |", file=out)
+
+
+def main() -> None:
+    out = sys.stdout
+    for prefix, tag in (("nav1", "nav1"), ("nav1_block", "nav1_block"), ("nav3", "nav3"), ("nav5", "nav5"),
+                        ("nav2", "nav2")):
+        setting_table(prefix, tag, out)
+    ablation_table("nav1", "nav1_seed0", out)
+    ablation_table("nav5", "nav5_seed0", out)
+
+
+if __name__ == "__main__":
+    main()

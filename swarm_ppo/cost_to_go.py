@@ -1,0 +1,68 @@
+"""Per-map cost-to-go field of one particle: D(v) = min over action sequences of steps + w * collisions to t.
+
+The shaping term and the ego observation of our navigation recipe (`env.reward_potential`, `env.obs=ego`,
+docs/paper.md) read this field. It is a map property, computed once per map with the env's own movement
+rule (per-axis clamping, `pass` / `block` obstacles, t absorbing; `oracle.transitions` is the same rule on
+the host), by a batched wavefront over all maps at once: Bellman relaxation
+    D(v) <- min_a [ 1 + w * hit(v, a) + D(next(v, a)) ],  D(t) = 0,
+to its fixed point. With every move costing at least 1 the fixed point is reached in at most V sweeps and in
+practice in about the longest optimal path's number of moves.
+"""
+
+from __future__ import annotations
+
+import torch
+
+
+def transitions(obstacles: torch.Tensor, moves: torch.Tensor, mode: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """One particle under each action on each map, as `SwarmEnv.step` moves it.
+
+    obstacles: (N, X, Y, Z) bool; moves: (A, 3) int64. Returns next (N, V, A) int64 flat voxels and hit
+    (N, V, A) bool collisions. The target t (flat index V-1) is absorbing and free of collisions.
+    """
+    n, size = obstacles.shape[0], obstacles.shape[1:]
+    dev = obstacles.device
+    voxels = size.numel()
+    upper = torch.tensor(size, device=dev) - 1
+    strides = torch.tensor([size[1] * size[2], size[2], 1], device=dev)
+    coords = torch.cartesian_prod(*(torch.arange(s, device=dev) for s in size))  # (V, 3) in flat order
+    dest = torch.minimum(torch.maximum(coords[:, None, :] + moves, torch.zeros_like(upper)), upper)  # (V, A, 3)
+    dest_flat = (dest * strides).sum(-1)  # (V, A)
+    hit = obstacles.reshape(n, voxels)[:, dest_flat]  # (N, V, A)
+    if mode == "pass":
+        nxt = dest_flat.expand(n, -1, -1)  # particles enter obstacles; standing in one is the collision
+    else:
+        here = torch.arange(voxels, device=dev)[None, :, None]
+        nxt = torch.where(hit, here, dest_flat)  # the refused move is the collision
+    absorbing = torch.arange(voxels, device=dev) == voxels - 1
+    nxt = torch.where(absorbing[None, :, None], voxels - 1, nxt)
+    hit = hit & ~absorbing[None, :, None]
+    return nxt, hit
+
+
+def cost_to_go(obstacles: torch.Tensor, moves: torch.Tensor, mode: str, collision_cost: float,
+               maps_per_chunk: int = 64) -> torch.Tensor:
+    """(N, V) float32 cost-to-go D of one particle from every voxel of every map (flat index x*Y*Z + y*Z + z).
+
+    Voxels from which t cannot be reached (block mode, walled-in cells) get the largest finite value on their
+    map plus 1 + collision_cost, so the shaping potential stays finite and such voxels still look worst.
+    Maps are relaxed `maps_per_chunk` at a time: the (maps, V, A) transition tables are the memory."""
+    return torch.cat([_relax(chunk, moves, mode, collision_cost) for chunk in obstacles.split(maps_per_chunk)])
+
+
+def _relax(obstacles: torch.Tensor, moves: torch.Tensor, mode: str, collision_cost: float) -> torch.Tensor:
+    nxt, hit = transitions(obstacles, moves, mode)
+    n, voxels, actions = nxt.shape
+    step_cost = 1.0 + collision_cost * hit.float()  # (N, V, A)
+    dist = torch.full((n, voxels), float("inf"), device=obstacles.device)
+    dist[:, -1] = 0.0
+    flat_next = nxt.reshape(n, -1)
+    for _ in range(voxels):
+        relaxed = (step_cost + dist.gather(1, flat_next).view(n, voxels, actions)).amin(-1)
+        new = torch.minimum(dist, relaxed)
+        if torch.equal(new, dist):  # a host sync per sweep; the field is built once per map set
+            break
+        dist = new
+    finite = torch.isfinite(dist)
+    worst = torch.where(finite, dist, 0.0).amax(1, keepdim=True)
+    return torch.where(finite, dist, worst + 1.0 + collision_cost)

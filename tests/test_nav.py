@@ -1,0 +1,200 @@
+"""The navigation recipe (experiments/nav.md): the cost-to-go field against an independent shortest-path
+solver, the ego views and the shaping term against hand-computed values and the telescoping property, the
+ego network's invariances, and the learning regression test: a short nav1 run must read the map."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from swarm_ppo import checkpoint, controllers, evaluate, model, oracle
+from swarm_ppo.config import ConfigError, EnvConfig, ModelConfig, validate
+from swarm_ppo.cost_to_go import cost_to_go
+from swarm_ppo.env import SwarmEnv
+from swarm_ppo.moves import MOVES
+from swarm_ppo.replay import OpenLoopReplay, Recorder
+from swarm_ppo.train import train
+from tests.conftest import make_mapset
+from tests.test_train import compose_config
+
+
+def reference_cost_to_go(obstacles: np.ndarray, moves: np.ndarray, mode: str, w: float) -> np.ndarray:
+    """scipy's Dijkstra from t on the reversed single-particle graph of `oracle.transitions` (the host copy
+    of the movement rule), each edge costing 1 + w * collision, parallel edges reduced to their cheapest."""
+    nxt, hit = oracle.transitions(obstacles, moves, mode)
+    voxels = len(nxt)
+    cost = np.full((voxels, voxels), np.inf)
+    src = np.repeat(np.arange(voxels), nxt.shape[1])
+    np.minimum.at(cost, (src, nxt.reshape(-1)), 1.0 + w * hit.reshape(-1))
+    np.fill_diagonal(cost, np.inf)  # staying put never shortens a path
+    rows, cols = np.nonzero(np.isfinite(cost))
+    graph = csr_matrix((cost[rows, cols], (cols, rows)), shape=(voxels, voxels))  # reversed: t -> v
+    return dijkstra(graph, indices=voxels - 1)
+
+
+@pytest.mark.parametrize("mode", ["pass", "block"])
+@pytest.mark.parametrize("moves", ["paper12", "face6", "moore26"])
+def test_cost_to_go_matches_dijkstra_on_random_maps(mode, moves):
+    rng = np.random.default_rng(7)
+    grids = rng.random((6, 5, 4, 6)) < 0.3
+    grids[:, 0, 0, 0] = grids[:, -1, -1, -1] = False
+    grids[0] = False  # an empty map
+    ours = cost_to_go(torch.from_numpy(grids), torch.from_numpy(MOVES[moves]), mode, 7.0, maps_per_chunk=4).numpy()
+    for g in range(len(grids)):
+        ref = reference_cost_to_go(grids[g], MOVES[moves], mode, 7.0)
+        finite = np.isfinite(ref)
+        np.testing.assert_allclose(ours[g][finite], ref[finite])
+        if (~finite).any():  # walled-in voxels (block mode): worse than every reachable voxel, still finite
+            assert np.all(ours[g][~finite] > ref[finite].max())
+
+
+def test_cost_to_go_hand_computed():
+    grid = np.zeros((1, 3, 3, 3), dtype=bool)
+    moves = torch.from_numpy(MOVES["paper12"])
+    empty = cost_to_go(torch.from_numpy(grid), moves, "pass", 10.0)[0].view(3, 3, 3)
+    # each planar diagonal adds 2 to x+y+z, which must grow from 0 to 6: three moves; one face move from a
+    # face neighbour of t; (2,2,1) -> t is one face move
+    assert empty[0, 0, 0] == 3 and empty[2, 2, 1] == 1 and empty[2, 2, 2] == 0 and empty[1, 1, 2] == 1
+    # an obstacle on (2,2,1), t's face neighbour along z: every move from (2,2,0) that raises z lands on it
+    # (clamping), and no 2-move path around it exists with same-sign diagonals, so the detour costs 3
+    grid[0, 2, 2, 1] = True
+    blocked = cost_to_go(torch.from_numpy(grid), moves, "pass", 10.0)[0].view(3, 3, 3)
+    assert blocked[2, 2, 0] == 3  # e.g. (0,-1,-1) -> (2,1,0), +z -> (2,1,1), (0,1,1) -> t
+    assert blocked[2, 2, 1] == 1  # leaving an obstacle costs nothing extra; entering it does
+    assert cost_to_go(torch.from_numpy(grid), moves, "pass", 0.5)[0].view(3, 3, 3)[2, 2, 0] == 2.5  # cheap hit
+
+
+def ego_env(grid, starts, **env):
+    maps = make_mapset(grid, [[(0, 0, 0)]] * len(grid), starts)
+    cfg = EnvConfig(num_particles=len(starts[0]), obs="ego", ego_radius=1, starts="dataset", **env)
+    return SwarmEnv(cfg, maps, len(grid))
+
+
+def test_ego_view_hand_computed():
+    grid = np.zeros((1, 4, 4, 4), dtype=bool)
+    grid[0, 1, 0, 0] = True  # right next to the particle at the origin, along +x
+    env = ego_env(grid, [[(0, 0, 0), (3, 3, 3)]])
+    views = env.reset()
+    assert views.shape == (1, 2, 5, 3, 3, 3)
+    origin = views[0, 0]  # view index (i, j, k) is the offset (i-1, j-1, k-1)
+    assert origin[0, 2, 1, 1] == 1 and origin[0].sum() == 1  # the one obstacle, at offset (+1, 0, 0)
+    assert origin[1, 0].all() and origin[1, :, 0].all() and origin[1, 2, 2, 2] == 0  # -x and -y lie outside
+    field = cost_to_go(torch.from_numpy(grid), env.moves, "pass", 10.0)[0].view(4, 4, 4)
+    assert origin[2, 2, 2, 1] == (field[1, 1, 0] - field[0, 0, 0]).clamp(-3, 3)
+    assert origin[2, 0].eq(0).all()  # no cost-to-go step outside the map
+    assert origin[3].eq(1).all() and torch.allclose(origin[4], field[0, 0, 0] / env.max_steps)
+    assert views[0, 1, 3].eq(0).all()  # the particle on t is delivered
+
+
+def test_shaping_telescopes_to_the_potential_difference():
+    """sum_t gamma^t F_t = gamma^T Phi(s_T) - Phi(s_0) along any trajectory (Ng et al. 1999)."""
+    rng = np.random.default_rng(3)
+    grid = rng.random((1, 6, 6, 6)) < 0.25
+    grid[0, 0, 0, 0] = grid[0, -1, -1, -1] = False
+    starts = [[(0, 0, 0), (0, 1, 0), (1, 0, 0)]]
+    gamma = 0.9
+    plain = ego_env(grid, starts, max_steps=500)
+    shaped = ego_env(grid, starts, max_steps=500, reward_potential=1.0, potential_gamma=gamma)
+    plain.reset(), shaped.reset()
+    field = cost_to_go(torch.from_numpy(grid), plain.moves, "pass", 10.0)[0]
+
+    def phi(env):
+        return -field[(env.positions * env.strides).sum(-1)].sum().item()
+
+    phi_start, total = phi(shaped), 0.0
+    actions = rng.integers(0, 12, size=30)
+    for t, action in enumerate(actions):
+        a = torch.tensor([int(action)])
+        _, r_shaped, terminated, _, _ = shaped.step(a)
+        total += gamma**t * (r_shaped.item() - plain.step(a)[1].item())
+        if terminated.item():  # every particle on t: Phi = 0 (the env has already reset)
+            horizon, phi_end = t + 1, 0.0
+            break
+    else:
+        horizon, phi_end = len(actions), phi(shaped)
+    assert horizon > 1
+    assert math.isclose(total, gamma**horizon * phi_end - phi_start, rel_tol=1e-5, abs_tol=1e-4)
+
+
+def test_ego_network_ignores_particle_order_and_delivered_particles():
+    torch.manual_seed(0)
+    net = model.build(ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16, value_head="linear"),
+                      EnvConfig(obs="ego", ego_radius=2), (10, 10, 10), 12)
+    views = torch.rand(4, 6, 5, 5, 5, 5)
+    views[:, :, 3] = (torch.rand(4, 6, 1, 1, 1) < 0.7).float()  # the active channel
+    assert (views[:, :, 3, 0, 0, 0] < 0.5).any()
+    views[:, 0, 3] = 1.0
+    logits, values = net(views)
+    perm = torch.randperm(6)
+    logits_p, values_p = net(views[:, perm])
+    torch.testing.assert_close(logits_p, logits)
+    torch.testing.assert_close(values_p, values)
+    # what a delivered particle's view shows does not matter
+    changed = views.clone()
+    inactive = changed[:, :, 3, 2, 2, 2] < 0.5  # (B, P)
+    changed[inactive, :3] = torch.rand_like(changed[inactive, :3])
+    torch.testing.assert_close(net(changed)[0], logits)
+
+
+@pytest.mark.parametrize("override, needle", [
+    ("env.reward_potential=1 env.potential_gamma=0.9", "must equal ppo.gamma"),
+    ("env.reward_potential=nan", "env.reward_potential"),
+    ("env.potential_collision_cost=-1", "env.potential_collision_cost"),
+    ("env.ego_radius=0", "env.ego_radius"),
+    ("env.obs=ego env.ego_radius=1 model.kernel_size=3", "model.kernel_size"),
+])
+def test_recipe_keys_are_validated(override, needle):
+    with pytest.raises(ConfigError, match=needle):
+        validate(compose_config("experiment=nav1", *override.split()))
+
+
+def test_paper_experiments_keep_the_paper_reward_and_observation():
+    for name in ("exp1", "exp2", "exp3_p10_10", "exp5_10"):
+        env = validate(compose_config(f"experiment={name}")).env
+        assert env.reward_potential == 0.0 and env.obs == "paper"
+
+
+def run_held_out(config, controller, count_maps):
+    maps = evaluate.held_out_maps(config, [config.env.num_particles])
+    env_cfg = dataclasses.replace(config.env, starts="dataset")
+    env_maps = evaluate.with_start_sets(maps, config.env.start_box, config.env.num_particles, config.eval.data_seed)
+    env = SwarmEnv(env_cfg, env_maps, count_maps, seed=config.seed)
+    return evaluate.summarize(evaluate.run_episodes(env, controller, count_maps))
+
+
+def test_short_nav1_run_reads_the_map(tmp_path):
+    """The learning regression test: 12,000 episodes of nav1 (fixed seed, about a minute on 2 cores).
+
+    A state-independent policy cannot pass: greedy, it repeats one action and never reaches t; sampled or
+    open-loop, it does no better than its own action sequences replayed blind on other maps."""
+    overrides = ("experiment=nav1", "ppo.total_episodes=12000", "logger.progress=false", "logger.tensorboard=false",
+                 "eval.num_maps=100")
+    train(compose_config(*overrides), tmp_path)
+    config = validate(compose_config(*overrides, f"eval.checkpoint={tmp_path}"))
+    policy = evaluate.PolicyController(checkpoint.load_policy(tmp_path, dataclasses.asdict(config)), True)
+    recorder = Recorder(policy, 100, 50, torch.device("cpu"))
+    learned = run_held_out(config, recorder, 100)
+    blind = run_held_out(config, OpenLoopReplay(recorder.actions), 100)
+    corner = run_held_out(config, controllers.make_controller("corner"), 100)
+    free = {k: r["collision_free_rate"]["mean"] for k, r in (("learned", learned), ("blind", blind),
+                                                             ("corner", corner))}
+    assert learned["reached_all_rate"]["mean"] >= 0.95, learned
+    assert free["learned"] >= 0.95 and free["learned"] >= free["corner"] + 0.07, free
+    assert free["learned"] >= free["blind"] + 0.07, free
+
+
+def test_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path):
+    from tests.test_train import SMOKE
+
+    train(compose_config("experiment=nav1", *SMOKE, "logger.tensorboard=false"), tmp_path / "run")
+    exported = checkpoint.export_policy(tmp_path / "run", tmp_path / "nav1.pt")
+    config = dataclasses.asdict(validate(compose_config("experiment=nav1")))
+    full = checkpoint.load_policy(tmp_path / "run", config)
+    small = checkpoint.load_policy(exported, config)
+    views = torch.rand(7, 2, 5, 5, 5, 5)
+    torch.testing.assert_close(small(views), full(views), rtol=0, atol=0)
+    assert exported.stat().st_size < (tmp_path / "run" / "checkpoints" / "latest.pt").stat().st_size / 2
