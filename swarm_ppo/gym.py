@@ -82,11 +82,24 @@ def _build(maps: MapSet | None, device: str | torch.device, kwargs: dict[str, An
 
 
 def _observation_space(swarm: SwarmEnv) -> spaces.Box:
-    """uint8 (C, X, Y, Z) with the tightest bounds of `SwarmEnv.observe`'s encoding."""
+    """uint8 (C, X, Y, Z) with the tightest bounds of `SwarmEnv.observe`'s encoding; for env.obs=ego float32
+    (P, 5, k, k, k) views with each channel's bounds."""
+    if swarm.cfg.obs == "ego":
+        low = np.array([0, 0, -3, 0, 0], dtype=np.float32)[None, :, None, None, None]
+        own = float(swarm.cost_flat.max()) / swarm.max_steps  # the largest D(p) / max_steps on these maps
+        high = np.array([1, 1, 3, 1, own], dtype=np.float32)[None, :, None, None, None]
+        return spaces.Box(np.broadcast_to(low, swarm.obs_shape), np.broadcast_to(high, swarm.obs_shape),
+                          dtype=np.float32)
     p = swarm.num_particles
     high = np.array([1 + 2 * p] if swarm.cfg.obs == "paper" else [1, p, 1], dtype=np.uint8)  # per channel
     high = np.broadcast_to(high[:, None, None, None], swarm.obs_shape)
     return spaces.Box(0, high, dtype=np.uint8)
+
+
+def _check_render(render_mode: str | None, config: Config) -> None:
+    if render_mode and config.env.obs == "ego":
+        raise ValueError("render_mode='rgb_array' draws the particles from the map grids; env.obs=ego views "
+                         "cannot be drawn (use python -m swarm_ppo.plot)")
 
 
 def _check_options(options: dict | None) -> None:
@@ -110,6 +123,7 @@ class SwarmNavEnv(gymnasium.Env):
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"render_mode={render_mode!r}; choose one of {self.metadata['render_modes']} or None")
         self.config, self.maps = _build(maps, device, kwargs)
+        _check_render(render_mode, self.config)
         self.swarm = SwarmEnv(self.config.env, self.maps, num_envs=1, device=device)
         self.observation_space = _observation_space(self.swarm)
         self.action_space = spaces.Discrete(self.swarm.num_actions)
@@ -184,6 +198,7 @@ class SwarmNavVectorEnv(VectorEnv):
         if num_envs < 1:
             raise ConfigError(f"{ENV_ID}: num_envs={num_envs} must be >= 1")
         self.config, self.maps = _build(maps, device, kwargs)
+        _check_render(render_mode, self.config)
         self.swarm = SwarmEnv(self.config.env, self.maps, num_envs=num_envs, device=device)
         self.num_envs = num_envs
         self.render_mode = render_mode

@@ -42,8 +42,8 @@ from swarm_ppo.config import ConfigError
 
 PLANNERS = ("astar", "dijkstra")
 PATH_COSTS = ("moves", "octile")
-# padded walkable (1 byte) + search stamp (uint32) + cost so far (int64) + parent move (uint8)
-BYTES_PER_VOXEL = 1 + 4 + 8 + 1
+# one record per voxel of the padded map: cost so far (int64), then search stamp, parent move, walkable (int64)
+BYTES_PER_VOXEL = 16
 HEAP_ENTRY_BYTES = 8 + 8 + 4  # f and h (int64 cost units), voxel id (uint32)
 # Costs are integers in units of 2**-32, the move costs 1, √2, √3 rounded once: sums are then exact, so
 # paths of equal cost tie exactly and the (f, h) tie-break steers A* straight through open space; float sums
@@ -51,7 +51,7 @@ HEAP_ENTRY_BYTES = 8 + 8 + 4  # f and h (int64 cost units), voxel id (uint32)
 # slower per query on the tiled open map of docs/maps.md). The rounding is below 1.2e-10 per move.
 COST_UNIT = 1 << 32
 _AXIS_COSTS = np.array([0, COST_UNIT, round(math.sqrt(2) * COST_UNIT), round(math.sqrt(3) * COST_UNIT)], np.int64)
-MAX_PADDED_VOXELS = 1 << 32  # voxel ids are uint32
+MAX_PADDED_VOXELS = 1 << 32  # voxel ids are uint32 in the heap
 _INITIAL_HEAP = 1 << 12
 _ALWAYS_FITS = 1 << 26  # bytes; smaller workspaces are not checked against the memory available
 _NO_HEURISTIC, _MOVE_COUNT, _OCTILE = 0, 1, 2
@@ -175,35 +175,37 @@ def _heuristic(kind, dx, dy, dz, max_step_l1, axis_costs):
 
 
 @numba.njit(cache=True)
-def _search(walk, stride_x, stride_y, deltas, move_nb, move_cost, move_shift, box, box_len, needed, s, t,
-            kind, max_step_l1, axis_costs, stamp, g, parent, mark, hf, hh, hn):
-    """One search on the padded flat grid `walk`; returns (found, cost, expanded, hf, hh, hn).
+def _search(cells, stride_x, stride_y, deltas, move_nb, move_cost, move_shift, box, box_len, needed, s, t,
+            kind, max_step_l1, axis_costs, mark, hf, hh, hn):
+    """One search on the padded flat grid; returns (found, cost, expanded, hf, hh, hn).
 
-    `stamp[v] == mark` means g[v] holds this search's best cost to v, `mark + 1` that v is settled;
-    anything lower is left over from earlier searches. The heap arrays come back possibly grown."""
+    `cells` is (N, 2) int64 per voxel: the cost so far, and (stamp << 9) | (parent move << 1) | walkable.
+    One record per voxel: looking at a neighbour costs one cache miss, not one per array. Stamp `mark`
+    means the cost is this search's best so far, `mark + 1` that the voxel is settled; anything lower is
+    left over from earlier searches. The heap arrays come back possibly grown."""
     closed = mark + 1
     tx, ty, tz = t // stride_x, (t // stride_y) % (stride_x // stride_y), t % stride_y
     sx, sy, sz = s // stride_x, (s // stride_y) % (stride_x // stride_y), s % stride_y
     free = np.zeros(27, np.bool_)
     num_moves = move_nb.shape[0]
     h0 = _heuristic(kind, tx - sx, ty - sy, tz - sz, max_step_l1, axis_costs)
-    g[s] = 0
-    stamp[s] = mark
+    cells[s, 0] = 0
+    cells[s, 1] = (mark << 9) | 1
     size = _push(hf, hh, hn, 0, h0, h0, np.uint32(s))
     expanded = 0
     while size > 0:
         top, size = _pop(hf, hh, hn, size)
         node = np.int64(top)
-        if stamp[node] == closed:
+        if cells[node, 1] >> 9 == closed:
             continue  # a stale entry: this voxel was already settled with a lower cost
-        stamp[node] = closed
+        cells[node, 1] = (closed << 9) | (cells[node, 1] & 511)
         expanded += 1
         if node == t:
-            return True, g[node], expanded, hf, hh, hn
+            return True, cells[node, 0], expanded, hf, hh, hn
         x, y, z = node // stride_x, (node // stride_y) % (stride_x // stride_y), node % stride_y
         for k in range(needed.shape[0]):
-            free[needed[k]] = walk[node + deltas[needed[k]]]
-        base = g[node]
+            free[needed[k]] = cells[node + deltas[needed[k]], 1] & 1
+        base = cells[node, 0]
         for a in range(num_moves):
             legal = True
             for j in range(box_len[a]):
@@ -213,15 +215,14 @@ def _search(walk, stride_x, stride_y, deltas, move_nb, move_cost, move_shift, bo
             if not legal:
                 continue
             v = node + deltas[move_nb[a]]
-            seen = stamp[v]
+            seen = cells[v, 1] >> 9
             if seen == closed:
                 continue
             cost = base + move_cost[a]
-            if seen == mark and cost >= g[v]:
+            if seen == mark and cost >= cells[v, 0]:
                 continue
-            g[v] = cost
-            stamp[v] = mark
-            parent[v] = a
+            cells[v, 0] = cost
+            cells[v, 1] = (mark << 9) | (a << 1) | 1
             h = _heuristic(kind, tx - x - move_shift[a, 0], ty - y - move_shift[a, 1], tz - z - move_shift[a, 2],
                            max_step_l1, axis_costs)
             if size == hf.shape[0]:  # grow the heap; the workspace keeps the larger arrays for later searches
@@ -233,12 +234,12 @@ def _search(walk, stride_x, stride_y, deltas, move_nb, move_cost, move_shift, bo
 
 
 @numba.njit(cache=True)
-def _trace(parent, deltas, move_nb, s, t, stride_x, stride_y):
+def _trace(cells, deltas, move_nb, s, t, stride_x, stride_y):
     """(L, 3) int64 voxels s..t of the padded grid, unpadded, from the parent moves."""
     length = 1
     node = t
     while node != s:
-        node -= deltas[move_nb[parent[node]]]
+        node -= deltas[move_nb[(cells[node, 1] >> 1) & 255]]
         length += 1
     path = np.empty((length, 3), np.int64)
     node = t
@@ -247,7 +248,7 @@ def _trace(parent, deltas, move_nb, s, t, stride_x, stride_y):
         path[i, 1] = (node // stride_y) % (stride_x // stride_y) - 1
         path[i, 2] = node % stride_y - 1
         if i:
-            node -= deltas[move_nb[parent[node]]]
+            node -= deltas[move_nb[(cells[node, 1] >> 1) & 255]]
     return path
 
 
@@ -353,19 +354,16 @@ class VoxelPlanner:
                                f"per voxel) but {free / 2**30:.2f} GiB of memory is available; crop or down-sample "
                                "it (data.crop, data.size)")
         self.moves, self.path_cost, self.corner_cutting = moves, path_cost, bool(corner_cutting)
-        walk = np.zeros(padded_shape, np.bool_)  # the border stays blocked: outside the map is never legal
-        walk[1:-1, 1:-1, 1:-1] = walkable
-        self._walk = walk.ravel()
+        # Written whole here, so every page is in memory before the first search: no page faults in a query.
+        self._cells = np.zeros((padded, 2), np.int64)
+        # the walkable bit; the border stays blocked: outside the map is never legal
+        self._cells.reshape(*padded_shape, 2)[1:-1, 1:-1, 1:-1, 1] = walkable
         self._stride_y = padded_shape[2]
         self._stride_x = padded_shape[1] * padded_shape[2]
         self._deltas = _NEIGHBOURHOOD @ np.array([self._stride_x, self._stride_y, 1], np.int64)
         self._move_nb, self._box, self._box_len, self._needed, self._move_cost, self._max_step_l1 = \
             _move_tables(moves.tobytes(), self.corner_cutting, path_cost)
-        # Allocated untouched (calloc / empty): pages cost memory only once a search visits them.
-        self._stamp = np.zeros(padded, np.uint32)
-        self._g = np.empty(padded, np.int64)
-        self._parent = np.empty(padded, np.uint8)
-        self._search_id = 0
+        self._search_id = 0  # stamps 2 id and 2 id + 1 in 55 bits: they never wrap
         self._heap = (np.empty(_INITIAL_HEAP, np.int64), np.empty(_INITIAL_HEAP, np.int64),
                       np.empty(_INITIAL_HEAP, np.uint32))
 
@@ -381,25 +379,22 @@ class VoxelPlanner:
         """Optimal path from `start` to `goal` (voxel coordinates), or None if either is blocked or none exists."""
         _check_choice("data.planner", algorithm, PLANNERS)
         s, t = self._voxel_id(start, "start"), self._voxel_id(goal, "goal")
-        if not self._walk[s] or not self._walk[t]:
+        if not self._cells[s, 1] & 1 or not self._cells[t, 1] & 1:
             return None
         self._search_id += 1
-        if 2 * self._search_id + 1 >= 1 << 32:  # the stamps would wrap: start the count afresh
-            self._stamp.fill(0)
-            self._search_id = 1
         kind = (_MOVE_COUNT if self.path_cost == "moves" else _OCTILE) if algorithm == "astar" else _NO_HEURISTIC
         try:
             found, cost, expanded, *heap = _search(
-                self._walk, self._stride_x, self._stride_y, self._deltas, self._move_nb, self._move_cost, self.moves,
-                self._box, self._box_len, self._needed, s, t, kind, self._max_step_l1, _AXIS_COSTS, self._stamp,
-                self._g, self._parent, np.uint32(2 * self._search_id), *self._heap)
+                self._cells, self._stride_x, self._stride_y, self._deltas, self._move_nb, self._move_cost, self.moves,
+                self._box, self._box_len, self._needed, s, t, kind, self._max_step_l1, _AXIS_COSTS,
+                2 * self._search_id, *self._heap)
         except MemoryError:
             raise PlannerError(f"the search on the {'x'.join(map(str, self.shape))} map ran out of memory growing "
                                f"its heap ({HEAP_ENTRY_BYTES} bytes per entry)") from None
         self._heap = tuple(heap)
         if not found:
             return None
-        path = _trace(self._parent, self._deltas, self._move_nb, s, t, self._stride_x, self._stride_y)
+        path = _trace(self._cells, self._deltas, self._move_nb, s, t, self._stride_x, self._stride_y)
         return SearchResult(path, cost / COST_UNIT, int(expanded))
 
 

@@ -1,5 +1,8 @@
-"""Map generator invariants, data set file round trip and rejection of bad files."""
+"""Map generator invariants, data set file round trip and rejection of bad files, fingerprints, the
+feasibility check and the progress bar of generation."""
 
+import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -101,17 +104,49 @@ def test_incompatible_data_set(tmp_path):
         dataset.check_compatible(ms, DataConfig(), EnvConfig(moves="face6"), "x.npz")
 
 
-def test_fingerprint_follows_the_content():
+def test_fingerprint_follows_the_content(tmp_path):
     ms = dataset.generate(DataConfig(num_maps=6), EnvConfig(), seed=3)
     same = dataset.generate(DataConfig(num_maps=6), EnvConfig(), seed=3)
     a, b = dataset.fingerprint(ms), dataset.fingerprint(same)
     assert a == b and len(a["map_digests"]) == 6 and len(set(a["map_digests"])) == 6
-    assert a["sha256"] == json.loads(np.load(dataset.save(ms, "/dev/null") if False else _saved(ms))["header"]
-                                     .tobytes())["sha256"]  # the data set file's own header hash
-    moved = dataclasses.replace(same, starts=same.starts[:, ::-1].copy())  # other start sets, same grids
+    with np.load(dataset.save(ms, tmp_path / "maps.npz")) as archive:  # the data set file's own header hash
+        assert a["sha256"] == json.loads(archive["header"].tobytes())["sha256"]
+    moved = dataclasses.replace(same, starts=same.starts[:, ::-1].copy())  # other start sets, the same grids
     c = dataset.fingerprint(moved)
     assert c["sha256"] != a["sha256"] and c["maps_sha256"] == a["maps_sha256"] and c["map_digests"] == a["map_digests"]
     same.obstacles[4, 5, 5, 5] = ~same.obstacles[4, 5, 5, 5]  # one voxel of map 4
     d = dataset.fingerprint(same)
     assert d["maps_sha256"] != a["maps_sha256"]
     assert [x != y for x, y in zip(d["map_digests"], a["map_digests"], strict=True)] == [False] * 4 + [True, False]
+
+
+def test_hopeless_settings_fail_after_the_first_round(monkeypatch):
+    # A footprint as large as the 4^3 map: one obstacle voxel anywhere leaves no walkable path, so no map is
+    # usable, and 1000 of them would take more rounds of resampling than allowed. The first round says so.
+    hopeless = DataConfig(size=[4, 4, 4], max_obstacles=3, footprint=[4, 4, 4], num_maps=1000)
+    env = EnvConfig(num_particles=1, start_box=1)
+    first_rounds = []
+    real = dataset._check_feasible
+    monkeypatch.setattr(dataset, "_check_feasible", lambda kept, drawn, env: (first_rounds.append((kept, drawn)),
+                                                                               real(kept, drawn, env)))
+    with pytest.raises(dataset.DatasetError, match=r"0 of the first 1000 random maps had a path .* would take "
+                                                   r"about [\d,]+ rounds of resampling, more than 1000"):
+        dataset.generate(hopeless, env, seed=0)
+    assert first_rounds == [(0, 1000)]  # one round, not 1000
+    # a quarter of the maps usable (footprint 3^3): a small first round that kept none by chance is no reason
+    # to give up
+    first_rounds.clear()
+    few = dataclasses.replace(hopeless, footprint=[3, 3, 3], num_maps=4)
+    assert dataset.generate(few, env, seed=1).num_maps == 4 and first_rounds == [(0, 4)]
+
+
+def test_generation_shows_progress(capsys, monkeypatch):
+    from swarm_ppo.config import Config
+    from swarm_ppo.train import load_maps
+
+    monkeypatch.setattr(dataset, "PROGRESS_DELAY_S", 0)  # the bar waits a second before it shows; not here
+    load_maps(Config(data=DataConfig(num_maps=30)))  # training shows it with logger.progress=true, the default
+    err = capsys.readouterr().err
+    assert "maps: 100%" in err and "30/30" in err
+    dataset.generate(DataConfig(num_maps=30), EnvConfig(), progress=False)
+    assert capsys.readouterr().err == ""

@@ -198,3 +198,10 @@ def test_gym_doc_runs(tmp_path, monkeypatch, capsys):
     out = capsys.readouterr().out
     assert "SB3 PPO after 128 steps" in out and "episodes; collisions" in out
     assert (tmp_path / "swarm.png").is_file()
+
+
+@pytest.mark.skipif(torch.cuda.is_available(), reason="CUDA is available here")
+def test_cuda_without_cuda_is_a_config_error():
+    for make in (lambda: gymnasium.make(ENV_ID, device="cuda"), lambda: gymnasium.make_vec(ENV_ID, 2, device="cuda")):
+        with pytest.raises(ConfigError, match="device='cuda' but CUDA is not available here; use device=cpu"):
+            make()

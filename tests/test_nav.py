@@ -198,3 +198,20 @@ def test_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path):
     views = torch.rand(7, 2, 5, 5, 5, 5)
     torch.testing.assert_close(small(views), full(views), rtol=0, atol=0)
     assert exported.stat().st_size < (tmp_path / "run" / "checkpoints" / "latest.pt").stat().st_size / 2
+
+
+def test_gymnasium_env_with_ego_views():
+    import gymnasium
+    from gymnasium.utils.env_checker import check_env
+
+    import swarm_ppo.gym  # noqa: F401  (registers SwarmNav-v0)
+
+    kwargs = {"num_maps": 6, "obs": "ego", "reward_potential": 1.0, "reward_distance": 0.0}
+    env = gymnasium.make("SwarmNav-v0", **kwargs)
+    check_env(env.unwrapped, skip_render_check=True)  # rendering ego views is refused, tested below
+    obs, _ = env.reset(seed=0)
+    assert obs.shape == (2, 5, 5, 5, 5) and env.observation_space.contains(obs)
+    with pytest.raises(ValueError, match="ego"):
+        gymnasium.make("SwarmNav-v0", render_mode="rgb_array", **kwargs)
+    vector = gymnasium.make_vec("SwarmNav-v0", num_envs=3, **kwargs)
+    assert vector.reset(seed=0)[0].shape == (3, 2, 5, 5, 5, 5)

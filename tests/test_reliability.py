@@ -90,6 +90,8 @@ def test_non_finite_training_from_the_cli_is_one_line(tmp_path):
                         "ppo.learning_rate=1e12", "ppo.max_grad_norm=1e30", f"hydra.run.dir={tmp_path}"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 2 and "non-finite" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    # it stops in the first iterations, before the first periodic checkpoint (every 50): it says there is none
+    assert "no checkpoint was written yet" in r.stderr and not (tmp_path / "checkpoints" / "latest.pt").exists()
 
 
 def test_unwritable_output_directory(tmp_path):
@@ -426,6 +428,8 @@ CLI_CASES = {
     "plus_unknown": ("train", ["experiment=exp1", "+foo=1"], 2, "unknown config key 'foo'; allowed here: data, env"),
     "force_add_typo": ("train", ["experiment=exp1", "++ppo.lerning_rate=1"], 2,
                        "unknown config key 'ppo.lerning_rate'"),
+    "sweep_typo": ("train", ["-m", "experiment=exp1", "+ppo.lerning_rate=1,2"], 2,
+                   "unknown config key 'ppo.lerning_rate'"),  # the form Hydra suggests after a typo in a sweep
     "typo": ("train", ["experiment=exp1", "ppo.learnin_rate=1"], 2, "unknown config key 'ppo.learnin_rate'"),
     "wrong_type": ("train", ["experiment=exp1", "ppo.epochs=many"], 2, "ppo.epochs"),
     "unknown_group_option": ("train", ["experiment=exp1", "model=wide"], 2, "choose one of doubled, paper"),
@@ -551,3 +555,21 @@ def test_cli_successes_write_where_they_say(cli):
     found = list((paths["evaluate_tree"] / "outputs").rglob("eval.json"))
     assert len(found) == 1 and found[0].relative_to(paths["evaluate_tree"]).parts[:4] == ("outputs", "exp1", "eval",
                                                                                            "corner")
+
+
+def test_trajectories_notebook_finds_the_newest_run_or_says_how_to_make_one(tmp_path):
+    import nbformat
+
+    notebook = Path(__file__).resolve().parent.parent / "notebooks" / "trajectories.ipynb"
+    cell = nbformat.read(notebook, as_version=4).cells[1].source
+    namespace: dict = {}
+    exec(cell[:cell.index("\nRUN_DIR = ")], namespace)  # the imports and newest_run, not the default itself
+    with pytest.raises(FileNotFoundError, match="no training run with a checkpoint under .*python -m swarm_ppo.train"):
+        namespace["newest_run"](str(tmp_path))
+    for name, age in (("old", 100), ("new", 0), ("broken", -100)):
+        run = tmp_path / name
+        (run / "checkpoints").mkdir(parents=True)
+        if name != "broken":  # no checkpoint: not a run to show
+            (run / "checkpoints" / "latest.pt").write_bytes(b"")
+            os.utime(run / "checkpoints" / "latest.pt", (time.time() - age, time.time() - age))
+    assert namespace["newest_run"](str(tmp_path)) == str(tmp_path / "new")
