@@ -85,6 +85,7 @@ class EnvConfig:
     potential_gamma: float = 0.99  # the gamma of F; must equal ppo.gamma for the shaping to keep the optimal policy
     potential_collision_cost: float = 10.0  # cost of one collision in D, in steps (shaping and obs=ego)
     ego_radius: int = 2  # obs=ego: each particle sees the (2r+1)^3 box around itself
+    ego_field: bool = True  # obs=ego: show the cost-to-go channels (false: zeros, the views show only the map)
 
 
 @dataclass

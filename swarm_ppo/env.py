@@ -76,7 +76,8 @@ class SwarmEnv:
             k = 2 * cfg.ego_radius + 1
             self.obs_shape = (self.num_particles, self.obs_channels, k, k, k)
             self.obs_dtype = torch.float32
-            self.view_offsets = box_cells(2 * cfg.ego_radius, dev) - cfg.ego_radius  # (k^3, 3) in flat order
+            self.view_table, self.view_centre, self.view_offsets = self._view_table(cfg.ego_radius)
+            self.view_voxels = len(self.view_table) // self.num_maps  # rows per padded map
 
         b, p = num_envs, self.num_particles
         self.positions = torch.zeros(b, p, 3, dtype=torch.long, device=dev)
@@ -117,21 +118,39 @@ class SwarmEnv:
 
         Channels: obstacle; outside the map (a move there is clamped); the cost-to-go step D(q) - D(p) from the
         particle's voxel p, clipped to [-3, 3] (0 outside); active (not yet delivered), constant over the view;
-        the particle's own D(p) / max_steps, constant over the view. Delivered particles sit on t with D = 0."""
+        the particle's own D(p) / max_steps, constant over the view. Delivered particles sit on t with D = 0.
+        env.ego_field=false zeroes the two cost-to-go channels."""
         b, p = positions.shape[:2]
         k = 2 * self.cfg.ego_radius + 1
-        seen = positions[:, :, None, :] + self.view_offsets  # (B, P, k^3, 3)
-        inside = ((seen >= 0) & (seen <= self.upper)).all(-1)  # (B, P, k^3)
-        clamped = torch.minimum(torch.maximum(seen, torch.zeros_like(self.upper)), self.upper)
-        flat = map_index[:, None, None] * self.voxels + (clamped * self.strides).sum(-1)
-        obstacle = self.obstacles_flat[flat] & inside
-        own = self._lookup(self.cost_flat, positions, map_index)  # (B, P)
-        step = torch.where(inside, (self.cost_flat[flat] - own[..., None]).clamp(-3.0, 3.0), 0.0)
+        centre = map_index[:, None] * self.view_voxels + (positions * self.view_centre).sum(-1)  # (B, P)
+        seen = self.view_table[centre[..., None] + self.view_offsets]  # (B, P, k^3, 3): obstacle, outside, D
+        obstacle, outside, cost = seen.unbind(-1)
+        own = cost[..., k**3 // 2]  # (B, P) D(p), the view's centre
+        step = torch.where(outside > 0, 0.0, (cost - own[..., None]).clamp(-3.0, 3.0))
+        if not self.cfg.ego_field:  # the ablation: obstacles and the map border only
+            own, step = torch.zeros_like(own), torch.zeros_like(step)
         active = ~positions.eq(self.upper).all(-1)  # (B, P)
-        views = torch.stack([obstacle.float(), (~inside).float(), step,
-                             active[..., None].float().expand_as(step),
+        views = torch.stack([obstacle, outside, step, active[..., None].float().expand_as(step),
                              (own / self.max_steps)[..., None].expand_as(step)], dim=2)  # (B, P, 5, k^3)
         return views.view(b, p, EGO_CHANNELS, k, k, k)
+
+    def _view_table(self, radius: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """What the ego views read, built once: every map padded by `radius` on each side, flattened to an
+        (N * X'Y'Z', 3) table of (obstacle, outside, D), so one gather renders every view without clamping.
+        Returns the table, the strides that take a position to its padded flat index (offset by the padding),
+        and the (k^3,) flat offsets of a view's voxels in flat view order."""
+        n, dev = self.num_maps, self.device
+        padded = [s + 2 * radius for s in self.size]
+        table = torch.zeros(n, *padded, 3, device=dev)
+        table[..., 1] = 1.0  # the padding lies outside the map
+        inner = table[:, radius:radius + self.size[0], radius:radius + self.size[1], radius:radius + self.size[2]]
+        inner[..., 0] = self.obstacles.float()
+        inner[..., 1] = 0.0
+        inner[..., 2] = self.cost_flat.view(n, *self.size)
+        strides = torch.tensor([padded[1] * padded[2], padded[2], 1], device=dev)
+        offsets = ((box_cells(2 * radius, dev) - radius) * strides).sum(-1)  # (k^3,)
+        # a position's padded flat index is (position + radius) . strides = position . strides + radius * sum
+        return table.view(-1, 3), strides, offsets + radius * int(strides.sum())
 
     # ---------------------------------------------------------------- reset
     def _start_sets(self, map_index: torch.Tensor) -> torch.Tensor:

@@ -1,12 +1,12 @@
 """`python -m swarm_ppo.evaluate eval.controller=NAME [eval.checkpoint=RUN] [experiment=...]`.
 
 Runs one controller over held-out maps (generated from `eval.data_seed`, or the file `eval.maps`),
-each map once from a fixed start set per particle count, and writes `eval.json` plus a printed
-table: reached-all rate, collision-free rate, collisions per episode, steps to deliver and return,
-each with a 95% confidence interval, per particle count. A checkpoint's training maps are refused as
-evaluation maps (their fingerprints are in the checkpoint) unless `eval.allow_training_maps=true`;
-`eval.json` records where the maps came from and the training data's fingerprint. Run directories
-go to `outputs/<experiment>/eval/<controller>/<time>/`, apart from training runs.
+each map once from a fixed start set per particle count, and prints a table of reached-all rate,
+collision-free rate, collisions per episode and steps to deliver, each with a 95% confidence
+interval, per particle count; `eval.json` holds these and the return. A checkpoint's training
+maps are refused as evaluation maps (their fingerprints are in the checkpoint) unless
+`eval.allow_training_maps=true`; `eval.json` records where the maps came from and the training
+data's fingerprint. Run directories go to `outputs/<experiment>/eval/<controller>/<time>/`, apart from training runs.
 """
 
 from __future__ import annotations

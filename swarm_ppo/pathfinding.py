@@ -18,14 +18,14 @@ that size anchored at it, clipped to the map, holds no obstacle (`walkable_mask`
 
 `VoxelPlanner` holds one map and a search workspace that is allocated once and reset lazily (a per-voxel
 search stamp), so a query touches only the voxels it explores: on a 93 M-voxel map a typical query takes
-under a millisecond, where clearing per-voxel arrays alone would take about a second. Both searches share one binary-heap loop
-compiled with numba; Dijkstra is that loop with a zero heuristic. Heap entries are ordered by
+under a millisecond, where clearing per-voxel arrays alone would take about a second. Both searches share
+one binary-heap loop compiled with numba; Dijkstra is that loop with a zero heuristic. Heap entries are ordered by
 (f, h, voxel id): ties on f pop the entry closest to the goal first, which keeps A* from flooding the
 equal-cost plateaus of a grid, and the voxel id makes the order total, so results are deterministic.
 
-Memory: `BYTES_PER_VOXEL` bytes per voxel of the map padded by one blocked voxel on every side, plus
-`HEAP_ENTRY_BYTES` per heap entry (the heap grows with the search frontier). A map that would not fit the
-memory available raises `PlannerError` before anything is allocated.
+Memory: `BYTES_PER_VOXEL` (16) bytes per voxel of the map padded by one blocked voxel on every side, plus
+`HEAP_ENTRY_BYTES` (20) per heap entry (the heap grows with the search frontier). A map that would not fit
+the memory available raises `PlannerError` before anything is allocated.
 """
 
 from __future__ import annotations

@@ -9,6 +9,8 @@ refused with the reason, never silently edited: clearing the two corners is the 
 .3dmap (Moving AI Lab 3D voxel benchmarks, e.g. Warframe): a header line `voxel X Y Z`, then one
 line `x y z` per blocked voxel, zero-based, 0 <= x < X. Blank lines and extra spaces are allowed;
 anything else is an error naming the file, the line and the reason. A voxel listed twice is blocked.
+The lines are parsed by one compiled pass over the file's bytes (faster than np.loadtxt); a map of
+more than MAX_MAP_VOXELS is refused from its header, before anything is allocated.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ SUFFIXES = (".npy", ".3dmap")
 _HEADER = re.compile(rb"\s*voxel\s+(-?[0-9]+)\s+(-?[0-9]+)\s+(-?[0-9]+)\s*")
 _LINE = re.compile(rb"([^\r\n]*)(\r\n|\r|\n|$)")
 # The largest map a file may describe, checked before anything is allocated: 2**30 voxels (1024^3) is a
-# 1 GiB occupancy volume and about 15 GiB of planner workspace (docs/maps.md), 15x the largest Warframe map.
+# 1 GiB occupancy volume and 16 GiB of planner workspace (docs/maps.md), 16x the largest Warframe map.
 MAX_MAP_VOXELS = 1 << 30
 
 

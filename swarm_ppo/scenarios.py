@@ -118,10 +118,10 @@ def run(map_path: str | Path, scen_path: str | Path, count: int | None = None, p
     scen = ScenarioFile(scen.map_name, scen.points[chosen], scen.lengths[chosen], scen.lines[chosen])
     check_points(scen, walkable, scen_path)
     t0 = time.perf_counter()
-    search = VoxelPlanner(walkable, move_set(moves), path_cost, corner_cutting)
+    voxel_planner = VoxelPlanner(walkable, move_set(moves), path_cost, corner_cutting)
     setup = time.perf_counter() - t0
     free = tuple(int(c) for c in np.unravel_index(np.argmax(walkable), walkable.shape))  # the first free voxel
-    search.search(free, free, planner)  # loads the compiled search, so the first timing is a search's alone
+    voxel_planner.search(free, free, planner)  # loads the compiled search: the first timing is a search alone
     print(f"{'line':>6}  {'start':>14}  {'goal':>14}  {'published':>12}  {'ours':>12}  {'rel. error':>10}  "
           f"{'ms':>9}", file=out)
     seconds, errors, matched, unsolved = [], [], 0, 0
@@ -129,7 +129,7 @@ def run(map_path: str | Path, scen_path: str | Path, count: int | None = None, p
                                   desc="scenarios", unit="scen", disable=not progress, file=sys.stderr):
         start, goal = tuple(int(c) for c in row[:3]), tuple(int(c) for c in row[3:])
         t = time.perf_counter()
-        result = search.search(start, goal, planner)
+        result = voxel_planner.search(start, goal, planner)
         seconds.append(time.perf_counter() - t)
         ours = math.inf if result is None else result.cost
         unsolved += result is None
@@ -345,8 +345,10 @@ def bench_planner(args) -> dict:
     t0 = time.perf_counter()
     graph = csgraph_of(cube, moves, args.path_cost, args.corner_cutting)
     build_s = time.perf_counter() - t0
-    ours_s, ours_cost, _ = _time_ours(VoxelPlanner(cube, moves, args.path_cost, args.corner_cutting), cube_pairs,
-                                      args.planner, "cube, ours")
+    cube_planner = VoxelPlanner(cube, moves, args.path_cost, args.corner_cutting)
+    ours_s, ours_cost, _ = _time_ours(cube_planner, cube_pairs, args.planner, f"cube, ours ({args.planner})")
+    # our Dijkstra too: the same algorithm as scipy's, though ours stops at the goal and scipy's cannot
+    dijkstra_s, dijkstra_cost, _ = _time_ours(cube_planner, cube_pairs, "dijkstra", "cube, ours (dijkstra)")
     scipy_s, scipy_cost = [], []
     for row in tqdm(cube_pairs, desc="cube, scipy", unit="scen", file=sys.stderr):
         s, g = np.ravel_multi_index(tuple(row[:3]), cube.shape), np.ravel_multi_index(tuple(row[3:]), cube.shape)
@@ -358,10 +360,11 @@ def bench_planner(args) -> dict:
     ours_summary, scipy_summary = _summary(ours_s), _summary(scipy_s)
     out["cube"] = {"shape": [int(s) for s in side], "origin": [0, 0, 0], "voxels": int(cube.size),
                    "edges": int(graph.nnz), "scenarios": len(cube_pairs),
-                   "ours": ours_summary, "scipy_dijkstra": scipy_summary,
+                   "ours": ours_summary, "ours_dijkstra": _summary(dijkstra_s), "scipy_dijkstra": scipy_summary,
                    "scipy_graph_build_s": round(build_s, 3),
                    "median_speedup": round(scipy_summary["median_ms"] / ours_summary["median_ms"], 1),
-                   "max_abs_cost_difference": float(np.abs(ours_cost - scipy_cost).max())}
+                   "max_abs_cost_difference": float(max(np.abs(ours_cost - scipy_cost).max(),
+                                                        np.abs(dijkstra_cost - scipy_cost).max()))}
     return out
 
 

@@ -354,7 +354,7 @@ class Trainer:
         return records, sps
 
     def run(self, started: float | None = None) -> dict:
-        """Train until `ppo.total_episodes` (or a stop signal); returns the summary it prints.
+        """Train until `ppo.total_episodes` (or a stop signal); returns the summary (`finish`).
         `started`: perf_counter() when this session began (default: now), for the wall time."""
         cfg, p = self.config, self.config.ppo
         started = time.perf_counter() if started is None else started
@@ -413,8 +413,9 @@ class Trainer:
         writer.add_hparams(hparams, final, run_name="hparams")
 
     def finish(self, seconds: float, trained: bool) -> dict:
-        """Print and return the summary: run directory, episodes, final rates over the last
-        SUMMARY_EPISODES episodes (whole metrics blocks), wall time and the command to evaluate the run."""
+        """The summary: run directory, episodes, final rates over the last SUMMARY_EPISODES episodes (whole
+        metrics blocks), wall time and the command to evaluate the run; `report` holds it as the lines the
+        command line prints (code that calls train() gets the dict and nothing on stdout)."""
         n = self.config.logger.log_every_episodes
         rows = _metrics_rows(self.run_dir)
         tail = rows[-max(1, round(SUMMARY_EPISODES / n)):]
@@ -429,7 +430,7 @@ class Trainer:
                 f"episodes (ppo.total_episodes={self.config.ppo.total_episodes}); raise ppo.total_episodes to train on")
         rates = (f"reached-all {final['reached_all_rate']:.3f}, collision-free {final['collision_free_rate']:.3f} "
                  f"over the last {final['episodes']} episodes" if tail else f"no block of {n} episodes logged yet")
-        print(f"{head}\n  {rates}\n  run directory: {self.run_dir}\n  evaluate it: {summary['evaluate']}")
+        summary["report"] = f"{head}\n  {rates}\n  run directory: {self.run_dir}\n  evaluate it: {summary['evaluate']}"
         return summary
 
 
@@ -625,7 +626,9 @@ def _cli_train(cfg: DictConfig) -> dict:
     from hydra.core.hydra_config import HydraConfig
 
     hydra_config = HydraConfig.get()
-    return train(cfg, hydra_config.runtime.output_dir, overrides=list(hydra_config.overrides.task))
+    summary = train(cfg, hydra_config.runtime.output_dir, overrides=list(hydra_config.overrides.task))
+    print(summary["report"])
+    return summary
 
 
 main = hydra_entry(_cli_train, prepare)

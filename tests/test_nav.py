@@ -88,6 +88,8 @@ def test_ego_view_hand_computed():
     assert origin[2, 0].eq(0).all()  # no cost-to-go step outside the map
     assert origin[3].eq(1).all() and torch.allclose(origin[4], field[0, 0, 0] / env.max_steps)
     assert views[0, 1, 3].eq(0).all()  # the particle on t is delivered
+    blind = ego_env(grid, [[(0, 0, 0), (3, 3, 3)]], ego_field=False).reset()  # env.ego_field=false: map only
+    assert blind[:, :, [2, 4]].eq(0).all() and torch.equal(blind[:, :, [0, 1, 3]], views[:, :, [0, 1, 3]])
 
 
 def test_shaping_telescopes_to_the_potential_difference():

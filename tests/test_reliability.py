@@ -70,6 +70,8 @@ def test_kill_nine_and_resume_matches_an_uninterrupted_run(tmp_path):
     final = subprocess.run([sys.executable, "-m", "swarm_ppo.train", *KILLABLE, *resume, f"hydra.run.dir={run}"],
                            capture_output=True, text=True, timeout=600)
     assert final.returncode == 0, final.stderr
+    assert f"  run directory: {run}" in final.stdout.splitlines()  # the summary, printed at the end
+    assert final.stdout.splitlines()[-1].startswith("  evaluate it: python -m swarm_ppo.evaluate experiment=exp1 ")
     whole, killed = read_metrics(tmp_path / "whole"), read_metrics(run)
     assert len(whole) > 20 and killed == whole  # no duplicated, missing or different line
     assert not list((run / "checkpoints").glob(".*.tmp"))
@@ -221,10 +223,14 @@ def test_sigint_and_sigterm_stop_with_a_checkpoint_and_resume_identically(tmp_pa
         started = lines(run)
         while lines(run) <= started and proc.poll() is None:
             time.sleep(0.05)
-        # A second writer while it trains: refused in code and on the command line, the run untouched.
+        # A second writer while it trains (a new run, then a resume): refused in code and on the command line,
+        # and the run is untouched (its metrics end up byte-identical below).
         with pytest.raises(TrainingError, match=rf"run directory {run}: in use by another process \(pid {proc.pid}\)"):
-            train(compose_config(*STOPPABLE), run)
-        monkeypatch.setattr(sys, "argv", ["train", *STOPPABLE, f"hydra.run.dir={run}"])
+            if signum == signal.SIGTERM:
+                train(compose_config(*STOPPABLE, f"resume={run}"))
+            else:
+                train(compose_config(*STOPPABLE), run)
+        monkeypatch.setattr(sys, "argv", ["train", *argv])  # the same command line again
         with pytest.raises(SystemExit) as exit_info:
             train_main()
         assert exit_info.value.code == 2 and "in use by another process" in capsys.readouterr().err
@@ -253,15 +259,14 @@ def scalars(run):
             if tag != "charts/env_steps_per_s"}  # a wall-clock rate: its values differ from run to run
 
 
-def test_resuming_a_finished_run_keeps_tensorboard_and_one_hparams_entry(tmp_path, capsys):
+def test_resuming_a_finished_run_keeps_tensorboard_and_one_hparams_entry(tmp_path):
     common = ["experiment=exp1", *SMOKE]
     run = tmp_path / "run"
     train(compose_config(*common), run)
     before, hparams = scalars(run), run / "tensorboard" / "hparams"
     assert before and len(list(hparams.glob("events.*"))) == 1
-    capsys.readouterr()
     summary = train(compose_config(*common, f"resume={run}"))  # already finished: nothing to do
-    assert "nothing to train: the run already has" in capsys.readouterr().out
+    assert summary["report"].startswith("nothing to train: the run already has")
     assert summary["episodes"] == checkpoint.load(run)["counters"]["episodes"]
     assert scalars(run) == before and len(list(hparams.glob("events.*"))) == 1
     # longer, with keys training never reads changed: a resume, not a mismatch
@@ -283,11 +288,13 @@ def test_training_summary_names_the_run_and_a_command_that_evaluates_it(tmp_path
 
     # feature_dim and max_steps differ from the exp1 preset: the evaluation command must carry them.
     # 16 episodes per block > ~10 per iteration, so the first progress bar update has no block yet.
-    train(compose_config("experiment=exp1", *SMOKE, "ppo.total_episodes=40", "logger.log_every_episodes=16",
-                         "model.feature_dim=16", "logger.progress=true", "logger.tensorboard=false"), tmp_path / "run")
+    summary = train(compose_config("experiment=exp1", *SMOKE, "ppo.total_episodes=40", "logger.log_every_episodes=16",
+                                   "model.feature_dim=16", "logger.progress=true", "logger.tensorboard=false"),
+                    tmp_path / "run")
     captured = capsys.readouterr()
     assert "reached=–" in captured.err and "coll_free=–" in captured.err  # the bar before any block
-    out = captured.out.splitlines()
+    assert captured.out == ""  # in code: the summary is returned; the command line prints it (kill -9 test)
+    out = summary["report"].splitlines()
     rows = read_metrics(tmp_path / "run")
     episodes = checkpoint.load(tmp_path / "run")["counters"]["episodes"]
     assert out[-4].startswith(f"training finished: {episodes} episodes, ")
