@@ -49,7 +49,8 @@ def setting_table(prefix: str, baseline_tag: str, out) -> None:
         return
     counts = list(per_count(load(seeds[0] / "eval_sampled.json")))
     print(f"\n#### {prefix}\n", file=out)
-    print("| controller | P | reached-all [95% CI] | collision-free [95% CI] | collisions / episode | steps |", file=out)
+    print("| controller | P | reached-all [95% CI] | collision-free [95% CI] | collisions / episode | steps |",
+          file=out)
     print("|---|---|---|---|---|---|", file=out)
     for seed in seeds:
         for mode in ("sampled", "greedy"):
@@ -111,8 +112,29 @@ def ablation_table(setting: str, full: str, out) -> None:
               f"{t['collision_free_rate']:.3f} | {t['loss_entropy']:.3f} | {t['explained_variance']:.3f} |", file=out)
 
 
+def replay_table(out) -> None:
+    files = sorted((RESULTS / "replay").glob("*.json"))
+    if not files:
+        return
+    print("\n| model | actions | collision-free, closed loop | collision-free, its sequences replayed blind on the "
+          "next map | reached-all, closed / blind | action TV under other obstacles |", file=out)
+    print("|---|---|---|---|---|---|", file=out)
+    for path in files:
+        result = load(path)
+        for mode in ("greedy", "sampled"):
+            r = result[mode]
+            closed, blind = r["closed_loop"], r["open_loop_replay"]
+            print(f"| {path.stem} | {mode} | {closed['collision_free_rate']['mean']:.3f} "
+                  f"[{closed['collision_free_rate']['ci95'][0]:.3f}, {closed['collision_free_rate']['ci95'][1]:.3f}] | "
+                  f"{blind['collision_free_rate']['mean']:.3f} "
+                  f"[{blind['collision_free_rate']['ci95'][0]:.3f}, {blind['collision_free_rate']['ci95'][1]:.3f}] | "
+                  f"{closed['reached_all_rate']['mean']:.3f} / {blind['reached_all_rate']['mean']:.3f} | "
+                  f"{r['action_tv_other_obstacles']:.3f} |", file=out)
+
+
 def main() -> None:
     out = sys.stdout
+    replay_table(out)
     for prefix, tag in (("nav1", "nav1"), ("nav1_block", "nav1_block"), ("nav3", "nav3"), ("nav5", "nav5"),
                         ("nav2", "nav2")):
         setting_table(prefix, tag, out)

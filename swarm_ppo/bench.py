@@ -368,8 +368,9 @@ def bench_eval(args) -> dict:
             records.update(evaluate.run_episodes(env, controller, maps.num_maps))
 
         rate = median_rate(run, maps.num_maps, args.repeats)
+        # four significant digits, not an integer: a slow run must not read as 0 episodes/s
         results.append({"experiment": args.experiment, "variant": variant, "episodes": maps.num_maps,
-                        "num_envs": env.num_envs, "episodes_per_s": round(rate),
+                        "num_envs": env.num_envs, "episodes_per_s": float(f"{rate:.4g}"),
                         "mean_episode_steps": round(float(records["steps"].mean()), 2),
                         "reached_all_rate": round(float(records["reached_all"].mean()), 4)})
     return {"benchmark": "eval", "machine": machine(), "device": args.device, "checkpoint": args.checkpoint,

@@ -170,9 +170,10 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
 
 
 def export_policy(source: str | os.PathLike, out: str | os.PathLike) -> Path:
-    """Write the network of a run (or checkpoint) with the config it needs, and nothing else (no optimiser, env
-    or RNG state): a small file for evaluation and figures that `load_policy` reads like a checkpoint. It
-    cannot be resumed from."""
+    """Write the network of a run (or checkpoint) with the config it needs and its training-data fingerprint, and
+    nothing else (no optimiser, env or RNG state): a small file for evaluation and figures that `load_policy`
+    reads like a checkpoint. It cannot be resumed from."""
     state = load(source)
-    save({"config": state["config"], "model": state["model"], "policy_only": True}, out)
+    kept = {k: state[k] for k in ("config", "model", "data_fingerprint") if k in state}  # the held-out check
+    save({**kept, "policy_only": True}, out)
     return Path(out)

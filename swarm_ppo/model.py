@@ -118,7 +118,7 @@ class ActorCritic(nn.Module):
     def act(self, obs: torch.Tensor, greedy: bool = False):
         """Sampled (or greedy) actions with their log-probabilities and the values, all (B,)."""
         logits, value = self(obs)
-        dist = Categorical(logits=logits)
+        dist = Categorical(logits=logits, validate_args=False)  # the argument checks are host syncs on CUDA
         action = logits.argmax(-1) if greedy else dist.sample()
         return action, dist.log_prob(action), value
 

@@ -14,19 +14,27 @@ Two measurements on held-out maps (the same maps and start sets as `evaluate`), 
 from __future__ import annotations
 
 import dataclasses
-import json
 from pathlib import Path
 
 import torch
 from omegaconf import DictConfig
 
 from swarm_ppo import checkpoint
-from swarm_ppo.atomic import atomic_write
+from swarm_ppo.atomic import atomic_write, strict_json
 from swarm_ppo.cli import hydra_entry
 from swarm_ppo.config import Config, ConfigError, validate
 from swarm_ppo.controllers import _PlanReplay
 from swarm_ppo.env import SwarmEnv
-from swarm_ppo.evaluate import PolicyController, held_out_maps, run_episodes, summarize, with_start_sets
+from swarm_ppo.evaluate import (
+    PolicyController,
+    check_held_out,
+    held_out_maps,
+    maps_record,
+    run_episodes,
+    summarize,
+    training_fingerprint,
+    with_start_sets,
+)
 
 
 class Recorder:
@@ -80,9 +88,10 @@ def replay(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
     model = checkpoint.load_policy(config.eval.checkpoint, dataclasses.asdict(config), device)
     count = config.env.num_particles
     maps = held_out_maps(config, [count])
+    held_out = check_held_out(config, maps, training_fingerprint(config))  # refuses the training maps
     env_cfg = dataclasses.replace(config.env, num_particles=count, starts="dataset")
     env_maps = with_start_sets(maps, config.env.start_box, count, config.eval.data_seed)
-    result = {"checkpoint": config.eval.checkpoint, "data_seed": config.eval.data_seed, "maps": maps.num_maps}
+    result = {"checkpoint": config.eval.checkpoint, "maps": maps_record(config, maps), "held_out": held_out}
     for mode in ("greedy", "sampled"):
         torch.manual_seed(config.seed)
         env = SwarmEnv(env_cfg, env_maps, min(config.eval.num_envs, maps.num_maps), device, seed=config.seed)
@@ -95,13 +104,13 @@ def replay(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
     out = Path(config.eval.out)
     out = out if out.is_absolute() else Path(run_dir) / out
     with atomic_write(out) as fh:
-        fh.write(json.dumps(result, indent=1).encode())
+        fh.write(strict_json(result, indent=1).encode())
     for mode in ("greedy", "sampled"):
-        r = result[mode]
-        print(f"{mode:8s} collision-free closed-loop {r['closed_loop']['collision_free_rate']['mean']:.3f} "
-              f"open-loop replay {r['open_loop_replay']['collision_free_rate']['mean']:.3f}; reached-all "
-              f"{r['closed_loop']['reached_all_rate']['mean']:.3f} / {r['open_loop_replay']['reached_all_rate']['mean']:.3f}"
-              f"; action TV under other obstacles {r['action_tv_other_obstacles']:.3f}")
+        closed, blind = (result[mode][k] for k in ("closed_loop", "open_loop_replay"))
+        print(f"{mode:8s} collision-free closed-loop {closed['collision_free_rate']['mean']:.3f} "
+              f"open-loop replay {blind['collision_free_rate']['mean']:.3f}; reached-all "
+              f"{closed['reached_all_rate']['mean']:.3f} / {blind['reached_all_rate']['mean']:.3f}; "
+              f"action TV under other obstacles {result[mode]['action_tv_other_obstacles']:.3f}")
     print(f"wrote {out}")
     return result
 

@@ -200,9 +200,10 @@ def test_same_seed_is_byte_identical_and_seeds_differ(tmp_path):
 # Runs you can trust (issue 12): held-out maps, resume from the run alone, graceful stops, no silent typos, one
 # line instead of a traceback. docs/reliability.md lists each case with its test.
 
-# Short enough for a subprocess test, long enough to be stopped twice: ~10 episodes per iteration, and no periodic
+# Short enough for a subprocess test, long enough to be stopped twice after the checks that run while it trains
+# (15 iterations of ~10 episodes, about 1.2 s on a quiet machine; the checks take two or three); no periodic
 # checkpoint, so a checkpoint that is there after a stop was written by the stop.
-STOPPABLE = ["experiment=exp1", "ppo.total_episodes=60", "ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.epochs=1",
+STOPPABLE = ["experiment=exp1", "ppo.total_episodes=150", "ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.epochs=1",
              "ppo.minibatches=2", "env.max_steps=12", "data.num_maps=16", "logger.progress=false",
              "logger.log_every_episodes=5", "logger.tensorboard=false", "logger.checkpoint_every_iterations=1000"]
 
@@ -215,6 +216,7 @@ def lines(run):
 def test_sigint_and_sigterm_stop_with_a_checkpoint_and_resume_identically(tmp_path, monkeypatch, capsys):
     train(compose_config(*STOPPABLE), tmp_path / "whole")
     run = tmp_path / "run"
+    fresh, resume = compose_config(*STOPPABLE), compose_config(*STOPPABLE, f"resume={run}")  # composed ahead
     rounds = [(signal.SIGINT, [*STOPPABLE, f"hydra.run.dir={run}"]),
               (signal.SIGTERM, [f"resume={run}"])]  # the run alone: its saved config
     for signum, argv in rounds:
@@ -226,14 +228,12 @@ def test_sigint_and_sigterm_stop_with_a_checkpoint_and_resume_identically(tmp_pa
         # A second writer while it trains (a new run, then a resume): refused in code and on the command line,
         # and the run is untouched (its metrics end up byte-identical below).
         with pytest.raises(TrainingError, match=rf"run directory {run}: in use by another process \(pid {proc.pid}\)"):
-            if signum == signal.SIGTERM:
-                train(compose_config(*STOPPABLE, f"resume={run}"))
-            else:
-                train(compose_config(*STOPPABLE), run)
+            train(resume) if signum == signal.SIGTERM else train(fresh, run)
         monkeypatch.setattr(sys, "argv", ["train", *argv])  # the same command line again
         with pytest.raises(SystemExit) as exit_info:
             train_main()
         assert exit_info.value.code == 2 and "in use by another process" in capsys.readouterr().err
+        assert proc.poll() is None, "the run ended before it could be stopped: raise ppo.total_episodes"
         proc.send_signal(signum)
         _, err = proc.communicate(timeout=300)
         assert proc.returncode == 128 + signum, err
