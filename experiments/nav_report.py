@@ -1,5 +1,5 @@
 """Tables of experiments/nav.md, computed from the JSON files under experiments/results/nav/ (nothing typed
-by hand): `python experiments/nav_report.py > /tmp/tables.md`.
+by hand): `python experiments/nav_report.py` prints them, `--write` puts them into nav.md.
 
 Per setting: each training seed's held-out result (sampled and greedy), the mean over seeds with its spread
 (min-max and sample standard deviation), the baselines on the same maps, the per-map gap to the oracle, and
@@ -7,7 +7,9 @@ the ablation table with each run's last-1,000-episode training diagnostics."""
 
 from __future__ import annotations
 
+import io
 import json
+import re
 import statistics
 import sys
 from pathlib import Path
@@ -132,12 +134,34 @@ def replay_table(out) -> None:
                   f"{r['action_tv_other_obstacles']:.3f} |", file=out)
 
 
-def main() -> None:
-    out = sys.stdout
-    replay_table(out)
+def write_report(path: Path) -> None:
+    """Replace the generated blocks of nav.md (between `<!-- NAME:start -->` and `<!-- NAME:end -->`)."""
+    sections = {"replay": io.StringIO(), "tables": io.StringIO(), "ablation": io.StringIO()}
+    replay_table(sections["replay"])
+    settings(sections["tables"])
+    ablation_table("nav1", "nav1_seed0", sections["ablation"])
+    ablation_table("nav5", "nav5_seed0", sections["ablation"])
+    text = path.read_text()
+    for name, block in sections.items():
+        generated = f"<!-- {name}:start -->\n{block.getvalue().strip()}\n<!-- {name}:end -->"
+        text = re.sub(rf"<!-- {name}:start -->\n.*?\n<!-- {name}:end -->", lambda _, g=generated: g, text,
+                      flags=re.S)
+    path.write_text(text)
+
+
+def settings(out) -> None:
     for prefix, tag in (("nav1", "nav1"), ("nav1_block", "nav1_block"), ("nav3", "nav3"), ("nav5", "nav5"),
                         ("nav2", "nav2")):
         setting_table(prefix, tag, out)
+
+
+def main() -> None:
+    if sys.argv[1:] == ["--write"]:
+        write_report(Path(__file__).resolve().parent / "nav.md")
+        return
+    out = sys.stdout
+    replay_table(out)
+    settings(out)
     ablation_table("nav1", "nav1_seed0", out)
     ablation_table("nav5", "nav5_seed0", out)
 
