@@ -100,7 +100,7 @@ class CornerController:
         return self.sequence[env.steps % len(self.sequence)]
 
 
-class _PlanReplay:
+class PlanReplay:
     """Per-environment plans made at episode start and replayed by env.steps; past the end of its plan an
     environment continues with the corner push, repeated."""
 
@@ -134,7 +134,7 @@ class _PlanReplay:
         return torch.where(steps < self.lengths, planned, tail)
 
 
-class FollowPathController(_PlanReplay):
+class FollowPathController(PlanReplay):
     """Apply the map's single-particle optimal path (0,0,0) -> t (the data set's A*/Dijkstra path) to the
     whole swarm, then the corner push. The particle that starts at (0,0,0) follows the path exactly."""
 
@@ -159,7 +159,7 @@ class FollowPathController(_PlanReplay):
         return self.path_actions[maps], self.path_steps[maps]
 
 
-class OracleController(_PlanReplay):
+class OracleController(PlanReplay):
     """Replay the joint-state oracle's plan (`swarm_ppo.oracle.solve`): fewest collisions, then fewest steps,
     within env.max_steps. Where it finds no plan the environment gets the corner push."""
 

@@ -23,7 +23,7 @@ from swarm_ppo import checkpoint
 from swarm_ppo.atomic import atomic_write, strict_json
 from swarm_ppo.cli import hydra_entry
 from swarm_ppo.config import Config, ConfigError, validate
-from swarm_ppo.controllers import _PlanReplay
+from swarm_ppo.controllers import PlanReplay
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.evaluate import (
     PolicyController,
@@ -53,7 +53,7 @@ class Recorder:
         return action
 
 
-class OpenLoopReplay(_PlanReplay):
+class OpenLoopReplay(PlanReplay):
     """Plays the action sequence recorded on map (m + shift) mod N on map m, without looking at the state."""
 
     def __init__(self, actions: torch.Tensor, shift: int = 1):
