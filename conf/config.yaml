@@ -6,7 +6,7 @@ defaults:
   - model: paper
   - ppo: paper
   - logger: default
-  - speed: paper
+  - compute: paper
   - _self_
   - experiment: null
 

@@ -21,7 +21,7 @@
 # WHEEL_DIR (offline install from these wheels), EXTRAS (default [dev]; empty: the run-time dependencies
 # only, fewer wheels to carry; pytest then comes from the image), TOTAL_SECONDS (the whole script's
 # budget, default 540), GPU_TRAIN_SECONDS (the exp2 run's limit; default: what TOTAL_SECONDS leaves),
-# TRAIN_OVERRIDES (extra Hydra overrides for the exp2 run), BENCH_VARIANTS / BENCH_ITERATIONS (device bench train),
+# TRAIN_OVERRIDES (extra Hydra overrides for the exp2 run), BENCH_VARIANTS / BENCH_ITERATIONS (device bench train; variants are words, each an override),
 # CPU_BENCH_VARIANTS / CPU_BENCH_ITERATIONS / CPU_ENV_STEPS (the CPU side-by-side runs, kept short),
 # STEPS (which of "tests syncs bench train" to run: a second, shorter call can train exp2 alone).
 set -euo pipefail
@@ -51,7 +51,7 @@ esac
 # ---------------------------------------------------------------- sizes: the real check, or the smoke test
 if [[ "$SMOKE" == 1 ]]; then
   # A few seconds per step on 2 loaded cores: proves the script's plumbing, measures nothing.
-  TRAIN_BENCH=(--experiments exp1 --variants fp32 --iterations 1 --repeats 1)
+  TRAIN_BENCH=(--experiments exp1 --variants compute=paper --iterations 1 --repeats 1)
   CPU_TRAIN_BENCH=("${TRAIN_BENCH[@]}")
   ENV_BENCH=(--batch-sizes 64 --steps 5 --repeats 1 --maps 5)
   CPU_ENV_BENCH=("${ENV_BENCH[@]}")
@@ -62,11 +62,11 @@ if [[ "$SMOKE" == 1 ]]; then
   DEFAULT_TRAIN_SECONDS=60
   SYNC_OVERRIDES=(ppo.num_envs=8 ppo.rollout_steps=16 ppo.epochs=1 ppo.minibatches=2 env.max_steps=10)
 else
-  TRAIN_BENCH=(--experiments exp1 exp2 --variants ${BENCH_VARIANTS:-fp32 bf16}
+  TRAIN_BENCH=(--experiments exp1 exp2 --variants ${BENCH_VARIANTS:-compute=paper compute.precision=bf16}
                --iterations "${BENCH_ITERATIONS:-3}")
   # The CPU runs are the baseline the GPU is compared with, not the object of study: one variant, fewer
   # iterations and env steps, so that both fit beside the GPU work in one call.
-  CPU_TRAIN_BENCH=(--experiments exp1 exp2 --profile --variants ${CPU_BENCH_VARIANTS:-fp32}
+  CPU_TRAIN_BENCH=(--experiments exp1 exp2 --profile --variants ${CPU_BENCH_VARIANTS:-compute=paper}
                    --iterations "${CPU_BENCH_ITERATIONS:-2}" --repeats 3)
   ENV_BENCH=(--batch-sizes 4096 65536)
   CPU_ENV_BENCH=(--batch-sizes 4096 65536 --steps "${CPU_ENV_STEPS:-20}" --repeats 3 --maps 20)

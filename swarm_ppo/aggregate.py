@@ -11,16 +11,16 @@ the blocks they all have.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 
 import numpy as np
-from scipy import stats
 
 from swarm_ppo.atomic import atomic_write
 from swarm_ppo.checkpoint import NOT_READ_BY_TRAINING, RESUME_MAY_CHANGE, saved_config
-from swarm_ppo.curves import read_metrics, running_mean, stack
+from swarm_ppo.config import dotted_leaves
+from swarm_ppo.curves import draw_band, read_metrics, running_mean, stack
+from swarm_ppo.stats import mean_t_halfwidth
 
 FINAL_METRICS = ("reached_all_rate", "collision_free_rate", "collisions", "episode_length", "reward_mean",
                  "loss_total")
@@ -62,13 +62,6 @@ def load_metrics(run_dir: str | Path) -> list[dict]:
     return rows
 
 
-def _leaves(tree: dict, prefix: str = "") -> dict:
-    out = {}
-    for key, value in tree.items():
-        out.update(_leaves(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value})
-    return out
-
-
 def run_config(run_dir: str | Path) -> dict:
     """A run's saved config (config.yaml) as leaf keys, over today's defaults (keys added since a run
     was trained read as the defaults that reproduce it)."""
@@ -83,7 +76,7 @@ def run_config(run_dir: str | Path) -> dict:
         raise MetricsError(f"{path}: not YAML ({str(exc).splitlines()[0]})") from None
     if not isinstance(saved, dict):
         raise MetricsError(f"{path}: not a config mapping")
-    return _leaves(saved_config({"config": saved}))
+    return dotted_leaves(saved_config({"config": saved}))
 
 
 def check_same_config(run_dirs: list[str | Path]) -> None:
@@ -119,17 +112,7 @@ def load_runs(run_dirs: list[str | Path]) -> list[list[dict]]:
     return runs
 
 
-def mean_ci(values: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """Mean over `axis` (the runs) and the half-width of its 95% t-interval: t_{0.975, n-1} * s / sqrt(n),
-    NaN for a single run."""
-    n = values.shape[axis]
-    mean = values.mean(axis)
-    if n < 2:
-        return mean, np.full_like(mean, np.nan)
-    return mean, stats.t.ppf(0.975, n - 1) * values.std(axis, ddof=1) / math.sqrt(n)
-
-
-def summarize(run_dirs: list[str | Path], last: int = 10) -> dict:
+def summarize_runs(run_dirs: list[str | Path], last: int = 10) -> dict:
     """Final values per run (mean of the last `last` shared blocks) and their mean and 95% CI across runs."""
     if last < 1:
         raise MetricsError(f"--last {last}: must be >= 1")
@@ -139,7 +122,7 @@ def summarize(run_dirs: list[str | Path], last: int = 10) -> dict:
     metrics = {}
     for key in FINAL_METRICS:
         finals = stack(runs, key)[1][:, -k:].mean(1)  # (runs,)
-        mean, half = mean_ci(finals)
+        mean, half = mean_t_halfwidth(finals)
         metrics[key] = {"mean": float(mean), "ci95": None if np.isnan(half) else [float(mean - half),
                                                                                    float(mean + half)],
                         "per_run": finals.tolist()}
@@ -162,23 +145,6 @@ def markdown_table(summary: dict) -> str:
         per_run = ", ".join(f"{v:.4g}" for v in m["per_run"])
         lines.append(f"| {key} | {m['mean']:.4g} | {ci} | {n} | {per_run} |")
     return "\n".join(lines) + "\n"
-
-
-def draw_band(ax, episodes: np.ndarray, values: np.ndarray, label: str, color: str) -> np.ndarray:
-    """Mean over runs (rows of `values`) and, for several runs, its 95% CI band and each run thinly;
-    returns the mean."""
-    from matplotlib.collections import PolyCollection
-
-    mean, half = mean_ci(values)
-    n = len(values)
-    ax.plot(episodes, mean, color=color, lw=1.3, label=label + (f" (mean of {n} runs, 95% CI)" if n > 1 else ""))
-    if n > 1:
-        ax.plot(episodes, values.T, color=color, lw=0.5, alpha=0.4)
-        # Few seeds give wide intervals (t_{0.975,1} = 12.7): the axes fit the runs, the band may run off.
-        outline = np.concatenate([np.column_stack([episodes, mean - half]),
-                                  np.column_stack([episodes, mean + half])[::-1]])
-        ax.add_collection(PolyCollection([outline], facecolors=color, alpha=0.2, linewidths=0), autolim=False)
-    return mean
 
 
 def aggregate_figure(run_dirs: list[str | Path], window: int = 10, title: str | None = None):
@@ -224,7 +190,7 @@ def main(argv: list[str] | None = None) -> None:
             print(f"error: {flag} {path}: must end in {'.md' if flag == '--out-md' else '.png'}", file=sys.stderr)
             sys.exit(2)
     try:
-        table = markdown_table(summarize(args.run_dirs, args.last))
+        table = markdown_table(summarize_runs(args.run_dirs, args.last))
     except MetricsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)

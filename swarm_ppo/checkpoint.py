@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 
 from swarm_ppo.atomic import atomic_write
+from swarm_ppo.config import dotted_leaves
 
 FORMAT = "swarm_ppo.checkpoint"
 VERSION = 2
@@ -25,13 +26,12 @@ LATEST = "latest.pt"
 # meaning of its inputs and outputs depend on them.
 POLICY_KEYS = ("data.size", "env.moves", "env.obs", "env.ego_radius", "model.kernel_size", "model.conv_channels",
                "model.feature_dim", "model.head_dim", "model.value_head")
-# Model keys that change how the network computes, not what: an evaluation may pick them afresh.
-RUNTIME_MODEL_KEYS = ("precision", "channels_last", "inference_chunk")
-# What may change when a run is resumed: how long it runs, how it logs, where it computes, how the rollout
-# is stored (both storages give the same observations). Everything
+# The config group of how the network and the update compute, not what (ComputeConfig): a resume or an
+# evaluation may pick any of its keys afresh.
+COMPUTE = "compute."
+# What may change when a run is resumed: how long it runs, how it logs, where and how it computes. Everything
 # else (maps, reward, PPO values, seed) must match, or the "same run" would silently be another.
-RESUME_MAY_CHANGE = ("ppo.total_episodes", "ppo.rollout_storage", "logger.", "device", "torch_threads", "resume",
-                     "experiment")
+RESUME_MAY_CHANGE = ("ppo.total_episodes", COMPUTE, "logger.", "device", "torch_threads", "resume", "experiment")
 # Keys training never reads (where `generate` writes, how to evaluate, the label of the run): they never
 # count as a mismatch, and a resume keeps the run's own values.
 NOT_READ_BY_TRAINING = ("data.out", "data.overwrite", "eval.", "experiment_name")
@@ -103,11 +103,6 @@ def saved_config(state: dict) -> dict:
     return merge(dataclasses.asdict(Config()), state["config"])
 
 
-def _leaves(tree: dict, prefix: str = "") -> list[str]:
-    return [k for key, v in tree.items() for k in (_leaves(v, f"{prefix}{key}.") if isinstance(v, dict)
-                                                   else [f"{prefix}{key}"])]
-
-
 def _set(config: dict, dotted: str, value) -> None:
     *parents, leaf = dotted.split(".")
     for part in parents:
@@ -124,7 +119,7 @@ def resume_config(state: dict, config: dict, path: str | os.PathLike, given: Col
     saved = saved_config(state)
     merged = copy.deepcopy(saved)
     mismatches = []
-    for key in _leaves(config):
+    for key in dotted_leaves(config):
         if key.startswith(NOT_READ_BY_TRAINING) or not (given is None or any(
                 key == k or key.startswith(f"{k}.") for k in given)):
             continue
@@ -153,18 +148,18 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
     """The trained network of a checkpoint, checked against the run `config` (a plain dict) that will
     feed it observations; the particle count may differ (the network never sees it directly)."""
     from swarm_ppo import model as network
-    from swarm_ppo.config import EnvConfig, ModelConfig
+    from swarm_ppo.config import ComputeConfig, EnvConfig, ModelConfig
     from swarm_ppo.moves import move_set
 
     state = load(path)
     check_compatible(state, config, resolve(path), POLICY_KEYS)
     saved = saved_config(state)
-    # How the network computes (precision, layout, pieces) is the caller's choice; what it computes is
-    # saved. A key missing on either side (an older checkpoint or config) takes the dataclass default.
-    model_cfg = ModelConfig(**{**saved["model"], **{k: config["model"][k] for k in RUNTIME_MODEL_KEYS
-                                                    if k in config.get("model", {})}})
+    # How the network computes (compute.*) is the caller's choice; what it computes is saved. A key
+    # missing from the caller's config (one from before the key existed) takes the dataclass default.
+    compute = ComputeConfig(**config.get("compute", {}))
     env_cfg = EnvConfig(obs=saved["env"]["obs"], ego_radius=saved["env"].get("ego_radius", EnvConfig.ego_radius))
-    model = network.build(model_cfg, env_cfg, tuple(saved["data"]["size"]), len(move_set(saved["env"]["moves"])))
+    model = network.build(ModelConfig(**saved["model"]), env_cfg, tuple(saved["data"]["size"]),
+                          len(move_set(saved["env"]["moves"])), compute)
     model.load_state_dict(state["model"])
     return model.to(device).eval()
 

@@ -32,6 +32,9 @@ from swarm_ppo.config import Config, ConfigError, TrainingError, register_config
 
 CONFIG_DIR = str(Path(__file__).resolve().parent.parent / "conf")
 CONFIG_GROUPS = frozenset(p.name for p in Path(CONFIG_DIR).iterdir() if p.is_dir())  # experiment, model, ...
+# The groups whose options may set any key (`# @package _global_`); an option of any other group (`compute=fast`)
+# sets only the keys under the group's own name.
+GLOBAL_GROUPS = frozenset({"experiment"})
 _HYDRA_FLAGS = ("-m", "--multirun", "--help", "-h", "--hydra-help", "--cfg", "-c", "--info", "-i", "--version")
 # A prepare hook: checks of one entry point on the validated config and the command line's overrides,
 # before Hydra starts; returns Hydra overrides to add (such as the run directory).
@@ -84,17 +87,28 @@ def check_keys(overrides: list[str]) -> None:
 
 
 def given_keys(overrides: list[str]) -> set[str] | None:
-    """The dotted keys an override list sets, or None when it selects a config group (`experiment=exp1`),
-    which sets keys no list names."""
+    """The dotted keys an override list sets (a group option, `compute=fast`, sets the group's key), or None
+    when it selects an option of a global group (`experiment=exp1`), which sets keys no list names."""
     keys = set()
     for override in OverridesParser.create().parse_overrides(overrides):
         key = override.key_or_group
         if _is_hydra_key(key):
             continue
-        if key in CONFIG_GROUPS:
+        if key in GLOBAL_GROUPS:
             return None
         keys.add(key)
     return keys
+
+
+def compose_config(overrides: list[str]) -> Config:
+    """The validated config that conf/config.yaml and `overrides` compose to, as an entry point runs it.
+    A bad override raises one ConfigError naming the key and what is allowed."""
+    try:
+        check_keys(overrides)
+        with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
+            return validate(compose("config", overrides=overrides))
+    except (HydraException, OmegaConfBaseException) as exc:
+        raise ConfigError(describe(exc)) from None
 
 
 def hydra_value(value: str) -> str:

@@ -22,11 +22,16 @@ START_MODES = ("random", "dataset")
 VALUE_HEADS = ("tanh", "linear")
 DELIVERED_REWARDS = ("every_step", "once")
 ROLLOUT_STORAGE = ("obs", "state")
+PRECISIONS = ("fp32", "bf16")
 MAX_PARTICLES = 127  # observations are uint8: 1 (obstacle) + 2 per particle must fit in 255
 
 
 class ConfigError(ValueError):
     """A configuration that cannot work; the message names the key and what is allowed."""
+
+
+class DatasetError(ValueError):
+    """A data set or map file that cannot be used; the message names the file and the reason."""
 
 
 class TrainingError(RuntimeError):
@@ -97,9 +102,6 @@ class ModelConfig:
     feature_dim: int = 32  # 64 in the doubled network of experiments 2-5
     head_dim: int = 16  # 32 in the doubled network
     value_head: str = "tanh"  # tanh: the paper's bounded critic | linear: an unbounded one (ours, docs/paper.md)
-    precision: str = "fp32"  # fp32 | bf16: autocast the network's forward and backward (docs/performance.md)
-    channels_last: bool = False  # run the Conv3d layers in channels-last-3d layout (docs/performance.md)
-    inference_chunk: int = 0  # 0: one pass | N: forwards without gradients (rollout, evaluation) in N-sample pieces
 
 
 @dataclass
@@ -117,16 +119,26 @@ class PPOConfig:
     entropy_coef: float = 0.002  # c2 of eq. 7 (paper: 0.002 exp1, 0.0008 exp2)
     epochs: int = 4  # passes over each batch (ours)
     minibatches: int = 4  # minibatches per pass (ours)
-    # 0: forward and backward each minibatch at once. N: in microbatches of N samples, gradients summed
-    # before the one optimiser step: the same update up to float rounding, in cache-sized pieces that run
-    # faster on CPU (docs/performance.md)
-    microbatch_size: int = 0
     max_grad_norm: float = 0.5  # global gradient-norm clip (ours)
     normalize_advantages: bool = True  # per minibatch (ours)
     clip_value_loss: bool = False  # PPO2-style value clipping with clip_eps (ours: off)
     normalize_rewards: bool = True  # "The rewards are normalized" (§4.1): running return scale
+
+
+@dataclass
+class ComputeConfig:
+    """How the network and the update compute, not what: the same algorithm up to float rounding
+    (docs/performance.md). A resume or an evaluation may change any of these keys."""
+
+    precision: str = "fp32"  # fp32 | bf16: autocast the network's forward and backward
+    channels_last: bool = False  # run the Conv3d layers in channels-last-3d layout
+    inference_chunk: int = 0  # 0: one pass | N: forwards without gradients (rollout, evaluation) in N-sample pieces
+    # 0: forward and backward each minibatch at once. N: in microbatches of N samples, gradients summed
+    # before the one optimiser step: the same update up to float rounding, in cache-sized pieces that run
+    # faster on CPU
+    microbatch_size: int = 0
     # obs: store the rendered grids, (C, n, m, l) uint8 per step | state: store particle positions and the map
-    # index, a few integers per step, and re-render each minibatch (the same observations; docs/performance.md)
+    # index, a few integers per step, and re-render each minibatch (the same observations)
     rollout_storage: str = "obs"
 
 
@@ -169,6 +181,7 @@ class Config:
     env: EnvConfig = field(default_factory=EnvConfig)
     model: ModelConfig = field(default_factory=ModelConfig)
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    compute: ComputeConfig = field(default_factory=ComputeConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     experiment_name: str = "default"
@@ -184,6 +197,15 @@ def register_configs() -> None:
     # The whole schema is the first default of conf/config.yaml, so every group file and override
     # merges into typed nodes in struct mode: unknown keys and wrong types are errors.
     cs.store(name="config_schema", node=Config)
+
+
+def dotted_leaves(tree: dict, prefix: str = "") -> dict[str, Any]:
+    """A nested dict (a config as `dataclasses.asdict` or YAML gives it) as {dotted key: leaf value}, depth
+    first in the dict's order: {"env": {"moves": "paper12"}} -> {"env.moves": "paper12"}."""
+    out = {}
+    for key, value in tree.items():
+        out.update(dotted_leaves(value, f"{prefix}{key}.") if isinstance(value, dict) else {f"{prefix}{key}": value})
+    return out
 
 
 def _choice(key: str, value: str, allowed: tuple[str, ...]) -> None:
@@ -221,6 +243,32 @@ def start_cells(env: EnvConfig) -> int:
     return (env.start_box + 1) ** 3
 
 
+def validate_env(e: EnvConfig, size: list[int] | tuple[int, ...]) -> None:
+    """The checks an `EnvConfig` needs on its own and with the map size; `SwarmEnv` runs them on construction,
+    so a library user who builds one directly gets the same one-line errors as the command line."""
+    _check_numbers(e, "env.")
+    _choice("env.moves", e.moves, MOVE_SETS)
+    _choice("env.obstacles", e.obstacles, OBSTACLE_MODES)
+    _choice("env.obs", e.obs, OBS_MODES)
+    _choice("env.starts", e.starts, START_MODES)
+    _choice("env.delivered_reward", e.delivered_reward, DELIVERED_REWARDS)
+    _positive("env.num_particles", e.num_particles)
+    if e.num_particles > MAX_PARTICLES:
+        raise ConfigError(f"env.num_particles={e.num_particles} must be <= {MAX_PARTICLES}")
+    if e.start_box < 0 or e.start_box >= min(size):
+        raise ConfigError(f"env.start_box={e.start_box} must be in 0..{min(size) - 1} for maps of size {list(size)}")
+    if e.num_particles > start_cells(e):
+        raise ConfigError(f"env.num_particles={e.num_particles} exceeds the {start_cells(e)} cells of the start box "
+                          f"{{0..{e.start_box}}}^3 (env.start_box={e.start_box})")
+    if e.max_steps is not None:
+        _positive("env.max_steps", e.max_steps)
+    if not e.reward_potential >= 0 or not e.potential_collision_cost >= 0:  # also refuses NaN
+        raise ConfigError(f"env.reward_potential={e.reward_potential} and env.potential_collision_cost="
+                          f"{e.potential_collision_cost} must be finite and >= 0")
+    if e.ego_radius < 1:
+        raise ConfigError(f"env.ego_radius={e.ego_radius} must be >= 1")
+
+
 def validate(cfg: Config | DictConfig) -> Config:
     """Reject values that cannot work together, before any work starts. Returns a typed `Config`."""
     if isinstance(cfg, DictConfig):
@@ -254,29 +302,10 @@ def validate(cfg: Config | DictConfig) -> Config:
         raise ConfigError(f"data.crop={list(d.crop)} must be six integers x0 y0 z0 sx sy sz, origin >= 0, extent >= 1")
     _choice("data.planner", d.planner, PLANNERS)
     _choice("data.path_cost", d.path_cost, ("moves", "octile"))
-    _choice("env.moves", e.moves, MOVE_SETS)
-    _choice("env.obstacles", e.obstacles, OBSTACLE_MODES)
-    _choice("env.obs", e.obs, OBS_MODES)
-    _choice("env.starts", e.starts, START_MODES)
-    _choice("env.delivered_reward", e.delivered_reward, DELIVERED_REWARDS)
-    _positive("env.num_particles", e.num_particles)
-    if e.num_particles > MAX_PARTICLES:
-        raise ConfigError(f"env.num_particles={e.num_particles} must be <= {MAX_PARTICLES}")
-    if e.start_box < 0 or e.start_box >= min(d.size):
-        raise ConfigError(f"env.start_box={e.start_box} must be in 0..{min(d.size) - 1} for data.size={list(d.size)}")
-    if e.num_particles > start_cells(e):
-        raise ConfigError(f"env.num_particles={e.num_particles} exceeds the {start_cells(e)} cells of the start box "
-                          f"{{0..{e.start_box}}}^3 (env.start_box={e.start_box})")
-    if e.max_steps is not None:
-        _positive("env.max_steps", e.max_steps)
-    if not e.reward_potential >= 0 or not e.potential_collision_cost >= 0:  # also refuses NaN
-        raise ConfigError(f"env.reward_potential={e.reward_potential} and env.potential_collision_cost="
-                          f"{e.potential_collision_cost} must be finite and >= 0")
+    validate_env(e, d.size)
     if e.reward_potential and e.potential_gamma != p.gamma:
         raise ConfigError(f"env.potential_gamma={e.potential_gamma} must equal ppo.gamma={p.gamma}: shaping with "
                           "another discount changes the optimal policy (Ng et al. 1999)")
-    if e.ego_radius < 1:
-        raise ConfigError(f"env.ego_radius={e.ego_radius} must be >= 1")
     reach = 2 * (m.kernel_size - 1)
     if e.obs == "ego" and (m.kernel_size < 1 or 2 * e.ego_radius + 1 - reach < 1):
         raise ConfigError(f"model.kernel_size={m.kernel_size} does not fit env.ego_radius={e.ego_radius}: two unpadded "
@@ -287,14 +316,15 @@ def validate(cfg: Config | DictConfig) -> Config:
     if len(m.conv_channels) != 2 or min(m.conv_channels) < 1:
         raise ConfigError(f"model.conv_channels={list(m.conv_channels)} must be two positive channel counts")
     _choice("model.value_head", m.value_head, VALUE_HEADS)
-    _choice("model.precision", m.precision, ("fp32", "bf16"))
     _positive("model.feature_dim", m.feature_dim)
     _positive("model.head_dim", m.head_dim)
-    if m.inference_chunk < 0:
-        raise ConfigError(f"model.inference_chunk={m.inference_chunk} must be >= 0 (0: one pass)")
-    _choice("ppo.rollout_storage", p.rollout_storage, ROLLOUT_STORAGE)
-    if p.microbatch_size < 0:
-        raise ConfigError(f"ppo.microbatch_size={p.microbatch_size} must be >= 0 (0: the whole minibatch at once)")
+    c = cfg.compute
+    _choice("compute.precision", c.precision, PRECISIONS)
+    if c.inference_chunk < 0:
+        raise ConfigError(f"compute.inference_chunk={c.inference_chunk} must be >= 0 (0: one pass)")
+    _choice("compute.rollout_storage", c.rollout_storage, ROLLOUT_STORAGE)
+    if c.microbatch_size < 0:
+        raise ConfigError(f"compute.microbatch_size={c.microbatch_size} must be >= 0 (0: the whole minibatch at once)")
     for key in ("total_episodes", "num_envs", "rollout_steps", "epochs", "minibatches", "learning_rate"):
         _positive(f"ppo.{key}", getattr(p, key))
     if (p.num_envs * p.rollout_steps) % p.minibatches:

@@ -5,17 +5,21 @@ Every controller is a callable `controller(env, obs) -> actions (B,) int64`, cal
 holds right after `reset` and after the env's in-place auto-reset), keep the plans as a padded (B, L)
 action tensor and replay them by `env.steps`. Closed-loop controllers read `env.positions` every step.
 Per-step work is batched over environments and particles; only planning loops over the environments
-that just started.
+that just started. `PolicyController` wraps a trained network the same way, and `make_controller(config)`
+builds whichever controller `eval.controller` names.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import itertools
 
 import numpy as np
 import torch
 
+from swarm_ppo import checkpoint
+from swarm_ppo.config import Config, ConfigError
 from swarm_ppo.oracle import UNREACHABLE, OracleResult, distance_fields, solve, transitions
 
 
@@ -63,13 +67,9 @@ def _corner(env) -> torch.Tensor:
 
 
 def _successors(env, positions: torch.Tensor) -> torch.Tensor:
-    """(B, K, A) flat voxels of the particles `positions` (B, K, 3) after each action, in block mode."""
-    dest = torch.minimum(torch.maximum(positions[:, :, None, :] + env.moves, torch.zeros_like(env.upper)),
-                         env.upper)  # (B, K, A, 3)
-    flat = (dest * env.strides).sum(-1)
-    blocked = env.obstacles_flat[env.map_index[:, None, None] * env.voxels + flat]
-    here = (positions * env.strides).sum(-1)[..., None]
-    return torch.where(blocked, here, flat)
+    """(B, K, A) flat voxels of the particles `positions` (B, K, 3) after each action, by the env's own rule."""
+    dest, _ = env.successors(positions[:, :, None, :], env.map_index, env.moves)  # (B, K, A, 3)
+    return (dest * env.strides).sum(-1)
 
 
 class RandomController:
@@ -278,7 +278,20 @@ class MoveToExtremumController(_Gathering):
         return torch.where(descend, best, self._follow(succ))
 
 
-CONTROLLERS = {
+class PolicyController:
+    """A trained network as a controller: greedy (argmax) or sampled actions."""
+
+    def __init__(self, model: torch.nn.Module, greedy: bool):
+        self.model, self.greedy = model, greedy
+
+    @torch.no_grad()
+    def __call__(self, env, obs: torch.Tensor) -> torch.Tensor:
+        return self.model.act(obs, greedy=self.greedy)[0]
+
+
+# The baselines by name; with "checkpoint" (a trained policy) they are config.CONTROLLERS, the values
+# eval.controller allows.
+BASELINES = {
     "random": RandomController,
     "corner": CornerController,
     "follow_path": FollowPathController,
@@ -288,9 +301,24 @@ CONTROLLERS = {
 }
 
 
-def make_controller(name: str, **kwargs):
-    """A controller by name, with its constructor arguments (seed for random, budget for oracle, greedy for
-    move_to_extremum)."""
-    if name not in CONTROLLERS:
-        raise ValueError(f"controller={name!r} is not allowed; choose one of {', '.join(CONTROLLERS)}")
-    return CONTROLLERS[name](**kwargs)
+def make_baseline(name: str, **kwargs):
+    """A baseline controller by name, with its constructor arguments (seed for random, budget for oracle,
+    greedy for move_to_extremum)."""
+    if name not in BASELINES:
+        raise ValueError(f"controller={name!r} is not allowed; choose one of {', '.join(BASELINES)}")
+    return BASELINES[name](**kwargs)
+
+
+def make_controller(config: Config):
+    """The controller `config.eval` names, on `config.device`: the policy of `eval.checkpoint`, checked
+    against the config's data and env, or a baseline with its arguments from the config."""
+    ev = config.eval
+    if ev.controller == "checkpoint":
+        if not ev.checkpoint:
+            raise ConfigError("eval.controller=checkpoint needs eval.checkpoint=RUN_DIR_OR_FILE")
+        model = checkpoint.load_policy(ev.checkpoint, dataclasses.asdict(config), torch.device(config.device))
+        return PolicyController(model, ev.greedy)
+    kwargs = {"budget": ev.oracle_budget} if ev.controller == "oracle" else {}
+    if ev.controller == "random":
+        kwargs = {"seed": config.seed}
+    return make_baseline(ev.controller, **kwargs)

@@ -2,8 +2,8 @@
 
 The shaping term and the ego observation of our navigation recipe (`env.reward_potential`, `env.obs=ego`,
 docs/paper.md) read this field. It is a map property, computed once per map with the env's own movement
-rule (per-axis clamping, `pass` / `block` obstacles, t absorbing; `oracle.transitions` is the same rule on
-the host), by a batched wavefront over all maps at once: Bellman relaxation
+rule (`moves.move_particles`: per-axis clamping, `pass` / `block` obstacles; t absorbing), by a batched
+wavefront over all maps at once: Bellman relaxation
     D(v) <- min_a [ 1 + w * hit(v, a) + D(next(v, a)) ],  D(t) = 0,
 to its fixed point. With every move costing at least 1 the fixed point is reached in at most V sweeps and in
 practice in about the longest optimal path's number of moves.
@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import torch
 
+from swarm_ppo.moves import move_particles
+
 
 def transitions(obstacles: torch.Tensor, moves: torch.Tensor, mode: str) -> tuple[torch.Tensor, torch.Tensor]:
-    """One particle under each action on each map, as `SwarmEnv.step` moves it.
+    """One particle under each action on each map, by the env's movement rule (`moves.move_particles`).
 
     obstacles: (N, X, Y, Z) bool; moves: (A, 3) int64. Returns next (N, V, A) int64 flat voxels and hit
     (N, V, A) bool collisions. The target t (flat index V-1) is absorbing and free of collisions.
@@ -26,14 +28,10 @@ def transitions(obstacles: torch.Tensor, moves: torch.Tensor, mode: str) -> tupl
     upper = torch.tensor(size, device=dev) - 1
     strides = torch.tensor([size[1] * size[2], size[2], 1], device=dev)
     coords = torch.cartesian_prod(*(torch.arange(s, device=dev) for s in size))  # (V, 3) in flat order
-    dest = torch.minimum(torch.maximum(coords[:, None, :] + moves, torch.zeros_like(upper)), upper)  # (V, A, 3)
-    dest_flat = (dest * strides).sum(-1)  # (V, A)
-    hit = obstacles.reshape(n, voxels)[:, dest_flat]  # (N, V, A)
-    if mode == "pass":
-        nxt = dest_flat.expand(n, -1, -1)  # particles enter obstacles; standing in one is the collision
-    else:
-        here = torch.arange(voxels, device=dev)[None, :, None]
-        nxt = torch.where(hit, here, dest_flat)  # the refused move is the collision
+    flat_obstacles = obstacles.reshape(n, voxels)
+    dest, hit = move_particles(coords[None, :, None, :], moves, upper,
+                               lambda q: flat_obstacles[:, (q[0] * strides).sum(-1)], mode)  # (N, V, A, 3), (N, V, A)
+    nxt = (dest * strides).sum(-1).expand_as(hit)  # in pass mode dest does not depend on the map
     absorbing = torch.arange(voxels, device=dev) == voxels - 1
     nxt = torch.where(absorbing[None, :, None], voxels - 1, nxt)
     hit = hit & ~absorbing[None, :, None]

@@ -15,6 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from swarm_ppo.stats import mean_t_halfwidth
+
+BAND_SPREADS = ("ci95", "range")
+
 
 def read_metrics(run_dir: str | Path) -> list[dict]:
     path = Path(run_dir) / "metrics.jsonl"
@@ -45,6 +49,34 @@ def running_mean(x: np.ndarray, window: int) -> np.ndarray:
     return (cumsum[end] - cumsum[start]) / (end - start)
 
 
+def draw_band(ax, episodes: np.ndarray, values: np.ndarray, label: str, color: str,
+              spread: str = "ci95") -> np.ndarray:
+    """The mean over runs (rows of `values`) as a line and, for several runs, a band around it; returns the mean.
+
+    spread="ci95" (`swarm_ppo.aggregate`): the mean's 95% t-interval, with each run drawn thinly under a
+    thicker mean. spread="range" (`plot_runs`): the runs' minimum to maximum."""
+    if spread not in BAND_SPREADS:
+        raise ValueError(f"spread={spread!r} is not allowed; choose one of {', '.join(BAND_SPREADS)}")
+    n = len(values)
+    if spread == "range":
+        mean = values.mean(0)
+        ax.plot(episodes, mean, color=color, label=label, lw=1)
+        if n > 1:
+            ax.fill_between(episodes, values.min(0), values.max(0), color=color, alpha=0.2)
+        return mean
+    from matplotlib.collections import PolyCollection  # matplotlib is loaded only to draw
+
+    mean, half = mean_t_halfwidth(values)
+    ax.plot(episodes, mean, color=color, lw=1.3, label=label + (f" (mean of {n} runs, 95% CI)" if n > 1 else ""))
+    if n > 1:
+        ax.plot(episodes, values.T, color=color, lw=0.5, alpha=0.4)
+        # Few seeds give wide intervals (t_{0.975,1} = 12.7): the axes fit the runs, the band may run off.
+        outline = np.concatenate([np.column_stack([episodes, mean - half]),
+                                  np.column_stack([episodes, mean + half])[::-1]])
+        ax.add_collection(PolyCollection([outline], facecolors=color, alpha=0.2, linewidths=0), autolim=False)
+    return mean
+
+
 def plot_runs(run_dirs: list[str | Path], out: str | Path, title: str | None = None, window: int = 10) -> Path:
     import matplotlib
 
@@ -60,12 +92,7 @@ def plot_runs(run_dirs: list[str | Path], out: str | Path, title: str | None = N
 
     def band(ax, key, label, color, scale=1.0):
         episodes, values = stack(runs, key)
-        values = values * scale
-        mean = values.mean(0)
-        ax.plot(episodes, mean, color=color, label=label, lw=1)
-        if len(runs) > 1:
-            ax.fill_between(episodes, values.min(0), values.max(0), color=color, alpha=0.2)
-        return episodes, mean
+        return episodes, draw_band(ax, episodes, values * scale, label, color, spread="range")
 
     episodes, reward = band(axes[0], "reward_mean", f"mean reward per {n} episodes", "tab:blue")
     axes[0].plot(episodes, running_mean(reward, window), color="tab:orange", label=f"running mean ({window} blocks)")

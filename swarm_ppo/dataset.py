@@ -11,14 +11,16 @@ import hashlib
 import json
 import math
 import os
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
 
+from swarm_ppo import realmaps
 from swarm_ppo.atomic import atomic_write, strict_json
-from swarm_ppo.config import DataConfig, EnvConfig, start_cells
+from swarm_ppo.config import Config, ConfigError, DataConfig, DatasetError, EnvConfig, start_cells
 from swarm_ppo.maps import random_obstacles
 from swarm_ppo.moves import move_set
 from swarm_ppo.pathfinding import shortest_path, walkable_mask
@@ -29,10 +31,6 @@ VERSION = 1
 _ARRAYS = ("obstacles", "paths", "path_lengths", "starts")
 MAX_ROUNDS = 1000  # resampling rounds before generation gives up
 PROGRESS_DELAY_S = 1.0  # the progress bar appears once generation has run this long: quick sets stay quiet
-
-
-class DatasetError(ValueError):
-    """A data set file that cannot be used; the message names the file and the reason."""
 
 
 @dataclass
@@ -103,11 +101,11 @@ def _check_feasible(kept: int, drawn: int, env: EnvConfig) -> None:
     drawn * (1 - a)^r are missing after it (a: the share usable), and the set is complete once that is
     below one map. `a` is taken at the 95% upper confidence bound of `kept` of `drawn` (Clopper-Pearson),
     so a small first round that kept none by chance does not fail."""
-    from scipy.stats import beta
+    from swarm_ppo.stats import clopper_pearson_upper  # scipy loads only when generation needs it
 
     if kept == drawn:
         return
-    share = float(beta.ppf(0.975, kept + 1, drawn - kept))
+    share = clopper_pearson_upper(kept, drawn)
     rounds = math.log(drawn) / -math.log1p(-share)
     if rounds > MAX_ROUNDS:
         raise DatasetError(f"data: {kept} of the first {drawn} random maps had a path (0,0,0) -> t and "
@@ -221,3 +219,87 @@ def check_compatible(mapset: MapSet, data: DataConfig, env: EnvConfig, source: s
     if free.min() < env.num_particles:
         raise DatasetError(f"data set {source}: map {int(free.argmin())} has {int(free.min())} free cells in the "
                            f"start box of {start_cells(env)} but env.num_particles={env.num_particles}")
+
+
+# ---------------------------------------------------------------- real maps
+def mapset_from_volumes(volumes: Sequence[np.ndarray] | np.ndarray, data: DataConfig, env: EnvConfig,
+                        seed: int | None = None, clear_corners: bool = False,
+                        names: Sequence[str] | None = None) -> MapSet:
+    """A data set of the given (X, Y, Z) occupancy volumes, each of size `data.size`.
+
+    Optimal paths use `data.planner`, `env.moves` and `data.footprint`; start sets are drawn from
+    `seed` (default `data.seed`) exactly as `dataset.generate` draws them. `clear_corners` frees
+    (0,0,0) and t where a volume blocks them; otherwise such a volume is refused, as is one with no
+    path (0,0,0) -> t or fewer free start cells than particles. `names` label volumes in messages.
+    """
+    seed = data.seed if seed is None else seed
+    names = list(names) if names is not None else [f"volume {i}" for i in range(len(volumes))]
+    wrong = [f"{name} {list(np.shape(v))}" for v, name in zip(volumes, names, strict=True)
+             if list(np.shape(v)) != list(data.size)]
+    if wrong or not len(volumes):
+        raise DatasetError(f"every volume must have data.size={list(data.size)} "
+                           "(use realmaps.prepare(volume, size=...)); "
+                           f"got {', '.join(wrong) or 'no volumes'}")
+    grids = np.array([np.asarray(v, dtype=bool) for v in volumes])  # (N, X, Y, Z), a copy we may edit
+    corners = ((0, 0, 0), tuple(s - 1 for s in data.size))
+    if clear_corners:
+        for c in corners:
+            grids[(slice(None), *c)] = False
+    for grid, name in zip(grids, names, strict=True):
+        blocked = [c for c in corners if grid[c]]
+        if blocked:
+            raise DatasetError(f"{name}: {' and '.join(map(str, blocked))} blocked; the start (0,0,0) and the "
+                               f"target t={corners[1]} must be free (clear_corners=True frees them)")
+    free = free_box_cells(grids, env.start_box).sum(1)
+    for name, f in zip(names, free, strict=True):
+        if f < env.num_particles:
+            raise DatasetError(f"{name}: {f} free cells in the start box {{0..{env.start_box}}}^3, fewer than "
+                               f"env.num_particles={env.num_particles}")
+    paths = plan_paths(grids, data, env)
+    for name, path in zip(names, paths, strict=True):
+        if path is None:
+            raise DatasetError(f"{name}: no path (0,0,0) -> {corners[1]} with env.moves={env.moves!r} and "
+                               f"data.footprint={list(data.footprint)}")
+    return assemble(grids, paths, data, env, seed, sources=names)  # type: ignore[arg-type]
+
+
+def mapset_from_source(source: str | os.PathLike, data: DataConfig, env: EnvConfig,
+                       crop: Sequence[int] | None = None, seed: int | None = None,
+                       clear_corners: bool = False) -> MapSet:
+    """A data set of one map file, or of every .npy/.3dmap file in a directory (sorted by name),
+    each cropped to `crop` and down-sampled to `data.size`."""
+    source = Path(source)
+    files = sorted(p for p in source.iterdir() if p.suffix in realmaps.SUFFIXES) if source.is_dir() else [source]
+    if not files:
+        raise realmaps.MapFileError(f"{source}: the directory holds no {' or '.join(realmaps.SUFFIXES)} files")
+    volumes = []
+    for f in files:
+        volume = realmaps.load_volume(f)
+        try:
+            volumes.append(realmaps.prepare(volume, crop, data.size))
+        except ConfigError as exc:  # name the file: in a directory, the volumes' shapes differ
+            raise ConfigError(f"{f}: data.{exc}") from None
+    return mapset_from_volumes(volumes, data, env, seed, clear_corners, names=[str(f) for f in files])
+
+
+# ---------------------------------------------------------------- what a run trains on
+def training_maps(config: Config) -> MapSet:
+    """The training maps: the data set file `data.path`, real volumes from `data.source`, or random maps
+    generated from `data.seed`."""
+    if config.data.source:
+        return mapset_from_source(config.data.source, config.data, config.env, crop=config.data.crop,
+                                           clear_corners=config.data.clear_corners)
+    if config.data.path:
+        maps = load(config.data.path)
+        check_compatible(maps, config.data, config.env, config.data.path)
+        return maps
+    return generate(config.data, config.env, progress=config.logger.progress)
+
+
+def map_source(config: Config) -> dict:
+    """Where the training maps come from, as recorded beside their fingerprint."""
+    if config.data.source:
+        return {"kind": "source", "path": str(Path(config.data.source).absolute())}
+    if config.data.path:
+        return {"kind": "file", "path": str(Path(config.data.path).absolute())}
+    return {"kind": "generated", "seed": config.data.seed, "num_maps": config.data.num_maps}

@@ -3,7 +3,9 @@
 State:  positions (B, P, 3) int64, delivered (B, P) bool, map_index (B,), steps (B,).
 One action per environment moves every particle not yet delivered by the same unit vector, clamped
 to the map per axis (the uniform control input). There is no Python loop over environments or
-particles in `step`; finished environments reset onto the next map of the data set in place.
+particles in `step`; finished environments reset onto the next map of the data set in place, and their final
+state comes back in `StepInfo`. The movement rule itself lives in `moves.move_particles`, shared with the
+planners; `state_dict` / `load_state_dict` hold everything `step` changes, for exact resume.
 """
 
 from __future__ import annotations
@@ -13,10 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from swarm_ppo.config import EGO_CHANNELS, EnvConfig, max_steps, obs_channels
+from swarm_ppo.config import EGO_CHANNELS, ConfigError, EnvConfig, max_steps, obs_channels, validate_env
 from swarm_ppo.cost_to_go import cost_to_go
 from swarm_ppo.dataset import MapSet
-from swarm_ppo.moves import move_set
+from swarm_ppo.moves import move_particles, move_set
+from swarm_ppo.sections import Sections
 from swarm_ppo.starts import box_cells, free_box_cells, sample_start_sets
 
 
@@ -31,11 +34,17 @@ class StepInfo:
     delivered: torch.Tensor  # particles delivered after the step (before any reset)
     done_index: torch.Tensor  # (D,) environments that finished this step and were reset
     final_obs: torch.Tensor  # (D, C, X, Y, Z) their last observation, for bootstrapping truncated ones
+    final_positions: torch.Tensor  # (D, P, 3) where their particles ended
+    final_delivered: torch.Tensor  # (D, P) which of them were delivered
 
 
 class SwarmEnv:
     def __init__(self, cfg: EnvConfig, maps: MapSet, num_envs: int, device: str | torch.device = "cpu",
-                 seed: int = 0):
+                 seed: int = 0, sections: Sections | None = None):
+        validate_env(cfg, maps.size)
+        if cfg.starts == "dataset" and maps.starts.shape[1] < cfg.num_particles:
+            raise ConfigError(f"env.starts=dataset needs start sets of env.num_particles={cfg.num_particles} "
+                              f"particles, but the maps' hold {maps.starts.shape[1]}")
         self.cfg = cfg
         self.num_envs = num_envs
         self.num_particles = cfg.num_particles
@@ -44,6 +53,9 @@ class SwarmEnv:
         self.max_steps = max_steps(cfg, self.size)
         self.num_maps = maps.num_maps
         self.maps = maps  # kept for planners and controllers that read paths and grids on the host
+        # `bench train --profile` times rendering as the section "render", wherever it is called from: inside
+        # step, and per minibatch with compute.rollout_storage=state
+        self.sections = sections or Sections()
         dev = self.device
         # Flat voxel index of (x, y, z) is x*strides[0] + y*strides[1] + z.
         self.strides = torch.tensor([self.size[1] * self.size[2], self.size[2], 1], device=dev)
@@ -90,16 +102,30 @@ class SwarmEnv:
 
     # ---------------------------------------------------------------- state <-> observation
     def _lookup(self, table: torch.Tensor, positions: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
-        """(B, P) values of a flat (N*X*Y*Z,) per-map table at the particles' voxels."""
-        flat = map_index[:, None] * self.voxels + (positions * self.strides).sum(-1)
-        return table.index_select(0, flat.view(-1)).view(flat.shape)
+        """(B, ...) values of a flat (N*X*Y*Z,) per-map table at the voxels `positions` (B, ..., 3) of the maps
+        `map_index` (B,)."""
+        batch_map = map_index.view(-1, *[1] * (positions.dim() - 2))
+        flat = batch_map * self.voxels + (positions * self.strides).sum(-1)
+        return table.index_select(0, flat.reshape(-1)).view(flat.shape)
+
+    def successors(self, positions: torch.Tensor, map_index: torch.Tensor,
+                   shift: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Particles at `positions` (B, ..., 3) on the maps `map_index` (B,) after `shift` (broadcastable), under
+        this env's movement rule. Returns next positions (B, ..., 3) and hit (B, ...) collisions."""
+        return move_particles(positions, shift, self.upper,
+                              lambda q: self._lookup(self.obstacles_flat, q, map_index), self.cfg.obstacles)
 
     def observe(self, positions: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
         """(B, C, X, Y, Z) uint8 observation of the given state.
 
         paper: one channel, obstacle voxels 1 plus 2 per particle in the voxel (§3.2).
         channels: obstacles, particle counts, optimal-path voxels as separate channels.
+        ego: (B, P, 5, k, k, k) float32 views, see `_ego_views`.
         """
+        with self.sections("render"):
+            return self._render(positions, map_index)
+
+    def _render(self, positions: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
         if self.cfg.obs == "ego":
             return self._ego_views(positions, map_index)
         b, p = positions.shape[:2]
@@ -160,7 +186,7 @@ class SwarmEnv:
         chosen = sample_start_sets(self.box_free[map_index], self.num_particles, self.generator)
         return self.cells[chosen]
 
-    def _reset_envs(self, idx: torch.Tensor) -> None:
+    def start_episodes(self, idx: torch.Tensor) -> None:
         """Move the environments `idx` (D,) onto the next maps of the data set and fresh start sets."""
         new_map = (self.next_map + torch.arange(len(idx), device=self.device)) % self.num_maps
         self.next_map = (self.next_map + len(idx)) % self.num_maps
@@ -174,7 +200,7 @@ class SwarmEnv:
     def reset(self) -> torch.Tensor:
         """Start every environment on the next map; returns the first observation (B, C, X, Y, Z)."""
         self.next_map = self.episodes_started = 0
-        self._reset_envs(torch.arange(self.num_envs, device=self.device))
+        self.start_episodes(torch.arange(self.num_envs, device=self.device))
         return self.observe(self.positions, self.map_index)
 
     # ---------------------------------------------------------------- step
@@ -183,16 +209,9 @@ class SwarmEnv:
         move = self.moves[actions][:, None, :]  # (B, 1, 3)
         before = self.positions
         active = ~self.delivered  # (B, P) delivered particles are static
-        dest = torch.minimum(torch.maximum(self.positions + move, torch.zeros_like(self.upper)), self.upper)
-        if self.cfg.obstacles == "pass":
-            # particles may enter obstacles; standing in one after the move is a collision
-            new_positions = torch.where(active[..., None], dest, self.positions)
-            collided = self._lookup(self.obstacles_flat, new_positions, self.map_index)
-        else:
-            dest_blocked = self._lookup(self.obstacles_flat, dest, self.map_index)  # (B, P)
-            collided = active & dest_blocked  # the blocked move itself is the collision
-            moved = active & ~dest_blocked
-            new_positions = torch.where(moved[..., None], dest, self.positions)
+        moved, hit = self.successors(self.positions, self.map_index, move)
+        new_positions = torch.where(active[..., None], moved, self.positions)
+        collided = active & hit
         self.positions = new_positions
         on_target = new_positions.eq(self.upper).all(-1)  # (B, P)
         # Reward (eq. 8-12), summed over particles. every_step (the paper as written): delivered particles
@@ -220,9 +239,32 @@ class SwarmEnv:
         delivered = self.delivered.sum(1)
         obs = self.observe(new_positions, self.map_index)
         done_index = done.nonzero().squeeze(1)  # a host sync on CUDA; only finished rows are re-rendered
+        # copies (advanced indexing), taken before the resets below overwrite those rows in place
         final_obs = obs[done_index]
+        final_positions, final_delivered = new_positions[done_index], self.delivered[done_index]
         if len(done_index):
-            self._reset_envs(done_index)
+            self.start_episodes(done_index)
             obs[done_index] = self.observe(self.positions[done_index], self.map_index[done_index])
-        info = StepInfo(target, on_path, collisions, distance, delivered, done_index, final_obs)
+        info = StepInfo(target, on_path, collisions, distance, delivered, done_index, final_obs, final_positions,
+                        final_delivered)
         return obs, reward, terminated, truncated, info
+
+    # ---------------------------------------------------------------- state for exact resume
+    def state_dict(self) -> dict:
+        """Everything `step` and `reset` change: the particles, the episode counters, the data-set cursor and
+        the start-set generator. Maps and config are not included; they come with the constructor."""
+        return {"positions": self.positions.clone(), "delivered": self.delivered.clone(),
+                "map_index": self.map_index.clone(), "steps": self.steps.clone(), "episode_id": self.episode_id.clone(),
+                "next_map": self.next_map, "episodes_started": self.episodes_started,
+                "generator": self.generator.get_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["positions"].shape != self.positions.shape:
+            raise ValueError(f"env state of shape {tuple(state['positions'].shape)} (envs, particles, 3) does not fit "
+                             f"this env's {tuple(self.positions.shape)}")
+        dev = self.device
+        self.positions, self.delivered = state["positions"].to(dev), state["delivered"].to(dev)
+        self.map_index, self.steps = state["map_index"].to(dev), state["steps"].to(dev)
+        self.episode_id = state["episode_id"].to(dev)
+        self.next_map, self.episodes_started = int(state["next_map"]), int(state["episodes_started"])
+        self.generator.set_state(state["generator"])

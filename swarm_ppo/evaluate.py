@@ -24,40 +24,14 @@ from omegaconf import DictConfig
 
 from swarm_ppo import checkpoint, dataset
 from swarm_ppo.atomic import atomic_write, strict_json
-from swarm_ppo.bench import machine, time_pathfinding
 from swarm_ppo.cli import hydra_entry
 from swarm_ppo.config import Config, ConfigError, validate
+from swarm_ppo.controllers import make_controller
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.moves import move_set
 from swarm_ppo.starts import draw_start_sets
-
-Z95 = 1.959963984540054
-
-
-class PolicyController:
-    """A trained network as a controller: greedy (argmax) or sampled actions."""
-
-    def __init__(self, model: torch.nn.Module, greedy: bool):
-        self.model, self.greedy = model, greedy
-
-    @torch.no_grad()
-    def __call__(self, env: SwarmEnv, obs: torch.Tensor) -> torch.Tensor:
-        return self.model.act(obs, greedy=self.greedy)[0]
-
-
-def make_controller(config: Config, device: torch.device):
-    ev = config.eval
-    if ev.controller == "checkpoint":
-        if not ev.checkpoint:
-            raise ConfigError("eval.controller=checkpoint needs eval.checkpoint=RUN_DIR_OR_FILE")
-        model = checkpoint.load_policy(ev.checkpoint, dataclasses.asdict(config), device)
-        return PolicyController(model, ev.greedy)
-    from swarm_ppo import controllers
-
-    kwargs = {"budget": ev.oracle_budget} if ev.controller == "oracle" else {}
-    if ev.controller == "random":
-        kwargs = {"seed": config.seed}
-    return controllers.make_controller(ev.controller, **kwargs)
+from swarm_ppo.stats import mean_normal_ci, wilson_interval
+from swarm_ppo.timing import machine, time_pathfinding
 
 
 def held_out_maps(config: Config, particle_counts: list[int]) -> dataset.MapSet:
@@ -73,9 +47,7 @@ def held_out_maps(config: Config, particle_counts: list[int]) -> dataset.MapSet:
         maps = dataset.load(source)
         dataset.check_compatible(maps, config.data, env, f"eval.maps={source}")
     else:
-        from swarm_ppo import realmaps
-
-        maps = realmaps.mapset_from_source(source, config.data, env, crop=config.data.crop,
+        maps = dataset.mapset_from_source(source, config.data, env, crop=config.data.crop,
                                            clear_corners=config.data.clear_corners)
     return maps.subset(slice(0, config.eval.num_maps))
 
@@ -176,34 +148,18 @@ def run_episodes(env: SwarmEnv, controller, num_episodes: int) -> dict[str, np.n
     return records
 
 
-def rate_ci(successes: float, n: int) -> list[float]:
-    """Wilson score interval for a proportion."""
-    if n == 0:
-        return [math.nan, math.nan]
-    p = successes / n
-    centre = (p + Z95**2 / (2 * n)) / (1 + Z95**2 / n)
-    half = Z95 * math.sqrt(p * (1 - p) / n + Z95**2 / (4 * n * n)) / (1 + Z95**2 / n)
-    return [centre - half, centre + half]
-
-
-def mean_ci(x: np.ndarray) -> dict:
-    if len(x) == 0:
-        return {"mean": math.nan, "ci95": [math.nan, math.nan], "n": 0}
-    half = Z95 * x.std(ddof=1) / math.sqrt(len(x)) if len(x) > 1 else math.nan
-    return {"mean": float(x.mean()), "ci95": [float(x.mean() - half), float(x.mean() + half)], "n": len(x)}
-
-
-def summarize(records: dict[str, np.ndarray]) -> dict:
+def summarize_episodes(records: dict[str, np.ndarray]) -> dict:
+    """Per-episode records (of `run_episodes`) as rates with Wilson intervals and means with normal intervals."""
     n = len(records["reached_all"])
     reached = records["reached_all"] > 0
     free = records["collisions"] == 0
     return {
         "episodes": n,
-        "reached_all_rate": {"mean": float(reached.mean()), "ci95": rate_ci(reached.sum(), n)},
-        "collision_free_rate": {"mean": float(free.mean()), "ci95": rate_ci(free.sum(), n)},
-        "collisions_per_episode": mean_ci(records["collisions"]),
-        "steps_to_deliver": mean_ci(records["steps"][reached]),
-        "return": mean_ci(records["return"]),
+        "reached_all_rate": {"mean": float(reached.mean()), "ci95": wilson_interval(reached.sum(), n)},
+        "collision_free_rate": {"mean": float(free.mean()), "ci95": wilson_interval(free.sum(), n)},
+        "collisions_per_episode": mean_normal_ci(records["collisions"]),
+        "steps_to_deliver": mean_normal_ci(records["steps"][reached]),
+        "return": mean_normal_ci(records["return"]),
     }
 
 
@@ -260,17 +216,17 @@ def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dic
     for count in counts:
         # Fresh seeds and controller per count: a row does not depend on which rows ran before it.
         torch.manual_seed(config.seed)
-        controller = make_controller(config, device)
+        controller = make_controller(config)
         env_cfg = dataclasses.replace(config.env, num_particles=count, starts="dataset")
         env_maps = with_start_sets(maps, config.env.start_box, count, config.eval.data_seed)
         env = SwarmEnv(env_cfg, env_maps, min(config.eval.num_envs, maps.num_maps), device, seed=config.seed)
         records, seconds = timed(run_episodes, env, controller, maps.num_maps)
-        row = {"setting": setting_name(config, maps), "num_particles": count, "summary": summarize(records),
+        row = {"setting": setting_name(config, maps), "num_particles": count, "summary": summarize_episodes(records),
                "seconds_per_map_batched": seconds / maps.num_maps,
                "episodes": {k: v.tolist() for k, v in records.items()}}
         if config.eval.timing:  # the paper's protocol: one map after the other
             torch.manual_seed(config.seed)
-            controller = make_controller(config, device)
+            controller = make_controller(config)
             single = SwarmEnv(env_cfg, env_maps, 1, device, seed=config.seed)
             row["seconds_per_map_one_at_a_time"] = timed(run_episodes, single, controller, maps.num_maps)[1] \
                 / maps.num_maps

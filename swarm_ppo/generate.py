@@ -30,9 +30,8 @@ def generate(cfg: DictConfig) -> str:
     config = validate(cfg)
     check_out(config)
     if config.data.source or config.data.path:
-        from swarm_ppo.train import load_maps
 
-        mapset = load_maps(config)
+        mapset = dataset.training_maps(config)
     else:
         mapset = dataset.generate(config.data, config.env, progress=config.logger.progress)
     out = dataset.save(mapset, config.data.out)

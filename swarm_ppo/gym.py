@@ -37,9 +37,8 @@ from omegaconf.errors import OmegaConfBaseException
 from swarm_ppo import dataset
 from swarm_ppo.cli import describe
 from swarm_ppo.config import Config, ConfigError, DataConfig, EnvConfig, validate
-from swarm_ppo.dataset import MapSet
+from swarm_ppo.dataset import MapSet, training_maps
 from swarm_ppo.env import SwarmEnv
-from swarm_ppo.train import load_maps
 
 ENV_ID = "SwarmNav-v0"
 TERMS = ("target", "on_path", "collisions", "distance")  # eq. 8 terms a, b, c, d summed over particles
@@ -74,7 +73,7 @@ def make_config(device: str | torch.device = "cpu", **kwargs: Any) -> Config:
 def _build(maps: MapSet | None, device: str | torch.device, kwargs: dict[str, Any]) -> tuple[Config, MapSet]:
     config = make_config(device, **kwargs)
     if maps is None:
-        return config, load_maps(config)  # the file data.path, or maps generated from data.seed, as in training
+        return config, training_maps(config)  # the file data.path, or maps generated from data.seed, as in training
     if config.data.path:
         raise ConfigError(f"{ENV_ID}: give maps or data_path, not both")
     dataset.check_compatible(maps, config.data, config.env, "maps")
@@ -148,7 +147,7 @@ class SwarmNavEnv(gymnasium.Env):
         elif self._next_obs is not None:
             obs = self._next_obs
         else:  # mid-episode: move on to the next map, as SwarmEnv does when an episode ends
-            swarm._reset_envs(torch.zeros(1, dtype=torch.long, device=swarm.device))
+            swarm.start_episodes(torch.zeros(1, dtype=torch.long, device=swarm.device))
             obs = swarm.observe(swarm.positions, swarm.map_index)[0]
         self._next_obs = None
         map_index = int(swarm.map_index[0])
@@ -264,28 +263,24 @@ class SwarmNavVectorEnv(VectorEnv):
 
 
 def render_frame(obs: np.ndarray, maps: MapSet, map_index: int, obs_mode: str) -> np.ndarray:
-    """(H, W, 3) uint8 3D view of one observation: obstacles, the optimal path, particles and t."""
+    """(H, W, 3) uint8 3D view of one observation: the scene of `plot.draw_map` (obstacles, the optimal path,
+    t) and the particles, each voxel's dot sized by how many stand in it."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    from swarm_ppo.plot import draw_map
+
     obstacles = maps.obstacles[map_index]
-    path = maps.paths[map_index, : maps.path_lengths[map_index]].astype(float) + 0.5  # voxel centres
     counts = obs[1] if obs_mode == "channels" else obs[0] // 2  # paper encoding: obstacle 1 + 2 per particle
     occupied = np.argwhere(counts)
     target = np.array(obstacles.shape) - 1
     fig = Figure(figsize=(4.8, 4.8), dpi=100)
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot(projection="3d")
-    ax.voxels(obstacles, facecolors=(0.4, 0.4, 0.45, 0.35), edgecolor=(0.2, 0.2, 0.2, 0.25))
-    ax.plot(*path.T, color="tab:green", linewidth=2, label="optimal path")
-    ax.scatter(*(target + 0.5), marker="*", s=250, color="tab:red", depthshade=False, label="target t")
-    ax.scatter(*(occupied + 0.5).T, s=60 * counts[tuple(occupied.T)], color="tab:blue", depthshade=False,
-               label="particles")
-    ax.set(xlim=(0, obstacles.shape[0]), ylim=(0, obstacles.shape[1]), zlim=(0, obstacles.shape[2]),
-           xlabel="x", ylabel="y", zlabel="z")
-    ax.set_box_aspect(obstacles.shape)
+    draw_map(ax, obstacles, maps.paths[map_index, : maps.path_lengths[map_index]])
+    ax.scatter(*occupied.T, s=60 * counts[tuple(occupied.T)], color="tab:green", edgecolors="darkgreen",
+               depthshade=False)
     ax.set_title(f"map {map_index}: {int(counts[tuple(target)])}/{int(counts.sum())} particles on t")
-    ax.legend(loc="upper left", fontsize=7)
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 

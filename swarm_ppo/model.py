@@ -16,7 +16,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
-from swarm_ppo.config import EnvConfig, ModelConfig, obs_channels
+from swarm_ppo.config import ComputeConfig, EnvConfig, ModelConfig, obs_channels
 
 
 def _init(layer: nn.Module, gain: float = math.sqrt(2)) -> nn.Module:
@@ -64,13 +64,15 @@ class EgoEncoder(nn.Module):
 
 class ActorCritic(nn.Module):
     def __init__(self, cfg: ModelConfig, in_channels: int, map_size: tuple[int, int, int], num_actions: int,
-                 ego_view: int = 0):
+                 ego_view: int = 0, compute: ComputeConfig | None = None):
         super().__init__()
-        self.precision = cfg.precision
+        compute = compute or ComputeConfig()  # how it computes; `cfg` says what
+        self.precision = compute.precision
         # channels-last-3d: oneDNN's Conv3d kernels for these 4-8 channel layers are faster in fp32 with the
         # channels innermost (docs/performance.md); the layout changes memory order only, not the function.
-        self.memory_format = torch.channels_last_3d if cfg.channels_last and not ego_view else torch.contiguous_format
-        self.inference_chunk = cfg.inference_chunk
+        self.memory_format = (torch.channels_last_3d if compute.channels_last and not ego_view
+                              else torch.contiguous_format)
+        self.inference_chunk = compute.inference_chunk
         if ego_view:  # obs=ego: views of side ego_view around each particle
             self.features = EgoEncoder(cfg, ego_view)
             width = self.features.out_dim
@@ -97,7 +99,7 @@ class ActorCritic(nn.Module):
 
     def _pieces(self, obs: torch.Tensor) -> tuple[torch.Tensor, ...]:
         # Without gradients the samples are independent, so a large batch runs in cache-sized pieces
-        # (model.inference_chunk); with gradients the trainer splits minibatches itself (ppo.microbatch_size).
+        # (compute.inference_chunk); with gradients the trainer splits minibatches itself (compute.microbatch_size).
         if self.inference_chunk and not torch.is_grad_enabled():
             return obs.split(self.inference_chunk)
         return (obs,)
@@ -123,7 +125,8 @@ class ActorCritic(nn.Module):
         return action, dist.log_prob(action), value
 
 
-def build(cfg: ModelConfig, env: EnvConfig, map_size: tuple[int, int, int], num_actions: int) -> ActorCritic:
+def build(cfg: ModelConfig, env: EnvConfig, map_size: tuple[int, int, int], num_actions: int,
+          compute: ComputeConfig | None = None) -> ActorCritic:
     """The actor-critic that reads the observations of `env` (`env.obs` picks the feature network)."""
     view = 2 * env.ego_radius + 1 if env.obs == "ego" else 0
-    return ActorCritic(cfg, obs_channels(env), map_size, num_actions, ego_view=view)
+    return ActorCritic(cfg, obs_channels(env), map_size, num_actions, ego_view=view, compute=compute)

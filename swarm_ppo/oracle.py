@@ -21,7 +21,10 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+import torch
 
+from swarm_ppo import cost_to_go
+from swarm_ppo.config import OBSTACLE_MODES
 from swarm_ppo.pathfinding import _heap_pop, _heap_push
 
 UNREACHABLE = 1 << 30  # distance-field value of voxels from which t cannot be reached
@@ -30,7 +33,6 @@ _LABEL_BITS = 28
 _H_BITS = 8
 _F_BITS = 63 - _LABEL_BITS - _H_BITS
 _LABEL_MASK = (1 << _LABEL_BITS) - 1
-OBSTACLE_MODES = ("pass", "block")
 
 
 @dataclass
@@ -44,27 +46,15 @@ class OracleResult:
 
 
 def transitions(obstacles: np.ndarray, moves: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray]:
-    """One particle under each action, as `SwarmEnv.step` moves it.
+    """One particle under each action, as `SwarmEnv.step` moves it (`cost_to_go.transitions` on one map).
 
     Returns next (V, A) int32 flat voxel and hit (V, A) int8 collisions (flat index x*Y*Z + y*Z + z).
     The target t (flat index V-1) is absorbing and free of collisions, as delivered particles are static.
     """
     if mode not in OBSTACLE_MODES:
         raise ValueError(f"env.obstacles={mode!r} is not allowed; choose one of {', '.join(OBSTACLE_MODES)}")
-    shape = np.array(obstacles.shape)
-    coords = np.indices(obstacles.shape).reshape(3, -1).T  # (V, 3)
-    dest = np.clip(coords[:, None, :] + moves[None, :, :], 0, shape - 1)  # (V, A, 3)
-    dest_flat = np.ravel_multi_index(tuple(np.moveaxis(dest, -1, 0)), obstacles.shape)  # (V, A)
-    occupied = obstacles.reshape(-1)[dest_flat]
-    if mode == "pass":
-        nxt = dest_flat  # particles enter obstacles; standing in one is the collision
-    else:
-        nxt = np.where(occupied, np.arange(len(coords))[:, None], dest_flat)  # the refused move is the collision
-    nxt = nxt.astype(np.int32)
-    hit = occupied.astype(np.int8)
-    nxt[-1] = len(coords) - 1
-    hit[-1] = 0
-    return nxt, hit
+    nxt, hit = cost_to_go.transitions(torch.from_numpy(obstacles)[None], torch.from_numpy(moves), mode)
+    return nxt[0].numpy().astype(np.int32), hit[0].numpy().astype(np.int8)
 
 
 @numba.njit(cache=True)

@@ -22,7 +22,8 @@ import torch
 
 from swarm_ppo.atomic import atomic_write
 from swarm_ppo.config import CONTROLLERS, Config, EnvConfig, validate
-from swarm_ppo.dataset import MapSet
+from swarm_ppo.controllers import make_controller
+from swarm_ppo.dataset import MapSet, training_maps
 from swarm_ppo.env import SwarmEnv
 
 OBSTACLE_FACE = (0.35, 0.45, 0.6, 0.22)  # semi-transparent, so paths behind obstacles stay visible
@@ -47,14 +48,6 @@ class Episode:
         return len(self.actions)
 
 
-class _EndStateEnv(SwarmEnv):
-    """`step` resets a finished episode in place; keep the positions it ended in."""
-
-    def _reset_envs(self, idx: torch.Tensor) -> None:
-        self.ended_positions = self.positions.clone()
-        super()._reset_envs(idx)
-
-
 def rollout_trajectory(source: SwarmEnv | MapSet, controller, map_index: int = 0,
                        env_cfg: EnvConfig | None = None) -> Episode:
     """Run one episode on map `map_index` from its data-set start set, until the first done.
@@ -76,7 +69,7 @@ def rollout_trajectory(source: SwarmEnv | MapSet, controller, map_index: int = 0
         raise ValueError(f"the maps' start sets hold {maps.starts.shape[1]} particles but env.num_particles="
                          f"{env_cfg.num_particles}; see evaluate.with_start_sets")
     one_map = maps.subset(slice(map_index, map_index + 1))
-    env = _EndStateEnv(dataclasses.replace(env_cfg, starts="dataset"), one_map, 1, device)
+    env = SwarmEnv(dataclasses.replace(env_cfg, starts="dataset"), one_map, 1, device)
     obs = env.reset()
     positions, actions, collisions, rewards = [env.positions[0].clone()], [], [], []
     while True:
@@ -86,7 +79,7 @@ def rollout_trajectory(source: SwarmEnv | MapSet, controller, map_index: int = 0
         collisions.append(info.collisions[0])
         rewards.append(reward[0])
         if len(info.done_index):
-            positions.append(env.ended_positions[0])
+            positions.append(info.final_positions[0])  # `step` has already reset the env in place
             break
         positions.append(env.positions[0].clone())
     return Episode(map_index, one_map.obstacles[0], one_map.paths[0, : one_map.path_lengths[0]].astype(np.int64),
@@ -116,24 +109,36 @@ def _summary(episode: Episode, upto: int | None = None) -> str:
     return f"{head}: {delivered} delivered at the time limit ({t} steps), {counted}"
 
 
+def draw_map(ax, obstacles: np.ndarray, path: np.ndarray) -> None:
+    """The scene under every figure (episodes here, `gym` render frames): obstacle voxels (X, Y, Z), the
+    optimal single-particle path (L, 3) in red and the target t, on equal-aspect axes. Voxel (i, j, k) is
+    drawn around the point (i, j, k), so particles and paths are plotted at their integer coordinates."""
+    from matplotlib.ticker import MaxNLocator
+
+    size = np.array(obstacles.shape)
+    # Draw in a fixed order rather than by depth: mplot3d sorts whole artists by their mean depth, which
+    # would hide trajectories behind cubes they pass in front of. The translucent cubes go first.
+    ax.computed_zorder = False
+    corners = np.indices(size + 1) - 0.5
+    ax.voxels(*corners, obstacles, facecolors=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, linewidth=0.4)
+    # wider than the trajectories, so that a particle on the optimal path leaves it visible as an outline
+    ax.plot(*path.T, color="red", lw=4.5, alpha=0.85, marker="o", ms=3)
+    ax.scatter(*(size - 1), s=260, color="red", edgecolors="darkred", depthshade=False)
+    ax.set(xlim=(-0.5, size[0] - 0.5), ylim=(-0.5, size[1] - 0.5), zlim=(-0.5, size[2] - 0.5),
+           xlabel="x", ylabel="y", zlabel="z")
+    ax.set_box_aspect(tuple(size))  # equal aspect: one voxel is a cube
+    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
+        axis.set_major_locator(MaxNLocator(6, integer=True))
+    ax.view_init(elev=22, azim=-58)
+
+
 def draw_episode(ax, episode: Episode, upto: int | None = None, legend: bool = True) -> None:
     """Draw on a 3D axes; `upto` = number of steps shown (default all)."""
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
-    from matplotlib.ticker import MaxNLocator
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-    size = np.array(episode.obstacles.shape)
-    target = size - 1
-    # Draw in a fixed order rather than by depth: mplot3d sorts whole artists by their mean depth, which
-    # would hide trajectories behind cubes they pass in front of. The translucent cubes go first.
-    ax.computed_zorder = False
-    # Corners at half-integers put voxel (i, j, k) around the point (i, j, k), where paths are drawn.
-    corners = np.indices(size + 1) - 0.5
-    ax.voxels(*corners, episode.obstacles, facecolors=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, linewidth=0.4)
-    # wider than the trajectories, so that a particle on the optimal path leaves it visible as an outline
-    ax.plot(*episode.path.T, color="red", lw=4.5, alpha=0.85, marker="o", ms=3)
-    ax.scatter(*target, s=260, color="red", edgecolors="darkred", depthshade=False)
+    draw_map(ax, episode.obstacles, episode.path)
     shown = episode.positions[: (episode.steps if upto is None else upto) + 1]  # (t+1, P, 3)
     colors = _particle_colors(shown.shape[1])
     ax.add_collection3d(Line3DCollection(shown.transpose(1, 0, 2), colors=colors, linewidths=2))
@@ -143,12 +148,6 @@ def draw_episode(ax, episode: Episode, upto: int | None = None, legend: bool = T
     ax.plot(*hits.T, ls="", marker="X", ms=8, color="darkorange", mec="black", mew=0.5)
     ax.scatter(*shown[0].T, s=110, color=colors, edgecolors="darkgreen", depthshade=False)
     ax.plot(*shown[-1].T, ls="", marker="o", ms=6, mfc="white", mec="darkgreen", mew=1.5)
-    ax.set(xlim=(-0.5, size[0] - 0.5), ylim=(-0.5, size[1] - 0.5), zlim=(-0.5, size[2] - 0.5),
-           xlabel="x", ylabel="y", zlabel="z")
-    ax.set_box_aspect(tuple(size))  # equal aspect: one voxel is a cube
-    for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
-        axis.set_major_locator(MaxNLocator(6, integer=True))
-    ax.view_init(elev=22, azim=-58)
     if legend:
         handles = [Patch(facecolor=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, label="obstacle"),
                    Line2D([], [], color="red", lw=4, alpha=0.85, label="optimal path"),
@@ -246,24 +245,15 @@ def episode_maps(config: Config, which: str = "heldout") -> MapSet:
     """The maps of a figure with one start set of `env.num_particles` per map: `heldout` = the maps of
     `swarm_ppo.evaluate` (`eval.num_maps` from `eval.data_seed`), `train` = the training data set."""
     from swarm_ppo.evaluate import held_out_maps, with_start_sets
-    from swarm_ppo.train import load_maps
 
     count = config.env.num_particles
     if which == "heldout":
         maps, seed = held_out_maps(config, [count]), config.eval.data_seed
     elif which == "train":
-        maps, seed = load_maps(config), config.data.seed
+        maps, seed = training_maps(config), config.data.seed
     else:
         raise ValueError(f"maps={which!r} is not allowed; choose heldout or train")
     return with_start_sets(maps, config.env.start_box, count, seed)
-
-
-def make_controller(config: Config):
-    """The controller of `config.eval` (the checkpoint's policy or a named baseline), built as
-    `swarm_ppo.evaluate` builds it, on `config.device`."""
-    from swarm_ppo.evaluate import make_controller as build
-
-    return build(config, torch.device(config.device))
 
 
 def controller_label(config: Config) -> str:

@@ -1,7 +1,7 @@
 """Maps from real voxel volumes: a thresholded scan saved as .npy, or a Moving AI Lab .3dmap file.
 
 The path from a file to a data set: `load_volume` -> `prepare` (crop a box, then max-pool down to the
-map size: a coarse voxel is blocked if any fine voxel in it is) -> `mapset_from_volumes`, which plans
+map size: a coarse voxel is blocked if any fine voxel in it is) -> `dataset.mapset_from_volumes`, which plans
 each map's optimal path and draws its start set as `dataset.generate` does for random maps. A map
 that the paper's setting cannot use (start or target blocked, no path, too few free start cells) is
 refused with the reason, never silently edited: clearing the two corners is the caller's choice.
@@ -25,9 +25,7 @@ import numba
 import numpy as np
 
 from swarm_ppo.atomic import atomic_write
-from swarm_ppo.config import ConfigError, DataConfig, EnvConfig
-from swarm_ppo.dataset import DatasetError, MapSet, assemble, plan_paths
-from swarm_ppo.starts import free_box_cells
+from swarm_ppo.config import ConfigError, DatasetError
 
 SUFFIXES = (".npy", ".3dmap")
 _HEADER = re.compile(rb"\s*voxel\s+(-?[0-9]+)\s+(-?[0-9]+)\s+(-?[0-9]+)\s*")
@@ -235,65 +233,3 @@ def prepare(volume: np.ndarray, crop: Sequence[int] | None = None, size: Sequenc
     if crop is not None:
         volume = crop_box(volume, crop)
     return volume if size is None else downsample(volume, size)
-
-
-
-# ---------------------------------------------------------------- data sets
-def mapset_from_volumes(volumes: Sequence[np.ndarray] | np.ndarray, data: DataConfig, env: EnvConfig,
-                        seed: int | None = None, clear_corners: bool = False,
-                        names: Sequence[str] | None = None) -> MapSet:
-    """A data set of the given (X, Y, Z) occupancy volumes, each of size `data.size`.
-
-    Optimal paths use `data.planner`, `env.moves` and `data.footprint`; start sets are drawn from
-    `seed` (default `data.seed`) exactly as `dataset.generate` draws them. `clear_corners` frees
-    (0,0,0) and t where a volume blocks them; otherwise such a volume is refused, as is one with no
-    path (0,0,0) -> t or fewer free start cells than particles. `names` label volumes in messages.
-    """
-    seed = data.seed if seed is None else seed
-    names = list(names) if names is not None else [f"volume {i}" for i in range(len(volumes))]
-    wrong = [f"{name} {list(np.shape(v))}" for v, name in zip(volumes, names, strict=True)
-             if list(np.shape(v)) != list(data.size)]
-    if wrong or not len(volumes):
-        raise DatasetError(f"every volume must have data.size={list(data.size)} (use prepare(volume, size=...)); "
-                           f"got {', '.join(wrong) or 'no volumes'}")
-    grids = np.array([np.asarray(v, dtype=bool) for v in volumes])  # (N, X, Y, Z), a copy we may edit
-    corners = ((0, 0, 0), tuple(s - 1 for s in data.size))
-    if clear_corners:
-        for c in corners:
-            grids[(slice(None), *c)] = False
-    for grid, name in zip(grids, names, strict=True):
-        blocked = [c for c in corners if grid[c]]
-        if blocked:
-            raise DatasetError(f"{name}: {' and '.join(map(str, blocked))} blocked; the start (0,0,0) and the "
-                               f"target t={corners[1]} must be free (clear_corners=True frees them)")
-    free = free_box_cells(grids, env.start_box).sum(1)
-    for name, f in zip(names, free, strict=True):
-        if f < env.num_particles:
-            raise DatasetError(f"{name}: {f} free cells in the start box {{0..{env.start_box}}}^3, fewer than "
-                               f"env.num_particles={env.num_particles}")
-    paths = plan_paths(grids, data, env)
-    for name, path in zip(names, paths, strict=True):
-        if path is None:
-            raise DatasetError(f"{name}: no path (0,0,0) -> {corners[1]} with env.moves={env.moves!r} and "
-                               f"data.footprint={list(data.footprint)}")
-    return assemble(grids, paths, data, env, seed, sources=names)  # type: ignore[arg-type]
-
-
-def mapset_from_source(source: str | os.PathLike, data: DataConfig, env: EnvConfig,
-                       crop: Sequence[int] | None = None, seed: int | None = None,
-                       clear_corners: bool = False) -> MapSet:
-    """A data set of one map file, or of every .npy/.3dmap file in a directory (sorted by name),
-    each cropped to `crop` and down-sampled to `data.size`."""
-    source = Path(source)
-    files = sorted(p for p in source.iterdir() if p.suffix in SUFFIXES) if source.is_dir() else [source]
-    if not files:
-        raise MapFileError(f"{source}: the directory holds no {' or '.join(SUFFIXES)} files")
-    volumes = []
-    for f in files:
-        volume = load_volume(f)
-        try:
-            volumes.append(prepare(volume, crop, data.size))
-        except ConfigError as exc:  # name the file: in a directory, the volumes' shapes differ
-            raise ConfigError(f"{f}: data.{exc}") from None
-    return mapset_from_volumes(volumes, data, env, seed, clear_corners, names=[str(f) for f in files])
-

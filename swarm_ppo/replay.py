@@ -23,15 +23,14 @@ from swarm_ppo import checkpoint
 from swarm_ppo.atomic import atomic_write, strict_json
 from swarm_ppo.cli import hydra_entry
 from swarm_ppo.config import Config, ConfigError, validate
-from swarm_ppo.controllers import PlanReplay
+from swarm_ppo.controllers import PlanReplay, PolicyController
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.evaluate import (
-    PolicyController,
     check_held_out,
     held_out_maps,
     maps_record,
     run_episodes,
-    summarize,
+    summarize_episodes,
     training_fingerprint,
     with_start_sets,
 )
@@ -96,9 +95,9 @@ def replay(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
         torch.manual_seed(config.seed)
         env = SwarmEnv(env_cfg, env_maps, min(config.eval.num_envs, maps.num_maps), device, seed=config.seed)
         recorder = Recorder(PolicyController(model, greedy=mode == "greedy"), maps.num_maps, env.max_steps, device)
-        closed = summarize(run_episodes(env, recorder, maps.num_maps))
+        closed = summarize_episodes(run_episodes(env, recorder, maps.num_maps))
         env = SwarmEnv(env_cfg, env_maps, min(config.eval.num_envs, maps.num_maps), device, seed=config.seed)
-        blind = summarize(run_episodes(env, OpenLoopReplay(recorder.actions), maps.num_maps))
+        blind = summarize_episodes(run_episodes(env, OpenLoopReplay(recorder.actions), maps.num_maps))
         result[mode] = {"closed_loop": closed, "open_loop_replay": blind,
                         "action_tv_other_obstacles": action_sensitivity(model, env, recorder.states)}
     out = Path(config.eval.out)

@@ -38,13 +38,6 @@ class Sections:
             self.totals[path] += time.perf_counter() - start
             self.stack.pop()
 
-    def wrap(self, name: str, fn):
-        """`fn` timed as a section `name` on every call, nested in whatever section calls it."""
-        def timed(*args, **kwargs):
-            with self(name):
-                return fn(*args, **kwargs)
-        return timed
-
     def reset(self) -> dict[str, float]:
         """The totals so far; starts a new count."""
         totals, self.totals = dict(self.totals), defaultdict(float)

@@ -33,7 +33,7 @@ from tqdm import tqdm
 from swarm_ppo import checkpoint, dataset, model
 from swarm_ppo.atomic import LockedError, exclusive_lock, strict_json
 from swarm_ppo.cli import CONFIG_DIR, Stopped, given_keys, hydra_entry, hydra_value, unwritable
-from swarm_ppo.config import Config, TrainingError, validate
+from swarm_ppo.config import Config, TrainingError, dotted_leaves, validate
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.ppo import ReturnNormalizer, gae, normalize_advantages, ppo_loss
 from swarm_ppo.sections import Sections
@@ -41,9 +41,10 @@ from swarm_ppo.sections import Sections
 log = logging.getLogger(__name__)
 EPISODE_FIELDS = ("reward", "reached_all", "collisions", "length")
 SUMMARY_EPISODES = 1000  # the final rates of the end-of-training summary are over this many last episodes
-# Keys evaluation does not need to match: how the training set was made or stored, how the network computes.
+# Keys evaluation does not need to match: how the training set was made or stored (how the network computes,
+# compute.*, is not a data, env or model key, so evaluation picks it afresh anyway).
 EVALUATION_IGNORES = ("data.num_maps", "data.out", "data.overwrite", "data.path", "data.source", "data.crop",
-                      "data.clear_corners", *(f"model.{k}" for k in checkpoint.RUNTIME_MODEL_KEYS))
+                      "data.clear_corners")
 
 
 def default_threads() -> int:
@@ -63,36 +64,12 @@ def default_threads() -> int:
     return max(1, cores // n_jobs)
 
 
-def load_maps(config: Config) -> dataset.MapSet:
-    """The training maps: the data set file `data.path`, real volumes from `data.source`, or random maps
-    generated from `data.seed`."""
-    if config.data.source:
-        from swarm_ppo import realmaps
-
-        return realmaps.mapset_from_source(config.data.source, config.data, config.env, crop=config.data.crop,
-                                           clear_corners=config.data.clear_corners)
-    if config.data.path:
-        maps = dataset.load(config.data.path)
-        dataset.check_compatible(maps, config.data, config.env, config.data.path)
-        return maps
-    return dataset.generate(config.data, config.env, progress=config.logger.progress)
-
-
-def map_source(config: Config) -> dict:
-    """Where the training maps come from, as recorded beside their fingerprint."""
-    if config.data.source:
-        return {"kind": "source", "path": str(Path(config.data.source).absolute())}
-    if config.data.path:
-        return {"kind": "file", "path": str(Path(config.data.path).absolute())}
-    return {"kind": "generated", "seed": config.data.seed, "num_maps": config.data.num_maps}
-
-
 @dataclass
 class Rollout:
     """Preallocated rollout storage, (T, B, ...) with T = rollout_steps, B = num_envs.
 
-    The observations are held rendered (`obs`, ppo.rollout_storage=obs) or as the state they were
-    rendered from (`positions`, `map_index`, ppo.rollout_storage=state), which `observations` renders
+    The observations are held rendered (`obs`, compute.rollout_storage=obs) or as the state they were
+    rendered from (`positions`, `map_index`, compute.rollout_storage=state), which `observations` renders
     again per minibatch: 24*P + 8 bytes per step (80 for 3 particles) instead of C*n*m*l (8,000 on 20^3)."""
 
     actions: torch.Tensor
@@ -139,16 +116,16 @@ class Trainer:
         log.info("torch threads: %d", torch.get_num_threads())
         torch.manual_seed(config.seed)
         p = config.ppo
-        self.maps = load_maps(config)
+        self.maps = dataset.training_maps(config)
         # Content hashes of the maps: a resume refuses other maps, an evaluation refuses these as held-out maps.
-        self.data_fingerprint = {**dataset.fingerprint(self.maps), "source": map_source(config)}
-        self.env = SwarmEnv(config.env, self.maps, p.num_envs, self.device, seed=config.seed)
-        self.model = model.build(config.model, config.env, self.maps.size, self.env.num_actions)
+        self.data_fingerprint = {**dataset.fingerprint(self.maps), "source": dataset.map_source(config)}
+        self.sections = Sections(device=self.device)  # enabled by `bench train` (the time split)
+        self.env = SwarmEnv(config.env, self.maps, p.num_envs, self.device, seed=config.seed, sections=self.sections)
+        self.model = model.build(config.model, config.env, self.maps.size, self.env.num_actions, config.compute)
         self.model.to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=p.learning_rate, eps=1e-5)
         self.normalizer = ReturnNormalizer(p.num_envs, p.gamma, self.device)
-        self.rollout = Rollout.allocate(p.rollout_steps, self.env, p.rollout_storage)
-        self.sections = Sections(device=self.device)  # enabled by `bench train` (the time split)
+        self.rollout = Rollout.allocate(p.rollout_steps, self.env, config.compute.rollout_storage)
         self.obs = self.env.reset()
         b = p.num_envs
         self.episode_acc = torch.zeros(b, 3, dtype=torch.float64, device=self.device)  # reward, collisions, length
@@ -158,7 +135,6 @@ class Trainer:
 
     # ------------------------------------------------------------------ state for exact resume
     def state_dict(self) -> dict:
-        env = self.env
         return {
             "config": dataclasses.asdict(self.config),
             "data_fingerprint": self.data_fingerprint,
@@ -167,10 +143,8 @@ class Trainer:
             "normalizer": self.normalizer.state_dict(),
             "torch_rng": torch.get_rng_state(),
             "cuda_rng": torch.cuda.get_rng_state(self.device) if self.device.type == "cuda" else torch.zeros(0),
-            "env_rng": env.generator.get_state(),
-            "env": {"positions": env.positions, "delivered": env.delivered, "map_index": env.map_index,
-                    "steps": env.steps, "next_map": env.next_map, "episode_id": env.episode_id,
-                    "episodes_started": env.episodes_started, "obs": self.obs},
+            "env": self.env.state_dict(),
+            "obs": self.obs,
             "episode_acc": self.episode_acc,
             "pending": self.pending,
             "counters": {"iteration": self.iteration, "episodes": self.episodes, "env_steps": self.env_steps,
@@ -178,20 +152,14 @@ class Trainer:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        env = self.env
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.normalizer.load_state_dict(state["normalizer"])
         torch.set_rng_state(state["torch_rng"])
         if self.device.type == "cuda":  # action sampling and minibatch order draw from the device's generator
             torch.cuda.set_rng_state(state["cuda_rng"], self.device)
-        env.generator.set_state(state["env_rng"])
-        e = state["env"]
-        env.positions, env.delivered = e["positions"].to(self.device), e["delivered"].to(self.device)
-        env.map_index, env.steps = e["map_index"].to(self.device), e["steps"].to(self.device)
-        env.next_map, env.episodes_started = int(e["next_map"]), int(e["episodes_started"])
-        env.episode_id = e["episode_id"].to(self.device)
-        self.obs = e["obs"].to(self.device)
+        self.env.load_state_dict(state["env"])
+        self.obs = state["obs"].to(self.device)
         self.episode_acc = state["episode_acc"].to(self.device)
         self.pending = state["pending"]
         c = state["counters"]
@@ -240,7 +208,7 @@ class Trainer:
         b_values, b_adv, b_returns = ro.values.flatten(), advantages.flatten(), returns.flatten()
         batch = b_actions.numel()
         minibatch = batch // p.minibatches
-        micro = p.microbatch_size or minibatch
+        micro = self.config.compute.microbatch_size or minibatch
         sums: dict[str, torch.Tensor] = {}  # on the device: read back once per update, not per minibatch
         for epoch in range(p.epochs):
             order = torch.randperm(batch, device=self.device)
@@ -403,7 +371,7 @@ class Trainer:
     def write_hparams(self, writer) -> None:
         """HParams plugin: every scalar config value against the final block, so runs compare in one table.
         One entry per run: a resumed run replaces the entry of its earlier session."""
-        hparams = {k: v for k, v in _flatten(dataclasses.asdict(self.config)).items()
+        hparams = {k: v for k, v in dotted_leaves(dataclasses.asdict(self.config)).items()
                    if isinstance(v, int | float | str)}
         rows = _metrics_rows(self.run_dir)
         final = {f"final/{k}": rows[-1][k] for k in ("reached_all_rate", "collision_free_rate", "reward_mean")
@@ -496,20 +464,10 @@ def evaluate_command(config: Config, run_dir: Path) -> str:
     preset = config.experiment_name if (Path(CONFIG_DIR) / "experiment" / f"{config.experiment_name}.yaml").is_file() \
         else None
     group = [f"experiment={preset}"] if preset else []
-    ours, base = _flatten(dataclasses.asdict(config)), _flatten(dataclasses.asdict(_compose(group)))
+    ours, base = dotted_leaves(dataclasses.asdict(config)), dotted_leaves(dataclasses.asdict(_compose(group)))
     keys = [f"{k}={_override(v)}" for k, v in ours.items() if k.startswith(("data.", "env.", "model."))
             and not k.startswith(EVALUATION_IGNORES) and v != base.get(k)]
     return shlex.join(["python", "-m", "swarm_ppo.evaluate", *group, *keys, f"eval.checkpoint={run_dir}"])
-
-
-def _flatten(tree: dict, prefix: str = "") -> dict:
-    out = {}
-    for key, value in tree.items():
-        if isinstance(value, dict):
-            out.update(_flatten(value, f"{prefix}{key}."))
-        else:
-            out[f"{prefix}{key}"] = value
-    return out
 
 
 def _truncate_lines(path: Path, keep: int) -> None:

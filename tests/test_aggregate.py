@@ -10,9 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from omegaconf import OmegaConf
-from scipy import stats
 
-from swarm_ppo.aggregate import FINAL_METRICS, main, markdown_table, mean_ci, summarize
+from swarm_ppo.aggregate import FINAL_METRICS, main, markdown_table, summarize_runs
 from swarm_ppo.config import Config
 
 T_975_2 = 4.302652729911275  # t_{0.975} with 2 degrees of freedom, from a t table
@@ -37,26 +36,16 @@ def test_final_values_and_t_interval_by_hand(tmp_path):
     # last two blocks: (0.5, 0.7) -> 0.6, (0.8, 1.0) -> 0.9, (0.2, 0.4) -> 0.3; earlier blocks must not count
     runs = [write_run(tmp_path / f"s{i}", 4, reached_all_rate=[9.0, 9.0, a, b])
             for i, (a, b) in enumerate([(0.5, 0.7), (0.8, 1.0), (0.2, 0.4)])]
-    m = summarize(runs, last=2)["metrics"]["reached_all_rate"]
+    m = summarize_runs(runs, last=2)["metrics"]["reached_all_rate"]
     assert m["per_run"] == pytest.approx([0.6, 0.9, 0.3])
     # mean 0.6, sample sd sqrt((0 + 0.09 + 0.09) / 2) = 0.3
     half = T_975_2 * 0.3 / math.sqrt(3)
     assert m["mean"] == pytest.approx(0.6) and m["ci95"] == pytest.approx([0.6 - half, 0.6 + half])
 
 
-def test_interval_matches_scipy_for_five_seeds():
-    x = np.array([3.0, 7.0, 1.0, 4.0, 10.0])
-    mean, half = mean_ci(x)
-    lo, hi = stats.t.interval(0.95, df=4, loc=x.mean(), scale=stats.sem(x))
-    assert (mean - half, mean + half) == pytest.approx((lo, hi))
-    means, halves = mean_ci(np.array([[1.0, 10.0], [2.0, 10.0], [4.0, 10.0]]))  # per block, over runs
-    assert means.tolist() == pytest.approx([7 / 3, 10.0])
-    assert halves.tolist() == pytest.approx([T_975_2 * math.sqrt(7 / 3) / math.sqrt(3), 0.0])
-
-
 def test_single_run_has_no_interval(tmp_path):
     run = write_run(tmp_path / "only", 5, collisions=[5.0, 4.0, 3.0, 2.0, 1.0])
-    summary = summarize([run], last=3)
+    summary = summarize_runs([run], last=3)
     assert summary["n"] == 1 and summary["metrics"]["collisions"] == {"mean": 2.0, "ci95": None, "per_run": [2.0]}
     table = markdown_table(summary)
     assert "n=1" in table and "no interval" in table
@@ -67,10 +56,10 @@ def test_single_run_has_no_interval(tmp_path):
 def test_runs_of_different_lengths_align_on_shared_blocks(tmp_path):
     long = write_run(tmp_path / "long", 6, episode_length=[10.0, 20.0, 30.0, 40.0, 50.0, 60.0])
     short = write_run(tmp_path / "short", 4, episode_length=[1.0, 2.0, 3.0, 4.0])
-    summary = summarize([long, short], last=2)
+    summary = summarize_runs([long, short], last=2)
     assert summary["blocks"] == 4 and summary["episodes"] == [201, 400]
     assert summary["metrics"]["episode_length"]["per_run"] == [35.0, 3.5]  # blocks 3-4 of each
-    assert summarize([long, short], last=50)["last"] == 4  # at most the shared blocks
+    assert summarize_runs([long, short], last=50)["last"] == 4  # at most the shared blocks
 
 
 def test_cli_writes_table_and_figure(tmp_path, capsys):
@@ -127,7 +116,7 @@ def test_runs_of_other_configurations_or_twice_are_refused(tmp_path, capsys):
     # seeds, logging, the data set file generate writes, the length of the run: still one configuration
     same = Config(seed=7)
     same.data.seed, same.data.out, same.logger.progress, same.ppo.total_episodes = 3, "elsewhere.npz", False, 10
-    assert summarize([base, write_run(tmp_path / "same", 3, config=same)])["n"] == 2
+    assert summarize_runs([base, write_run(tmp_path / "same", 3, config=same)])["n"] == 2
     other = Config(seed=8)
     other.model.value_head, other.ppo.learning_rate = "linear", 1e-3
     (tmp_path / "link").symlink_to(base)

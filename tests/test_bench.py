@@ -1,19 +1,21 @@
 """The benchmarks run and print well-formed JSON. Their speeds are read by people, not asserted; what is
 checked is what must hold whatever the speed: FLOP counts by hand, the profile adding up, bad input."""
 
+import dataclasses
 import json
 
 import pytest
 import torch
 
-from swarm_ppo import bench
+from swarm_ppo.bench import env, train, variants
+from swarm_ppo.bench.__main__ import main
 from swarm_ppo.config import ModelConfig
 from swarm_ppo.model import ActorCritic
 from swarm_ppo.sections import Sections, exclusive
 
 
 def test_bench_env_json(capsys, tmp_path):
-    bench.main(["env", "--batch-sizes", "4", "--steps", "2", "--repeats", "1", "--maps", "3",
+    main(["env", "--batch-sizes", "4", "--steps", "2", "--repeats", "1", "--maps", "3",
                 "--out", str(tmp_path / "env.json")])
     result = json.loads(capsys.readouterr().out)
     assert result == json.loads((tmp_path / "env.json").read_text())
@@ -23,12 +25,13 @@ def test_bench_env_json(capsys, tmp_path):
 
 
 def test_bench_train_json_with_profile(capsys):
-    bench.main(["train", "--experiments", "exp1", "--iterations", "1", "--repeats", "1", "--profile",
-                "--variants", "fp32", "bf16+state"])
+    main(["train", "--experiments", "exp1", "--iterations", "1", "--repeats", "1", "--profile",
+          "--variants", "compute=paper", "compute.precision=bf16 compute.rollout_storage=state"])
     result = json.loads(capsys.readouterr().out)
     rows = result["results"]
-    assert [(r["experiment"], r["variant"]) for r in rows] == [("exp1", "fp32"), ("exp1", "bf16+state")]
-    assert rows[1]["overrides"] == ["model.precision=bf16", "ppo.rollout_storage=state"]
+    assert [(r["experiment"], r["variant"]) for r in rows] == [
+        ("exp1", "compute=paper"), ("exp1", "compute.precision=bf16 compute.rollout_storage=state")]
+    assert rows[1]["overrides"] == ["compute.precision=bf16", "compute.rollout_storage=state"]
     for r in rows:
         assert r["train_env_steps_per_s"] > 0 and r["network_share_of_update"] > 0
         own = r["profile_own_share"]
@@ -48,7 +51,7 @@ def test_flop_count_matches_the_hand_count():
     forward = 2 * (8**3 * 4 * 27 + 6**3 * 8 * 4 * 27 + 8 * 6**3 * 32 + 2 * 32 * 16 + 16 * 12 + 16)
     # backward: weight gradients of every layer, input gradients of every layer but the first
     backward = 2 * forward - 2 * 8**3 * 4 * 27
-    flops = bench.training_flops(net, torch.zeros(3, 1, 10, 10, 10, dtype=torch.uint8), epochs=4, rollout_steps=64)
+    flops = train.training_flops(net, torch.zeros(3, 1, 10, 10, 10, dtype=torch.uint8), epochs=4, rollout_steps=64)
     assert flops["forward_flops_per_sample"] == forward
     assert flops["forward_backward_flops_per_sample"] == forward + backward
     assert flops["train_flops_per_env_step"] == round(forward * (1 + 1 / 64) + 4 * (forward + backward))
@@ -59,7 +62,8 @@ def test_sections_nest_and_partition_time():
     with sections("outer"):
         with sections("inner"):
             sum(range(10000))
-        sections.wrap("leaf", sum)(range(10000))
+        with sections("leaf"):
+            sum(range(10000))
     totals = sections.reset()
     assert set(totals) == {"outer", "outer/inner", "outer/leaf"} and sections.reset() == {}
     own = exclusive(totals)
@@ -72,30 +76,55 @@ def test_sections_nest_and_partition_time():
 
 
 def test_bench_memory_and_eval(capsys, tmp_path):
-    from swarm_ppo.train import train
+    from swarm_ppo.train import train as run_training
     from tests.test_train import SMOKE, compose_config
 
-    bench.main(["memory", "--experiment", "exp1", "--variants", "state", "--episodes", "16"])
+    main(["memory", "--experiment", "exp1", "--variants", "compute.rollout_storage=state", "--episodes", "16"])
     (row,) = json.loads(capsys.readouterr().out)["results"]
-    assert row["variant"] == "state" and row["num_envs"] == 64 and 50 < row["peak_rss_mib"] < 24 * 1024
-    train(compose_config("experiment=exp1", *SMOKE, "logger.tensorboard=false"), tmp_path)
-    bench.main(["eval", "--checkpoint", str(tmp_path), "--episodes", "6", "--num-envs", "4", "--repeats", "1",
-                "--variants", "fp32", "bf16+channels_last"])
+    assert row["variant"] == "compute.rollout_storage=state" and row["num_envs"] == 64
+    assert 50 < row["peak_rss_mib"] < 24 * 1024
+    run_training(compose_config("experiment=exp1", *SMOKE, "logger.tensorboard=false"), tmp_path)
+    main(["eval", "--checkpoint", str(tmp_path), "--episodes", "6", "--num-envs", "4", "--repeats", "1",
+          "--variants", "compute=paper", "compute.precision=bf16 compute.channels_last=true"])
     rows = json.loads(capsys.readouterr().out)["results"]
-    assert [r["variant"] for r in rows] == ["fp32", "bf16+channels_last"]
+    assert [r["variant"] for r in rows] == ["compute=paper", "compute.precision=bf16 compute.channels_last=true"]
     for r in rows:
         assert r["episodes"] == 6 and r["episodes_per_s"] > 0 and 1 <= r["mean_episode_steps"] <= 50
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["train", "--variants", "bf16+fast"], "unknown lever 'fast'"),
+    (["train", "--variants", "compute.precision=bf16 compute.fast=true"], "unknown config key 'compute.fast'"),
+    (["train", "--variants", "compute=fastest"], "choose one of fast, paper"),
+    (["train", "--variants", "compute.precision=fp16"], "compute.precision='fp16' is not allowed; choose one of fp32"),
     (["train", "--iterations", "0"], "must be >= 1"),
     (["eval", "--checkpoint", "/nonexistent/run"], "/nonexistent/run"),
     (["memory", "--experiment", "exp1", "--episodes", "1", "--device", "tpu"], "device='tpu' is not allowed"),
 ])
 def test_bench_bad_input_is_one_line(argv, needle, capsys):
     with pytest.raises(SystemExit) as exit_info:
-        bench.main(argv)
+        main(argv)
     assert exit_info.value.code != 0
     err = capsys.readouterr().err.strip().splitlines()
     assert needle in err[-1]
+
+
+def test_variants_are_the_compute_presets_overrides():
+    """A variant composes exactly as the same overrides on the training command line: `compute=fast` is the
+    preset's keys, and a variant of single keys spelling them out gives the same config."""
+    fast = variants.compose("exp2", "compute=fast", [])
+    spelled = variants.compose("exp2", "compute.precision=bf16 compute.inference_chunk=256 "
+                                       "compute.microbatch_size=256 compute.rollout_storage=state", [])
+    assert fast == spelled
+    assert (fast.compute.precision, fast.compute.microbatch_size, fast.compute.rollout_storage) == \
+        ("bf16", 256, "state")
+    paper = variants.compose("exp2", variants.BASELINE, [])
+    assert dataclasses.replace(paper, compute=fast.compute) == fast  # nothing but compute.* differs
+
+
+def test_env_settings_are_the_experiments_data_and_env():
+    """The 10^3 and 20^3 settings the env benchmark steps are exp1's and exp2's maps and swarm (paper §4.1-4.2)."""
+    ten, twenty = (variants.compose(env.SETTINGS[name], variants.BASELINE, []) for name in ("10^3", "20^3"))
+    assert (ten.data.size, ten.data.max_obstacles, ten.data.max_obstacle_size, ten.env.num_particles) == \
+        ([10, 10, 10], 8, 3, 2)
+    assert (twenty.data.size, twenty.data.max_obstacles, twenty.data.max_obstacle_size, twenty.env.num_particles) == \
+        ([20, 20, 20], 15, 4, 3)

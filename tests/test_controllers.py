@@ -7,8 +7,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from swarm_ppo.config import DataConfig, EnvConfig
-from swarm_ppo.controllers import CONTROLLERS, corner_sequence, make_controller
+from swarm_ppo.config import CONTROLLERS, Config, ConfigError, DataConfig, EnvConfig, EvalConfig
+from swarm_ppo.controllers import (
+    BASELINES,
+    OracleController,
+    RandomController,
+    corner_sequence,
+    make_baseline,
+    make_controller,
+)
 from swarm_ppo.dataset import generate
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.moves import MOVES
@@ -83,7 +90,7 @@ def test_corner_delivers_everything_in_pass_mode(shape, moves_name, p, density, 
     starts = rng.integers(0, shape, size=(n_maps, p, 3))
     cfg = EnvConfig(num_particles=p, start_box=1, starts="dataset", moves=moves_name, max_steps=sum(shape) + 5)
     env = SwarmEnv(cfg, make_mapset(obstacles, [[(0, 0, 0)]] * n_maps, starts), num_envs=n_maps)
-    finished, _ = run(env, make_controller("corner"), sum(shape))
+    finished, _ = run(env, make_baseline("corner"), sum(shape))
     on_target_at_start = (starts == np.array(shape) - 1).all(-1).all(-1)
     # a swarm that starts on t is delivered at reset and terminates on the first step
     assert ((finished >= 1) & (finished <= len(corner_sequence(MOVES[moves_name], shape)))).all()
@@ -94,7 +101,7 @@ def test_corner_repeats_its_sequence():
     ms = make_mapset(np.zeros((1, 3, 3, 3)), [[(0, 0, 0)]], [[(0, 0, 0)]])
     env = SwarmEnv(EnvConfig(num_particles=1, start_box=0, starts="dataset", moves="face6"), ms, num_envs=1)
     env.reset()
-    controller = make_controller("corner")
+    controller = make_baseline("corner")
     env.steps[:] = 7  # past the 6-move sequence +x +y +z +x +y +z
     assert controller(env, None).item() == FACE6["+y"]
 
@@ -106,7 +113,7 @@ def test_follow_path_follows_the_data_set_path_exactly():
         maps = generate(data, cfg, seed=3)
         env = SwarmEnv(cfg, maps, num_envs=maps.num_maps)
         obs = env.reset()
-        controller = make_controller("follow_path")
+        controller = make_baseline("follow_path")
         lengths = maps.path_lengths - 1
         for step in range(1, int(lengths.max()) + 1):
             obs, _, term, _, info = env.step(controller(env, obs))
@@ -122,7 +129,7 @@ def test_follow_path_then_the_corner_push():
     ms = make_mapset(np.zeros((1, 3, 3, 3)), [[(0, 0, 0), (1, 0, 0)]], [[(0, 0, 0), (0, 1, 0)]])
     env = SwarmEnv(EnvConfig(num_particles=2, start_box=1, starts="dataset", moves="face6"), ms, num_envs=1)
     obs = env.reset()
-    controller = make_controller("follow_path")
+    controller = make_baseline("follow_path")
     actions = []
     for _ in range(4):
         actions.append(controller(env, obs).item())
@@ -134,7 +141,7 @@ def test_follow_path_rejects_paths_outside_the_move_set():
     ms = make_mapset(np.zeros((1, 3, 3, 3)), [[(0, 0, 0), (1, 1, 0)]], [[(0, 0, 0)]])  # a diagonal step
     env = SwarmEnv(EnvConfig(num_particles=1, start_box=0, starts="dataset", moves="face6"), ms, num_envs=1)
     with pytest.raises(ValueError, match="env.moves='face6'"):
-        make_controller("follow_path")(env, env.reset())
+        make_baseline("follow_path")(env, env.reset())
 
 
 def gathering_trace(name, starts, steps, size=3, moves="face6", **kwargs):
@@ -144,7 +151,7 @@ def gathering_trace(name, starts, steps, size=3, moves="face6", **kwargs):
     cfg = EnvConfig(num_particles=len(starts), start_box=size - 1, starts="dataset", moves=moves, obstacles="block")
     env = SwarmEnv(cfg, ms, num_envs=1)
     obs = env.reset()
-    controller = make_controller(name, **kwargs)
+    controller = make_baseline(name, **kwargs)
     actions, delivered = [], []
     for _ in range(steps):
         actions.append(controller(env, obs).item())
@@ -218,7 +225,7 @@ def test_gathering_delivers_everything_on_connected_maps(name, moves_name):
     cfg = EnvConfig(num_particles=p, start_box=1, starts="dataset", moves=moves_name, obstacles="block",
                     max_steps=int(bound.max()) + 1)
     env = SwarmEnv(cfg, make_mapset(obstacles, [[(0, 0, 0)]] * n_maps, starts), num_envs=n_maps)
-    finished, _ = run(env, make_controller(name), int(bound.max()))
+    finished, _ = run(env, make_baseline(name), int(bound.max()))
     assert ((finished >= 1) & (finished <= bound)).all()
 
 
@@ -227,7 +234,7 @@ def test_gathering_needs_block_mode(name):
     ms = make_mapset(np.zeros((1, 3, 3, 3)), [[(0, 0, 0)]], [[(0, 0, 0)]])
     env = SwarmEnv(EnvConfig(num_particles=1, start_box=0, starts="dataset", obstacles="pass"), ms, num_envs=1)
     with pytest.raises(ValueError, match="env.obstacles='block'"):
-        make_controller(name)(env, env.reset())
+        make_baseline(name)(env, env.reset())
 
 
 def test_random_controller_is_seeded_and_leaves_the_env_stream_alone():
@@ -235,12 +242,25 @@ def test_random_controller_is_seeded_and_leaves_the_env_stream_alone():
     env = SwarmEnv(EnvConfig(num_particles=1, start_box=1), ms, num_envs=64)
     obs = env.reset()
     state = env.generator.get_state()
-    a, b = make_controller("random", seed=3)(env, obs), make_controller("random", seed=3)(env, obs)
+    a, b = make_baseline("random", seed=3)(env, obs), make_baseline("random", seed=3)(env, obs)
     assert torch.equal(a, b) and a.dtype == torch.long
     assert 0 <= int(a.min()) and int(a.max()) < env.num_actions and len(a.unique()) > 1
     assert torch.equal(env.generator.get_state(), state)
 
 
 def test_unknown_controller_name():
-    with pytest.raises(ValueError, match=", ".join(CONTROLLERS)):
-        make_controller("greedy")
+    with pytest.raises(ValueError, match=", ".join(BASELINES)):
+        make_baseline("greedy")
+
+
+def test_eval_controller_values_are_the_baselines_and_the_checkpoint():
+    assert CONTROLLERS == ("checkpoint", *BASELINES)
+
+
+def test_make_controller_takes_its_arguments_from_the_config():
+    random = make_controller(Config(seed=7, eval=EvalConfig(controller="random")))
+    assert isinstance(random, RandomController) and random.seed == 7
+    oracle = make_controller(Config(eval=EvalConfig(controller="oracle", oracle_budget=123)))
+    assert isinstance(oracle, OracleController) and oracle.budget == 123
+    with pytest.raises(ConfigError, match="eval.controller=checkpoint needs eval.checkpoint="):
+        make_controller(Config(eval=EvalConfig(controller="checkpoint")))

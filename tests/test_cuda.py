@@ -15,9 +15,10 @@ import torch
 from swarm_ppo import checkpoint
 from swarm_ppo.config import validate
 from swarm_ppo.controllers import CornerController
+from swarm_ppo.dataset import training_maps
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.evaluate import evaluate
-from swarm_ppo.train import Rollout, Trainer, load_maps, train
+from swarm_ppo.train import Rollout, Trainer, train
 from tests.test_train import SMOKE, compose_config, random_policy_reached_rate, read_metrics
 
 pytestmark = [pytest.mark.cuda,
@@ -59,7 +60,7 @@ def test_env_on_cuda_steps_bit_identically_to_cpu(obs, obstacles):
     # stream is not CPU's Mersenne Twister), so only the stepping itself can be identical.
     config = validate(compose_config("experiment=exp1", f"env.obs={obs}", f"env.obstacles={obstacles}",
                                      "env.starts=dataset", "env.max_steps=25", "data.num_maps=24"))
-    maps = load_maps(config)
+    maps = training_maps(config)
     b = 16
     cpu, cuda = (SwarmEnv(config.env, maps, num_envs=b, device=d, seed=0) for d in ("cpu", "cuda"))
     ego = obs == "ego"
@@ -89,7 +90,7 @@ def test_env_on_cuda_steps_bit_identically_to_cpu(obs, obstacles):
 # One minibatch per epoch: the update's only random draw, the minibatch order (torch.randperm on the
 # device's generator), then only permutes sums, so CPU and CUDA take the same step up to float rounding.
 UPDATE = ["experiment=exp1", "ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.epochs=1", "ppo.minibatches=1",
-          "data.num_maps=16", "ppo.rollout_storage=obs", *QUIET]
+          "data.num_maps=16", "compute.rollout_storage=obs", *QUIET]
 # Adam's first step moves each weight by about lr = 8e-5; 1e-6 is 1/80 of that, and some 100 float32 ulps of
 # a weight of size 0.1. Reduction order (cuDNN's convolution algorithms, the loss means) stays far below it.
 UPDATE_ATOL = 1e-6
@@ -149,7 +150,7 @@ def test_evaluation_on_cuda_matches_cpu(controller, tmp_path, exact_fp32):
 def test_policy_checkpoints_load_on_the_other_device(tmp_path, exact_fp32):
     reader = validate(compose_config("experiment=exp1", "data.num_maps=16"))  # the run that feeds the policy
     config = dataclasses.asdict(reader)
-    obs = SwarmEnv(reader.env, load_maps(reader), num_envs=16).reset()  # (16, 1, 10, 10, 10) on the CPU
+    obs = SwarmEnv(reader.env, training_maps(reader), num_envs=16).reset()  # (16, 1, 10, 10, 10) on the CPU
     for trained, other in (("cpu", "cuda"), ("cuda", "cpu")):
         run = tmp_path / trained
         train(compose_config("experiment=exp1", *SMOKE, *QUIET, f"device={trained}"), run)

@@ -142,10 +142,10 @@ def test_hopeless_settings_fail_after_the_first_round(monkeypatch):
 
 def test_generation_shows_progress(capsys, monkeypatch):
     from swarm_ppo.config import Config
-    from swarm_ppo.train import load_maps
+    from swarm_ppo.dataset import training_maps
 
     monkeypatch.setattr(dataset, "PROGRESS_DELAY_S", 0)  # the bar waits a second before it shows; not here
-    load_maps(Config(data=DataConfig(num_maps=30)))  # training shows it with logger.progress=true, the default
+    training_maps(Config(data=DataConfig(num_maps=30)))  # training shows it with logger.progress=true, the default
     err = capsys.readouterr().err
     assert "maps: 100%" in err and "30/30" in err
     dataset.generate(DataConfig(num_maps=30), EnvConfig(), progress=False)

@@ -1,5 +1,6 @@
 """The batched environment against hand-computed traces and a plain per-environment reference."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -8,7 +9,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_ppo.config import EnvConfig
+from swarm_ppo.config import ConfigError, EnvConfig
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.moves import MOVES
 from swarm_ppo.reference import ReferenceSwarmEnv
@@ -190,6 +191,9 @@ def test_batched_step_equals_reference(scenario):
             assert (term[b].item(), trunc[b].item()) == (ref_term, ref_trunc)
             assert [info.target[b].item(), info.on_path[b].item(), info.collisions[b].item()] == list(terms[:3])
             if ref_term or ref_trunc:  # follow the env onto its next map, as a user loop would
+                assert len(finished) == 1
+                np.testing.assert_array_equal(info.final_positions[finished[0, 0]].numpy(), ref.positions)
+                np.testing.assert_array_equal(info.final_delivered[finished[0, 0]].numpy(), ref.delivered)
                 i = int(env.map_index[b])
                 refs[b] = ReferenceSwarmEnv(ms.obstacles[i], ms.paths[i, : ms.path_lengths[i]],
                                             MOVES[cfg.moves], env.max_steps, cfg.obstacles,
@@ -199,3 +203,47 @@ def test_batched_step_equals_reference(scenario):
         stayed = torch.where(done, before, env.positions)
         assert (env.positions >= 0).all() and (env.positions <= torch.from_numpy(hi)).all()
         assert torch.equal(stayed[was_delivered], before[was_delivered])  # delivered never move
+
+
+@pytest.mark.parametrize("key, value", [("obstacles", "Pass"), ("delivered_reward", "onc"), ("starts", "datset"),
+                                        ("obs", "paperr"), ("moves", "paper13"), ("num_particles", 0),
+                                        ("reward_potential", float("nan")), ("ego_radius", 0), ("start_box", 4)])
+def test_env_built_directly_checks_its_config(key, value):
+    """A library user (or the Gymnasium adapter) building SwarmEnv gets the CLI's one-line error naming the
+    key, never a silent fall-back to another mode."""
+    cfg = EnvConfig(num_particles=2, start_box=1, starts="dataset")
+    with pytest.raises(ConfigError, match=rf"^env\.{key}="):
+        SwarmEnv(dataclasses.replace(cfg, **{key: value}), hand_map(), num_envs=1)
+
+
+def test_dataset_start_sets_must_hold_the_swarm():
+    """The hand map's start sets hold 2 particles; 3 would be broadcast onto one voxel."""
+    with pytest.raises(ConfigError, match=r"env\.starts=dataset needs start sets of env\.num_particles=3"):
+        SwarmEnv(EnvConfig(num_particles=3, start_box=1, starts="dataset"), hand_map(), num_envs=1)
+
+
+def test_state_dict_resumes_the_env_exactly():
+    """An env rebuilt from another's state_dict continues exactly as the original would, across episode
+    resets, which draw from the start-set generator and the data-set cursor."""
+    rng = np.random.default_rng(3)
+    obstacles = rng.random((6, 5, 5, 5)) < 0.15
+    obstacles[:, 0, 0, 0] = obstacles[:, -1, -1, -1] = False
+    maps = make_mapset(obstacles, [[(0, 0, 0)]] * 6, [[(0, 0, 0)] * 2] * 6)
+    cfg = EnvConfig(num_particles=2, start_box=2, max_steps=4)
+    actions = torch.from_numpy(rng.integers(0, 12, size=(30, 3)))
+    original = SwarmEnv(cfg, maps, num_envs=3, seed=5)
+    original.reset()
+    for a in actions[:7]:
+        original.step(a)
+    copy = SwarmEnv(cfg, maps, num_envs=3, seed=99)  # another seed: the generator state must come from the dict
+    copy.load_state_dict(original.state_dict())
+    resets = 0
+    for a in actions[7:]:
+        out_a, out_b = original.step(a), copy.step(a)
+        for x, y in zip(out_a[:4], out_b[:4], strict=True):
+            assert torch.equal(x, y)
+        assert torch.equal(out_a[4].final_positions, out_b[4].final_positions)
+        resets += len(out_a[4].done_index)
+    assert resets >= 6  # the check covered fresh start sets
+    with pytest.raises(ValueError, match="does not fit"):
+        SwarmEnv(cfg, maps, num_envs=2).load_state_dict(original.state_dict())

@@ -1,37 +1,28 @@
-"""Evaluation: held-out maps, one episode per map, statistics against hand-computed values, the CLI."""
+"""Evaluation: held-out maps, one episode per map against the reference env, the CLI (the intervals: test_stats.py)."""
 
 import dataclasses
 import json
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 import torch
 
 from swarm_ppo.config import Config, DataConfig, EvalConfig
+from swarm_ppo.dataset import training_maps
 from swarm_ppo.env import SwarmEnv
-from swarm_ppo.evaluate import held_out_maps, mean_ci, rate_ci, run_episodes, summarize, with_start_sets
+from swarm_ppo.evaluate import held_out_maps, run_episodes, summarize_episodes, with_start_sets
 from swarm_ppo.moves import MOVES
 from swarm_ppo.reference import ReferenceSwarmEnv
-from swarm_ppo.train import load_maps, train
+from swarm_ppo.train import train
 from tests.test_train import SMOKE, compose_config
 
 EVALUATE = [sys.executable, "-m", "swarm_ppo.evaluate", "experiment=exp1"]
 
 
-def test_wilson_and_mean_intervals_by_hand():
-    lo, hi = rate_ci(8, 10)
-    assert (lo, hi) == pytest.approx((0.4902, 0.9433), abs=1e-4)  # textbook Wilson interval for 8/10
-    assert rate_ci(0, 50)[0] == pytest.approx(0.0, abs=1e-12)
-    m = mean_ci(np.array([1.0, 2.0, 3.0, 4.0]))
-    half = 1.959964 * np.std([1, 2, 3, 4], ddof=1) / 2
-    assert m["mean"] == 2.5 and m["ci95"] == pytest.approx([2.5 - half, 2.5 + half])
-
-
 def test_held_out_maps_differ_from_training_maps():
     config = Config(data=DataConfig(num_maps=200), eval=EvalConfig(num_maps=200))
-    train_maps, test_maps = load_maps(config), held_out_maps(config, [2])
+    train_maps, test_maps = training_maps(config), held_out_maps(config, [2])
     train_set = {m.tobytes() for m in train_maps.obstacles}
     shared = sum(m.tobytes() in train_set for m in test_maps.obstacles)
     assert shared <= 2  # only a chance collision of near-empty maps could repeat one
@@ -61,7 +52,7 @@ def test_one_episode_per_map_against_the_reference_env():
         k = list(records["map_index"]).index(i)
         assert records["reached_all"][k] == term and records["collisions"][k] == collisions
         assert records["steps"][k] == steps and records["return"][k] == pytest.approx(total, rel=1e-5)
-    s = summarize(records)
+    s = summarize_episodes(records)
     assert s["episodes"] == 37 and 0 <= s["reached_all_rate"]["mean"] <= 1
 
 

@@ -2,7 +2,7 @@
 
 import torch
 
-from swarm_ppo.config import ModelConfig
+from swarm_ppo.config import ComputeConfig, ModelConfig
 from swarm_ppo.model import ActorCritic
 
 
@@ -19,7 +19,8 @@ def test_shapes_bounds_and_parameter_count():
 def test_bf16_agrees_with_fp32():
     torch.manual_seed(0)
     fp32 = ActorCritic(ModelConfig(feature_dim=64, head_dim=32), 1, (12, 12, 12), 12)
-    bf16 = ActorCritic(ModelConfig(feature_dim=64, head_dim=32, precision="bf16"), 1, (12, 12, 12), 12)
+    bf16 = ActorCritic(ModelConfig(feature_dim=64, head_dim=32), 1, (12, 12, 12), 12,
+                       compute=ComputeConfig(precision="bf16"))
     bf16.load_state_dict(fp32.state_dict())
     obs = torch.randint(0, 5, (16, 1, 12, 12, 12), dtype=torch.uint8)
     (l32, v32), (l16, v16) = fp32(obs), bf16(obs)
@@ -31,7 +32,7 @@ def test_bf16_agrees_with_fp32():
 def test_channels_last_computes_the_same_function_and_gradients():
     torch.manual_seed(0)
     plain = ActorCritic(ModelConfig(), 1, (10, 10, 10), 12)
-    last = ActorCritic(ModelConfig(channels_last=True), 1, (10, 10, 10), 12)
+    last = ActorCritic(ModelConfig(), 1, (10, 10, 10), 12, compute=ComputeConfig(channels_last=True))
     last.load_state_dict(plain.state_dict())
     assert last.features[2].weight.is_contiguous(memory_format=torch.channels_last_3d)  # the lever is really on
     obs = torch.randint(0, 5, (16, 1, 10, 10, 10), dtype=torch.uint8)
@@ -49,7 +50,7 @@ def test_channels_last_computes_the_same_function_and_gradients():
 def test_inference_chunks_give_the_one_pass_outputs():
     torch.manual_seed(0)
     whole = ActorCritic(ModelConfig(), 1, (10, 10, 10), 12)
-    chunked = ActorCritic(ModelConfig(inference_chunk=4), 1, (10, 10, 10), 12)
+    chunked = ActorCritic(ModelConfig(), 1, (10, 10, 10), 12, compute=ComputeConfig(inference_chunk=4))
     chunked.load_state_dict(whole.state_dict())
     obs = torch.randint(0, 5, (10, 1, 10, 10, 10), dtype=torch.uint8)  # pieces of 4, 4 and 2
     with torch.no_grad():

@@ -165,7 +165,7 @@ def run_held_out(config, controller, count_maps):
     env_cfg = dataclasses.replace(config.env, starts="dataset")
     env_maps = evaluate.with_start_sets(maps, config.env.start_box, config.env.num_particles, config.eval.data_seed)
     env = SwarmEnv(env_cfg, env_maps, count_maps, seed=config.seed)
-    return evaluate.summarize(evaluate.run_episodes(env, controller, count_maps))
+    return evaluate.summarize_episodes(evaluate.run_episodes(env, controller, count_maps))
 
 
 def test_short_nav1_run_reads_the_map(tmp_path):
@@ -177,11 +177,11 @@ def test_short_nav1_run_reads_the_map(tmp_path):
                  "eval.num_maps=100")
     train(compose_config(*overrides), tmp_path)
     config = validate(compose_config(*overrides, f"eval.checkpoint={tmp_path}"))
-    policy = evaluate.PolicyController(checkpoint.load_policy(tmp_path, dataclasses.asdict(config)), True)
+    policy = controllers.PolicyController(checkpoint.load_policy(tmp_path, dataclasses.asdict(config)), True)
     recorder = Recorder(policy, 100, 50, torch.device("cpu"))
     learned = run_held_out(config, recorder, 100)
     blind = run_held_out(config, OpenLoopReplay(recorder.actions), 100)
-    corner = run_held_out(config, controllers.make_controller("corner"), 100)
+    corner = run_held_out(config, controllers.make_baseline("corner"), 100)
     free = {k: r["collision_free_rate"]["mean"] for k, r in (("learned", learned), ("blind", blind),
                                                              ("corner", corner))}
     assert learned["reached_all_rate"]["mean"] >= 0.95, learned

@@ -204,7 +204,7 @@ def test_mapset_equals_generate_on_the_same_grids(planner, footprint, moves):
     data = DataConfig(size=[8, 7, 6], num_maps=12, planner=planner, footprint=footprint, seed=5)
     env = EnvConfig(num_particles=3, moves=moves)
     generated = dataset.generate(data, env)
-    built = realmaps.mapset_from_volumes(list(generated.obstacles), data, env)
+    built = dataset.mapset_from_volumes(list(generated.obstacles), data, env)
     for name in ("obstacles", "paths", "path_lengths", "starts"):
         np.testing.assert_array_equal(getattr(built, name), getattr(generated, name), err_msg=name)
     assert built.meta["sources"] == [f"volume {i}" for i in range(12)]
@@ -217,20 +217,20 @@ def test_mapset_refuses_unusable_maps():
     corner = grid.copy()
     corner[4, 4, 4] = True
     with pytest.raises(DatasetError, match=r"scan\.npy: \(4, 4, 4\) blocked; the start \(0,0,0\) and the target"):
-        realmaps.mapset_from_volumes([grid, corner], data, env, names=["ok.npy", "scan.npy"])
-    cleared = realmaps.mapset_from_volumes([corner], data, env, clear_corners=True)
+        dataset.mapset_from_volumes([grid, corner], data, env, names=["ok.npy", "scan.npy"])
+    cleared = dataset.mapset_from_volumes([corner], data, env, clear_corners=True)
     assert not cleared.obstacles[0, 4, 4, 4] and corner[4, 4, 4]  # the caller's array is not edited
     wall = grid.copy()
     wall[2] = True
     with pytest.raises(DatasetError, match=r"volume 0: no path \(0,0,0\) -> \(4, 4, 4\) with env.moves='paper12'"):
-        realmaps.mapset_from_volumes([wall], data, env)
+        dataset.mapset_from_volumes([wall], data, env)
     crowded = grid.copy()
     crowded[:2, :2, :2] = True
     crowded[0, 0, 0] = False
     with pytest.raises(DatasetError, match=r"1 free cells in the start box \{0..1\}\^3, fewer than env.num_parti"):
-        realmaps.mapset_from_volumes([crowded], data, env)
+        dataset.mapset_from_volumes([crowded], data, env)
     with pytest.raises(DatasetError, match=r"must have data.size=\[5, 5, 5\].*volume 0 \[6, 5, 5\]"):
-        realmaps.mapset_from_volumes([np.zeros((6, 5, 5), dtype=bool)], data, env)
+        dataset.mapset_from_volumes([np.zeros((6, 5, 5), dtype=bool)], data, env)
 
 
 def test_mapset_from_source_directory_saves_and_runs(tmp_path):
@@ -242,7 +242,7 @@ def test_mapset_from_source_directory_saves_and_runs(tmp_path):
     realmaps.save_3dmap(fine[0], tmp_path / "a.3dmap")
     (tmp_path / "notes.txt").write_text("not a map")
     data, env = DataConfig(size=[10, 10, 10]), EnvConfig()
-    maps = realmaps.mapset_from_source(tmp_path, data, env)
+    maps = dataset.mapset_from_source(tmp_path, data, env)
     assert maps.meta["sources"] == [str(tmp_path / "a.3dmap"), str(tmp_path / "b.npy")]
     np.testing.assert_array_equal(maps.obstacles, [realmaps.downsample(f, (10, 10, 10)) for f in fine])
     loaded = dataset.load(dataset.save(maps, tmp_path / "maps.npz"))
@@ -252,7 +252,7 @@ def test_mapset_from_source_directory_saves_and_runs(tmp_path):
     swarm.step(torch.zeros(2, dtype=torch.long))
     (tmp_path / "empty").mkdir()
     with pytest.raises(MapFileError, match=r"empty: the directory holds no \.npy or \.3dmap files"):
-        realmaps.mapset_from_source(tmp_path / "empty", data, env)
+        dataset.mapset_from_source(tmp_path / "empty", data, env)
 
 
 def test_crop_and_size_errors_name_the_file(tmp_path):
@@ -260,10 +260,10 @@ def test_crop_and_size_errors_name_the_file(tmp_path):
     np.save(tmp_path / "b.npy", np.zeros((20, 20, 12), bool))
     with pytest.raises(ConfigError, match=re.escape(f"{tmp_path / 'b.npy'}: data.size=[10, 10, 10] cannot be "
                                                     "reached from the [20, 20, 12] volume")):
-        realmaps.mapset_from_source(tmp_path, DataConfig(size=[10, 10, 10]), EnvConfig())
+        dataset.mapset_from_source(tmp_path, DataConfig(size=[10, 10, 10]), EnvConfig())
     with pytest.raises(ConfigError, match=re.escape(f"{tmp_path / 'b.npy'}: data.crop=[0, 0, 0, 14, 14, 14] does "
                                                     "not fit the [20, 20, 12] volume")):
-        realmaps.mapset_from_source(tmp_path, DataConfig(size=[7, 7, 7]), EnvConfig(), crop=[0, 0, 0, 14, 14, 14])
+        dataset.mapset_from_source(tmp_path, DataConfig(size=[7, 7, 7]), EnvConfig(), crop=[0, 0, 0, 14, 14, 14])
 
 
 def test_real_map_evaluation_labels_and_the_map_count_warning(tmp_path, capsys):

@@ -311,7 +311,7 @@ def test_training_summary_names_the_run_and_a_command_that_evaluates_it(tmp_path
 
 
 def test_resume_refuses_maps_that_changed(tmp_path):
-    from swarm_ppo.train import load_maps
+    from swarm_ppo.dataset import training_maps
 
     maps = tmp_path / "maps.npz"
     common = [*SMOKE_NO_TB, f"data.path={maps}"]
@@ -319,7 +319,7 @@ def test_resume_refuses_maps_that_changed(tmp_path):
     train(compose_config(*common, "ppo.total_episodes=8"), tmp_path / "run")
     original = maps.read_bytes()
     for other in (dataset.generate(DataConfig(num_maps=16), EnvConfig(), seed=1),  # regenerated in place
-                  load_maps(validate(compose_config(*common))).subset(slice(0, 8))):  # fewer of the same maps
+                  training_maps(validate(compose_config(*common))).subset(slice(0, 8))):  # fewer of the same maps
         dataset.save(other, maps)
         with pytest.raises(dataset.DatasetError, match=rf"data set {maps}: not the maps run .* trained on"):
             train(compose_config(*common, f"resume={tmp_path / 'run'}"))
@@ -495,14 +495,14 @@ CLI_CASES = {
 @pytest.fixture(scope="module")
 def cli(tmp_path_factory):
     """Runs every CLI case in one interpreter; returns (results per id, paths)."""
-    from swarm_ppo.train import load_maps
+    from swarm_ppo.dataset import training_maps
 
     shared = Path(tempfile.mkdtemp(prefix="swarm_ppo_cli_"))  # enterable by nobody, unlike pytest's folders
     shared.chmod(0o755)
     config = ["experiment=exp1", *SMOKE, "logger.tensorboard=false", "data.seed=5"]
     paths = {"run": shared / "run", "maps": shared / "train.npz", "ro": shared / "ro_run"}
     train(compose_config(*config), paths["run"])
-    dataset.save(load_maps(validate(compose_config(*config))), paths["maps"])
+    dataset.save(training_maps(validate(compose_config(*config))), paths["maps"])
     shutil.copytree(paths["run"], paths["ro"])
     paths["ro"].chmod(0o555)
     base = tmp_path_factory.mktemp("cli")

@@ -6,7 +6,7 @@ import argparse
 import pytest
 import torch
 
-from swarm_ppo import sb3_bench
+from swarm_ppo.bench import vs_sb3
 from swarm_ppo.config import ModelConfig
 from swarm_ppo.model import ActorCritic
 
@@ -17,10 +17,10 @@ OVERRIDES = ["ppo.num_envs=4", "ppo.rollout_steps=8", "data.num_maps=16"]
 @pytest.fixture(scope="module")
 def result():
     parser = argparse.ArgumentParser()
-    sb3_bench.add_arguments(parser)
+    vs_sb3.add_arguments(parser)
     threads = torch.get_num_threads()
     try:  # the benchmark sets the process-wide thread count
-        return sb3_bench.bench_vs_sb3(parser.parse_args(
+        return vs_sb3.bench(parser.parse_args(
             ["--iterations", str(ITERATIONS), "--threads", "1", "--overrides", *OVERRIDES]))
     finally:
         torch.set_num_threads(threads)

@@ -8,7 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_ppo import bench, scenarios
+from swarm_ppo import scenarios
+from swarm_ppo.bench import planner as planner_bench
+from swarm_ppo.bench.__main__ import main as bench_main
 from swarm_ppo.moves import MOVES
 from swarm_ppo.pathfinding import VoxelPlanner, move_costs
 from swarm_ppo.realmaps import load_volume
@@ -93,7 +95,7 @@ def test_csgraph_matches_a_plain_reference():
     moves = MOVES["moore26"]
     for path_cost, corner_cutting in (("octile", False), ("octile", True), ("moves", False)):
         walkable = rng.random((4, 5, 3)) > 0.3
-        graph = scenarios.csgraph_of(walkable, moves, path_cost, corner_cutting).todok()
+        graph = planner_bench.csgraph_of(walkable, moves, path_cost, corner_cutting).todok()
         expected = {}
         for u in np.ndindex(*walkable.shape):
             for m, c in zip(moves, move_costs(moves, path_cost), strict=True):
@@ -107,20 +109,20 @@ def test_csgraph_matches_a_plain_reference():
 def test_random_pairs_are_reachable():
     walkable = ~load_volume(MAP)[40:70, 45:90, 40:70]
     walkable[:, 20] = False  # cut the map in two: pairs come from the larger part only
-    pairs = scenarios.random_pairs(walkable, 30, seed=0)
+    pairs = planner_bench.random_pairs(walkable, 30, seed=0)
     planner = VoxelPlanner(walkable, MOVES["moore26"], "octile", corner_cutting=False)
     assert pairs.shape == (30, 6) and (pairs[:, [1, 4]] > 20).all()  # y > 20 is the larger part
     assert all(planner.search(tuple(p[:3]), tuple(p[3:])) is not None for p in pairs)
 
 
 def test_random_boxes_reach_the_fraction():
-    volume = scenarios.random_boxes((30, 20, 10), 0.25, 4, seed=1)
+    volume = planner_bench.random_boxes((30, 20, 10), 0.25, 4, seed=1)
     assert 0.25 <= volume.mean() < 0.25 + 256 * 4**3 / volume.size
-    np.testing.assert_array_equal(volume, scenarios.random_boxes((30, 20, 10), 0.25, 4, seed=1))
+    np.testing.assert_array_equal(volume, planner_bench.random_boxes((30, 20, 10), 0.25, 4, seed=1))
 
 
 def test_bench_planner_json(capsys, tmp_path):
-    bench.main(["planner", "--tile", "1", "2", "1", "--scenarios", "6", "--scipy-side", "12", "--scipy-scenarios",
+    bench_main(["planner", "--tile", "1", "2", "1", "--scenarios", "6", "--scipy-side", "12", "--scipy-scenarios",
                 "6", "--load-check", "--out", str(tmp_path / "p.json")])
     result = json.loads(capsys.readouterr().out)
     assert result == json.loads((tmp_path / "p.json").read_text())

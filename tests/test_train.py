@@ -13,8 +13,9 @@ from hydra import compose, initialize_config_dir
 from swarm_ppo import checkpoint
 from swarm_ppo.cli import CONFIG_DIR
 from swarm_ppo.config import ConfigError, validate
+from swarm_ppo.dataset import training_maps
 from swarm_ppo.env import SwarmEnv
-from swarm_ppo.train import Trainer, load_maps, train
+from swarm_ppo.train import Trainer, train
 
 EXPERIMENTS = sorted(p.stem for p in Path(CONFIG_DIR, "experiment").glob("*.yaml"))
 # A few hundred env steps: short episodes so that 20^3 maps (slow convolutions on CPU) stay quick too.
@@ -57,7 +58,7 @@ def test_paper_settings_compose():
 
 def random_policy_reached_rate(config, episodes=400):
     """Uniform random actions on the same maps: the bar a learned policy must clear."""
-    env = SwarmEnv(config.env, load_maps(config), num_envs=100, seed=123)
+    env = SwarmEnv(config.env, training_maps(config), num_envs=100, seed=123)
     env.reset()
     g = torch.Generator().manual_seed(0)
     reached = finished = 0
@@ -68,12 +69,13 @@ def random_policy_reached_rate(config, episodes=400):
     return reached / finished
 
 
-# The fixed-seed learning regression test: the paper's fp32, the speed=fast preset, and each speed lever
+# The fixed-seed learning regression test: the paper's fp32, the compute=fast preset, and each speed lever
 # alone (docs/performance.md). The single levers run under `make test-slow`; the fast suite checks each
 # against fp32 directly (test_model.py; microbatches and state storage below).
-@pytest.mark.parametrize("lever", ["model.precision=fp32", "speed=fast",
+@pytest.mark.parametrize("lever", ["compute.precision=fp32", "compute=fast",
                                    *(pytest.param(lever, marks=pytest.mark.slow) for lever in
-                                     ("model.precision=bf16", "model.channels_last=true", "ppo.microbatch_size=256"))])
+                                     ("compute.precision=bf16", "compute.channels_last=true",
+                                      "compute.microbatch_size=256"))])
 def test_short_exp1_run_learns(tmp_path, lever):
     cfg = compose_config("experiment=exp1", "ppo.total_episodes=2000", "logger.progress=false",
                          "logger.tensorboard=false", lever)
@@ -91,7 +93,7 @@ def test_state_storage_rerenders_exactly_the_observations_obs_storage_holds(obs_
               f"env.obs={obs_mode}"]
     trainers = {}
     for storage in ("obs", "state"):  # one after the other: each Trainer seeds the global generator
-        trainers[storage] = Trainer(validate(compose_config(*common, f"ppo.rollout_storage={storage}")),
+        trainers[storage] = Trainer(validate(compose_config(*common, f"compute.rollout_storage={storage}")),
                                     tmp_path / storage)
         trainers[storage].collect()
     held, state = trainers["obs"].rollout, trainers["state"].rollout
@@ -106,7 +108,7 @@ def test_state_storage_rerenders_exactly_the_observations_obs_storage_holds(obs_
 def test_state_storage_trains_to_identical_metrics(tmp_path):
     common = ["experiment=exp1", *SMOKE, "ppo.total_episodes=40", "logger.tensorboard=false"]
     for storage in ("obs", "state"):
-        train(compose_config(*common, f"ppo.rollout_storage={storage}"), tmp_path / storage)
+        train(compose_config(*common, f"compute.rollout_storage={storage}"), tmp_path / storage)
     assert read_metrics(tmp_path / "obs") == read_metrics(tmp_path / "state")
     assert len(read_metrics(tmp_path / "obs")) >= 4
 
@@ -117,7 +119,8 @@ def test_microbatches_give_the_minibatch_update(tmp_path):
               "data.num_maps=16"]
     results = []
     for micro in (0, 7):
-        trainer = Trainer(validate(compose_config(*common, f"ppo.microbatch_size={micro}")), tmp_path / str(micro))
+        trainer = Trainer(validate(compose_config(*common, f"compute.microbatch_size={micro}")),
+                          tmp_path / str(micro))
         trainer.collect()
         stats = trainer.update()
         results.append((stats, [w.detach().clone() for w in trainer.model.parameters()]))
@@ -145,19 +148,48 @@ def test_resume_gives_the_same_metrics(tmp_path):
     train(compose_config(*common, "ppo.total_episodes=60", f"resume={early}"))
     assert read_metrics(tmp_path / "split") == whole
     # a resume may switch the rollout storage: it renders the same observations, so nothing changes
-    train(compose_config(*common, "ppo.total_episodes=60", "ppo.rollout_storage=state", f"resume={early}"))
+    train(compose_config(*common, "ppo.total_episodes=60", "compute.rollout_storage=state", f"resume={early}"))
     assert read_metrics(tmp_path / "split") == whole
+
+
+# Every compute.* key and a value other than its default (ComputeConfig), and an algorithm key of each group.
+COMPUTE_CHANGES = ["compute.precision=bf16", "compute.channels_last=true", "compute.inference_chunk=4",
+                   "compute.microbatch_size=7", "compute.rollout_storage=state"]
+ALGORITHM_CHANGES = ["ppo.learning_rate=0.001", "model.feature_dim=16", "env.reward_collision=-1.0",
+                     "data.max_obstacles=5"]
+
+
+def test_a_resume_may_change_every_compute_key_but_no_algorithm_key(tmp_path):
+    from swarm_ppo.config import ComputeConfig
+    from swarm_ppo.train import resumed_config
+
+    assert sorted(c.split("=")[0] for c in COMPUTE_CHANGES) == sorted(
+        f"compute.{f}" for f in ComputeConfig.__dataclass_fields__)  # the list covers every key
+    common = ["experiment=exp1", *SMOKE, "logger.tensorboard=false"]
+    train(compose_config(*common), tmp_path)
+    path = checkpoint.resolve(tmp_path)
+    state = checkpoint.load(path)
+    for override in COMPUTE_CHANGES:  # alone, as given on the command line with resume=RUN
+        key, value = override.split("=")
+        resumed = resumed_config(validate(compose_config(*common, override)), state, path, [override])
+        assert str(getattr(resumed.compute, key.split(".")[1])).lower() == value
+        assert dataclasses.replace(resumed, compute=ComputeConfig()) == \
+            dataclasses.replace(validate(compose_config(*common)), resume=None)  # nothing else moved
+    resumed = resumed_config(validate(compose_config(*common, "compute=fast")), state, path, ["compute=fast"])
+    assert resumed.compute == validate(compose_config("compute=fast")).compute  # a compute preset too
+    for override in ALGORITHM_CHANGES:
+        with pytest.raises(checkpoint.CheckpointError, match=re.escape(override.split("=")[0] + ": checkpoint")):
+            resumed_config(validate(compose_config(*common, override)), state, path, [override])
 
 
 def test_evaluation_chooses_how_a_checkpoint_computes(tmp_path):
     train(compose_config("experiment=exp1", *SMOKE, "logger.tensorboard=false"), tmp_path)
-    config = dataclasses.asdict(validate(compose_config("experiment=exp1", "model.precision=bf16",
-                                                        "model.channels_last=true", "model.inference_chunk=4")))
+    config = dataclasses.asdict(validate(compose_config("experiment=exp1", "compute.precision=bf16",
+                                                        "compute.channels_last=true", "compute.inference_chunk=4")))
     model = checkpoint.load_policy(tmp_path, config)
     assert (model.precision, model.inference_chunk) == ("bf16", 4)
     assert model.features[0].weight.is_contiguous(memory_format=torch.channels_last_3d)
-    for key in checkpoint.RUNTIME_MODEL_KEYS:  # a config from before these keys: the defaults
-        del config["model"][key]
+    del config["compute"]  # a config from before these keys: the defaults
     model = checkpoint.load_policy(tmp_path, config)
     assert (model.precision, model.inference_chunk) == ("fp32", 0)
     trained = checkpoint.load(tmp_path)["model"]  # the weights are the trained ones either way

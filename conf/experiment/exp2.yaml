@@ -1,12 +1,9 @@
 # @package _global_
 # Experiment 2, environment scale (paper §4.2)
 defaults:
+  - override /data: room20
   - override /model: doubled
 experiment_name: exp2
-data:
-  size: [20, 20, 20]
-  max_obstacles: 15
-  max_obstacle_size: 4
 env:
   num_particles: 3
   start_box: 2

@@ -4,12 +4,9 @@
 # at a time (the paper's protocol) and batched, beside our A*/Dijkstra and scipy's Dijkstra.
 #   python -m swarm_ppo.evaluate experiment=exp4_10 eval.checkpoint=outputs/exp3_p10_10/seed0/<run>
 defaults:
+  - override /data: room10
   - override /model: doubled
 experiment_name: exp4_10
-data:
-  size: [10, 10, 10]
-  max_obstacles: 8
-  max_obstacle_size: 3
 env:
   num_particles: 10
   start_box: 3

@@ -4,12 +4,9 @@
 # at a time (the paper's protocol) and batched, beside our A*/Dijkstra and scipy's Dijkstra.
 #   python -m swarm_ppo.evaluate experiment=exp4_20 eval.checkpoint=outputs/exp3_p10_20/seed0/<run>
 defaults:
+  - override /data: room20
   - override /model: doubled
 experiment_name: exp4_20
-data:
-  size: [20, 20, 20]
-  max_obstacles: 15
-  max_obstacle_size: 4
 env:
   num_particles: 10
   start_box: 3

@@ -4,12 +4,9 @@
 #   python -m swarm_ppo.evaluate experiment=exp5_10 eval.checkpoint=outputs/exp3_p10_10/seed0/<run>
 #   python -m swarm_ppo.evaluate experiment=exp5_10 eval.controller=corner   (and follow_path, oracle)
 defaults:
+  - override /data: crowded10
   - override /model: doubled
 experiment_name: exp5_10
-data:
-  size: [10, 10, 10]
-  max_obstacles: 15
-  max_obstacle_size: 4
 env:
   num_particles: 10
   start_box: 3

@@ -4,12 +4,9 @@
 #   python -m swarm_ppo.evaluate experiment=exp5_20 eval.checkpoint=outputs/exp3_p10_20/seed0/<run>
 #   python -m swarm_ppo.evaluate experiment=exp5_20 eval.controller=corner   (and follow_path, oracle)
 defaults:
+  - override /data: crowded20
   - override /model: doubled
 experiment_name: exp5_20
-data:
-  size: [20, 20, 20]
-  max_obstacles: 38
-  max_obstacle_size: 5
 env:
   num_particles: 10
   start_box: 3

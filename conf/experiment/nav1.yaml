@@ -1,11 +1,9 @@
 # @package _global_
 # Our navigation recipe (experiments/nav.md) on experiment 1's maps and swarm: 10^3, <= 8 obstacles of <= 3
 # voxels, 2 particles, 50 steps. Every key it sets is documented in docs/paper.md (paper vs ours).
+defaults:
+  - override /data: room10
 experiment_name: nav1
-data:
-  size: [10, 10, 10]
-  max_obstacles: 8
-  max_obstacle_size: 3
 env:
   num_particles: 2
   start_box: 2

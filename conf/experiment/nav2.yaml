@@ -1,11 +1,9 @@
 # @package _global_
 # Our navigation recipe (experiments/nav.md) on experiment 2's setting: 20^3 maps, <= 15 obstacles of <= 4
 # voxels, 3 particles, 100 steps. The ego network does not depend on the map size.
+defaults:
+  - override /data: room20
 experiment_name: nav2
-data:
-  size: [20, 20, 20]
-  max_obstacles: 15
-  max_obstacle_size: 4
 env:
   num_particles: 3
   start_box: 2

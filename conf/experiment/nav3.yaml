@@ -1,11 +1,9 @@
 # @package _global_
 # Our navigation recipe (experiments/nav.md) on experiment 3's setting: exp1's 10^3 maps, 10 particles from
 # {0..2}^3, 50 steps, 30,000 episodes (the paper's exp3 run destabilised around episode 22,500).
+defaults:
+  - override /data: room10
 experiment_name: nav3
-data:
-  size: [10, 10, 10]
-  max_obstacles: 8
-  max_obstacle_size: 3
 env:
   num_particles: 10
   start_box: 2

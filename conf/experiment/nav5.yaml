@@ -2,11 +2,9 @@
 # Our navigation recipe (experiments/nav.md) on experiment 5's crowded 10^3 maps: 15 obstacles of <= 4 voxels,
 # swarms of 10 particles from {0..3}^3 in training, evaluated with 10, 15 and 20. Unlike the paper's exp5 the
 # policy trains on crowded maps (where collisions are common); the maps it is evaluated on are held out.
+defaults:
+  - override /data: crowded10
 experiment_name: nav5
-data:
-  size: [10, 10, 10]
-  max_obstacles: 15
-  max_obstacle_size: 4
 env:
   num_particles: 10
   start_box: 3

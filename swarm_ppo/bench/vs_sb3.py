@@ -1,11 +1,12 @@
-"""Trained env-steps/s of our PPO trainer versus Stable-Baselines3 PPO, measured side by side in one process.
+"""`python -m swarm_ppo.bench vs-sb3`: trained env-steps/s of our PPO trainer versus Stable-Baselines3 PPO,
+measured side by side in one process.
 
 Both sides train on the same composed config (`experiment=<exp>`, 256 maps, fp32, CPU, `--threads` torch
 threads) and the same maps, with the same network and the same rollout / epoch / minibatch settings:
 
 - ours: `Trainer.collect()` + `Trainer.update()` on the batched `SwarmEnv`. `--overrides` go into both
-  sides' config; our computation levers (`speed=fast`: bf16, microbatches, state storage) have no SB3
-  counterpart, so they change our side only;
+  sides' config; our computation levers (`compute.*`, e.g. `compute=fast`: bf16, microbatches, state
+  storage) have no SB3 counterpart, so they change our side only;
 - SB3: what a user would otherwise write, `stable_baselines3.PPO` on `num_envs` copies of the `SwarmNav-v0`
   single env in a `DummyVecEnv` (`make_vec_env`), with our Conv3d feature layers (`ActorCritic.features`)
   as its features extractor and one ReLU hidden layer of `head_dim` units in each head.
@@ -28,9 +29,11 @@ from pathlib import Path
 
 import torch
 
-from swarm_ppo.bench import compose_config, machine
+from swarm_ppo.cli import compose_config
 from swarm_ppo.config import ModelConfig
 from swarm_ppo.model import ActorCritic
+from swarm_ppo.timing import machine
+from swarm_ppo.train import Trainer
 
 NOTES = [
     "Our env is one batched SwarmEnv stepped once per rollout step; SB3 steps num_envs single SwarmNav-v0 envs "
@@ -63,7 +66,7 @@ def add_arguments(parser) -> None:
                         help="extra Hydra overrides for both sides, e.g. ppo.num_envs=256")
 
 
-def bench_vs_sb3(args) -> dict:
+def bench(args) -> dict:
     torch.set_num_threads(args.threads)
     return {"benchmark": "vs-sb3", "machine": machine(),
             "order": "interleaved: one iteration ours, then one iteration SB3, repeated; the first of each is a "
@@ -74,14 +77,12 @@ def bench_vs_sb3(args) -> dict:
 
 def _compose(experiment: str, args):
     # torch_threads: the Trainer sets the thread count from the config, so it must be ours too
-    return compose_config(experiment, "fp32", ["device=cpu", "data.num_maps=256", "logger.progress=false",
-                                               f"torch_threads={args.threads}", *getattr(args, "overrides", [])])
+    return compose_config([f"experiment={experiment}", "device=cpu", "data.num_maps=256", "logger.progress=false",
+                           f"torch_threads={args.threads}", *getattr(args, "overrides", [])])
 
 
 def _compare(experiment: str, args) -> dict:
     import stable_baselines3  # a dev dependency: imported here so that the module imports without it
-
-    from swarm_ppo.train import Trainer
 
     config = _compose(experiment, args)
     p = config.ppo
@@ -149,9 +150,8 @@ def _sb3_ppo(config, maps):
         def __init__(self, observation_space, model: ModelConfig, num_actions: int):
             super().__init__(observation_space, model.feature_dim)
             channels, *size = observation_space.shape
-            # our computation levers stay on our side: SB3 gets the plain contiguous fp32 layers
-            plain = dataclasses.replace(model, precision="fp32", channels_last=False)
-            self.net = ActorCritic(plain, channels, tuple(size), num_actions).features
+            # our computation levers (compute.*) stay on our side: SB3 gets the plain contiguous fp32 layers
+            self.net = ActorCritic(model, channels, tuple(size), num_actions).features
 
         def forward(self, obs: torch.Tensor) -> torch.Tensor:
             return self.net(obs.float())
