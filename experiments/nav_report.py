@@ -44,9 +44,15 @@ def training_tail(run: Path) -> dict:
             ("reached_all_rate", "collision_free_rate", "episode_length", "loss_entropy", "explained_variance")}
 
 
-def setting_table(prefix: str, baseline_tag: str, out) -> None:
-    seeds = sorted(RESULTS.glob(f"{prefix}_seed*"))
-    seeds = [s for s in seeds if (s / "eval_greedy.json").is_file()]
+def seed_label(run: Path) -> str:
+    """`seedN` from the run's own config.yaml (ablation runs are not named by seed)."""
+    return "seed" + re.search(r"^seed: (\d+)$", (run / "config.yaml").read_text(), re.M).group(1)
+
+
+def setting_table(prefix: str, baseline_tag: str, out, extra: tuple[str, ...] = ()) -> None:
+    """`extra`: run directories that belong to the setting under another name (an ablation's seed 0)."""
+    seeds = [*RESULTS.glob(f"{prefix}_seed*"), *(RESULTS / name for name in extra)]
+    seeds = sorted((s for s in seeds if (s / "eval_greedy.json").is_file()), key=seed_label)
     if not seeds:
         return
     counts = list(per_count(load(seeds[0] / "eval_sampled.json")))
@@ -58,7 +64,7 @@ def setting_table(prefix: str, baseline_tag: str, out) -> None:
         for mode in ("sampled", "greedy"):
             for p, row in per_count(load(seed / f"eval_{mode}.json")).items():
                 steps = row["summary"]["steps_to_deliver"]["mean"]
-                print(f"| policy {seed.name.split('_')[-1]}, {mode} | {p} | {rate(row, 'reached_all_rate')} | "
+                print(f"| policy {seed_label(seed)}, {mode} | {p} | {rate(row, 'reached_all_rate')} | "
                       f"{rate(row, 'collision_free_rate')} | {row['summary']['collisions_per_episode']['mean']:.3f} | "
                       f"{steps:.2f} |", file=out)
     for name in ("corner", "follow_path", "static_shortest_path", "move_to_extremum", "random", "oracle"):
@@ -91,7 +97,7 @@ def setting_table(prefix: str, baseline_tag: str, out) -> None:
                 both = [a - b for a, b, ra, rb in zip(prow["steps"], o["steps"], prow["reached_all"],
                                                        o["reached_all"], strict=True) if ra and rb]
                 worse = sum(e > 0 for e in extra)
-                print(f"| {p} | {s.name.split('_')[-1]} | {worse} / {len(extra)} | {statistics.mean(extra):.3f} | "
+                print(f"| {p} | {seed_label(s)} | {worse} / {len(extra)} | {statistics.mean(extra):.3f} | "
                       f"{statistics.mean(both) if both else float('nan'):.3f} |", file=out)
 
 
@@ -140,7 +146,7 @@ def write_report(path: Path) -> None:
     replay_table(sections["replay"])
     settings(sections["tables"])
     ablation_table("nav1", "nav1_seed0", sections["ablation"])
-    ablation_table("nav5", "nav5_seed0", sections["ablation"])
+    ablation_table("nav5", "nav5_30k_seed0", sections["ablation"])
     text = path.read_text()
     for name, block in sections.items():
         generated = f"<!-- {name}:start -->\n{block.getvalue().strip()}\n<!-- {name}:end -->"
@@ -151,8 +157,9 @@ def write_report(path: Path) -> None:
 
 def settings(out) -> None:
     for prefix, tag in (("nav1", "nav1"), ("nav1_block", "nav1_block"), ("nav3", "nav3"), ("nav5", "nav5"),
-                        ("nav2", "nav2")):
+                        ("nav5_30k", "nav5"), ("nav2", "nav2")):
         setting_table(prefix, tag, out)
+    setting_table("nav5_nofield", "nav5", out, extra=("abl_nav5_no_field",))
 
 
 def main() -> None:
@@ -163,7 +170,7 @@ def main() -> None:
     replay_table(out)
     settings(out)
     ablation_table("nav1", "nav1_seed0", out)
-    ablation_table("nav5", "nav5_seed0", out)
+    ablation_table("nav5", "nav5_30k_seed0", out)
 
 
 if __name__ == "__main__":

@@ -103,8 +103,12 @@ def given_keys(overrides: list[str]) -> set[str] | None:
 def compose_config(overrides: list[str]) -> Config:
     """The validated config that conf/config.yaml and `overrides` compose to, as an entry point runs it.
     A bad override raises one ConfigError naming the key and what is allowed."""
+    from hydra.core.global_hydra import GlobalHydra
+
     try:
         check_keys(overrides)
+        if GlobalHydra.instance().is_initialized():  # inside a Hydra app: its search path holds conf/
+            return validate(compose("config", overrides=overrides))
         with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
             return validate(compose("config", overrides=overrides))
     except (HydraException, OmegaConfBaseException) as exc:

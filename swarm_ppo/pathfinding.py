@@ -23,8 +23,16 @@ one binary-heap loop compiled with numba; Dijkstra is that loop with a zero heur
 (f, h, voxel id): ties on f pop the entry closest to the goal first, which keeps A* from flooding the
 equal-cost plateaus of a grid, and the voxel id makes the order total, so results are deterministic.
 
+Landmarks (ALT: A*, landmarks and the triangle inequality; Goldberg & Harrelson, SODA 2005), opt-in with
+`VoxelPlanner(..., landmarks=K)` for large cluttered maps where the octile bound is far below the true cost
+and A* settles millions of voxels on a detour: K whole-map Dijkstra searches from farthest-point landmarks
+give exact cost fields d_k, and A* uses h(v) = max(octile(v, goal), max_k |d_k(goal) - d_k(v)|). The move
+graph is symmetric (a move is legal both ways: the box its ends span is the same, and both ends are
+walkable; the reverse move costs the same), so by the triangle inequality both terms are lower bounds.
+
 Memory: `BYTES_PER_VOXEL` (16) bytes per voxel of the map padded by one blocked voxel on every side, plus
-`HEAP_ENTRY_BYTES` (20) per heap entry (the heap grows with the search frontier). A map that would not fit
+`HEAP_ENTRY_BYTES` (20) per heap entry (the heap grows with the search frontier), plus
+`LANDMARK_BYTES_PER_VOXEL` (4) per voxel and landmark. A map that would not fit
 the memory available raises `PlannerError` before anything is allocated.
 """
 
@@ -45,6 +53,7 @@ PATH_COSTS = ("moves", "octile")
 # one record per voxel of the padded map: cost so far (int64), then search stamp, parent move, walkable (int64)
 BYTES_PER_VOXEL = 16
 HEAP_ENTRY_BYTES = 8 + 8 + 4  # f and h (int64 cost units), voxel id (uint32)
+LANDMARK_BYTES_PER_VOXEL = 4  # per landmark: its cost field as float32
 # Costs are integers in units of 2**-32, the move costs 1, √2, √3 rounded once: sums are then exact, so
 # paths of equal cost tie exactly and the (f, h) tie-break steers A* straight through open space; float sums
 # differ in their last bits by the order of the moves, which breaks the ties and floods the search (80x
@@ -176,19 +185,30 @@ def _heuristic(kind, dx, dy, dz, max_step_l1, axis_costs):
 
 @numba.njit(cache=True)
 def _search(cells, stride_x, stride_y, deltas, move_nb, move_cost, move_shift, box, box_len, needed, s, t,
-            kind, max_step_l1, axis_costs, mark, hf, hh, hn):
+            kind, max_step_l1, axis_costs, fields, margin, mark, hf, hh, hn):
     """One search on the padded flat grid; returns (found, cost, expanded, hf, hh, hn).
 
     `cells` is (N, 2) int64 per voxel: the cost so far, and (stamp << 9) | (parent move << 1) | walkable.
     One record per voxel: looking at a neighbour costs one cache miss, not one per array. Stamp `mark`
     means the cost is this search's best so far, `mark + 1` that the voxel is settled; anything lower is
-    left over from earlier searches. The heap arrays come back possibly grown."""
+    left over from earlier searches. `fields` is (N, K) float32 landmark cost fields (K = 0: none), used
+    with `kind != _NO_HEURISTIC`; t < 0 searches the whole reachable region. The heap arrays come back
+    possibly grown.
+
+    A settled voxel is opened again when a cheaper path to it turns up. With the move-count and octile
+    heuristics, which are consistent, that never happens; the landmark bound is admissible but, its fields
+    being rounded to float32, consistent only to within about 1e-7 relative, and reopening keeps the first
+    goal pop optimal with any admissible heuristic."""
     closed = mark + 1
     tx, ty, tz = t // stride_x, (t // stride_y) % (stride_x // stride_y), t % stride_y
     sx, sy, sz = s // stride_x, (s // stride_y) % (stride_x // stride_y), s % stride_y
     free = np.zeros(27, np.bool_)
     num_moves = move_nb.shape[0]
+    use_landmarks = kind != _NO_HEURISTIC and fields.shape[1] > 0 and t >= 0
+    goal_field = fields[t] if use_landmarks else fields[0]
     h0 = _heuristic(kind, tx - sx, ty - sy, tz - sz, max_step_l1, axis_costs)
+    if use_landmarks:
+        h0 = max(h0, _landmark_bound(fields[s], goal_field, margin, axis_costs))
     cells[s, 0] = 0
     cells[s, 1] = (mark << 9) | 1
     size = _push(hf, hh, hn, 0, h0, h0, np.uint32(s))
@@ -216,21 +236,62 @@ def _search(cells, stride_x, stride_y, deltas, move_nb, move_cost, move_shift, b
                 continue
             v = node + deltas[move_nb[a]]
             seen = cells[v, 1] >> 9
-            if seen == closed:
-                continue
             cost = base + move_cost[a]
-            if seen == mark and cost >= cells[v, 0]:
+            if (seen == mark or seen == closed) and cost >= cells[v, 0]:
                 continue
             cells[v, 0] = cost
             cells[v, 1] = (mark << 9) | (a << 1) | 1
             h = _heuristic(kind, tx - x - move_shift[a, 0], ty - y - move_shift[a, 1], tz - z - move_shift[a, 2],
                            max_step_l1, axis_costs)
+            if use_landmarks:
+                h = max(h, _landmark_bound(fields[v], goal_field, margin, axis_costs))
             if size == hf.shape[0]:  # grow the heap; the workspace keeps the larger arrays for later searches
                 hf2, hh2, hn2 = np.empty(2 * size, hf.dtype), np.empty(2 * size, hh.dtype), np.empty(2 * size, hn.dtype)
                 hf2[:size], hh2[:size], hn2[:size] = hf, hh, hn
                 hf, hh, hn = hf2, hh2, hn2
             size = _push(hf, hh, hn, size, cost + h, h, np.uint32(v))
     return False, -1, expanded, hf, hh, hn
+
+
+@numba.njit(cache=True, inline="always")
+def _landmark_bound(voxel_field, goal_field, margin, axis_costs):
+    """max_k |d_k(goal) - d_k(voxel)| in cost units, lowered by `margin`: a lower bound on the cost from the
+    voxel to the goal (the triangle inequality on a symmetric graph). Landmarks that do not reach both add
+    nothing."""
+    best = 0.0
+    for k in range(voxel_field.shape[0]):
+        a, b = voxel_field[k], goal_field[k]
+        if a < np.inf and b < np.inf:
+            best = max(best, abs(np.float64(a) - np.float64(b)))
+    return max(np.int64(best * axis_costs[1]) - margin, 0)
+
+
+@numba.njit(cache=True)
+def _store_field(cells, reached, unit, fields, k):
+    """Column k of `fields`: the settled costs of a whole-region search (stamp `reached`), inf elsewhere.
+    Returns the largest finite cost, in cost units."""
+    largest = 0
+    for v in range(cells.shape[0]):
+        if cells[v, 1] >> 9 == reached:
+            fields[v, k] = cells[v, 0] / unit
+            largest = max(largest, cells[v, 0])
+        else:
+            fields[v, k] = np.inf
+    return largest
+
+
+@numba.njit(cache=True)
+def _farthest(fields, k):
+    """The voxel reached from landmark 0 whose cost from the nearest of landmarks 0..k-1 is largest."""
+    best, best_v = -1.0, -1
+    for v in range(fields.shape[0]):
+        if fields[v, 0] < np.inf:
+            nearest = fields[v, 0]
+            for j in range(1, k):
+                nearest = min(nearest, fields[v, j])
+            if nearest > best:
+                best, best_v = nearest, v
+    return best_v
 
 
 @numba.njit(cache=True)
@@ -299,10 +360,10 @@ def heuristic(a, b, moves: np.ndarray, path_cost: str = "moves") -> float:
     return _heuristic(kind, int(d[0]), int(d[1]), int(d[2]), _max_step_l1(moves), _AXIS_COSTS) / COST_UNIT
 
 
-def planner_bytes(shape) -> int:
+def planner_bytes(shape, landmarks: int = 0) -> int:
     """Bytes a `VoxelPlanner` allocates for a map of `shape` (X, Y, Z), before its heap grows."""
     padded = math.prod(int(s) + 2 for s in shape)
-    return padded * BYTES_PER_VOXEL + _INITIAL_HEAP * HEAP_ENTRY_BYTES
+    return padded * (BYTES_PER_VOXEL + LANDMARK_BYTES_PER_VOXEL * landmarks) + _INITIAL_HEAP * HEAP_ENTRY_BYTES
 
 
 def available_memory() -> int:
@@ -328,11 +389,15 @@ class VoxelPlanner:
     """Optimal paths on one (X, Y, Z) walkable grid, any number of queries, with a reused workspace.
 
     `moves` is (A, 3) unit shifts (`swarm_ppo.moves`); `path_cost` and `corner_cutting` as in the module doc.
+    `landmarks=K > 0` makes A* use landmark lower bounds as well (ALT; see the module doc): K whole-map
+    Dijkstra searches when the planner is built, and `LANDMARK_BYTES_PER_VOXEL * K` more bytes per voxel.
     """
 
     def __init__(self, walkable: np.ndarray, moves: np.ndarray, path_cost: str = "moves",
-                 corner_cutting: bool = True):
+                 corner_cutting: bool = True, landmarks: int = 0):
         _check_choice("data.path_cost", path_cost, PATH_COSTS)
+        if not isinstance(landmarks, int | np.integer) or landmarks < 0:
+            raise PlannerError(f"landmarks={landmarks!r} must be an integer >= 0 (0: plain A*)")
         walkable = np.asarray(walkable)
         if walkable.ndim != 3 or min(walkable.shape) < 1:
             raise PlannerError(f"walkable must be a non-empty (X, Y, Z) grid, got shape {walkable.shape}")
@@ -347,11 +412,12 @@ class VoxelPlanner:
         if padded >= MAX_PADDED_VOXELS:
             raise PlannerError(f"the {label} map has too many voxels to plan on: at most {MAX_PADDED_VOXELS - 1} "
                                "including a one-voxel border; crop or down-sample it (data.crop, data.size)")
-        need = planner_bytes(self.shape)
+        need = planner_bytes(self.shape, int(landmarks))
         free = available_memory() if need > _ALWAYS_FITS else need  # skip the look-up for the many small maps
         if need > free:
-            raise PlannerError(f"planning on the {label} map needs {need / 2**30:.2f} GiB ({BYTES_PER_VOXEL} bytes "
-                               f"per voxel) but {free / 2**30:.2f} GiB of memory is available; crop or down-sample "
+            per_voxel = BYTES_PER_VOXEL + LANDMARK_BYTES_PER_VOXEL * landmarks
+            raise PlannerError(f"planning on the {label} map needs {need / 2**30:.2f} GiB ({per_voxel} bytes per voxel"
+                               f"{f' with {landmarks} landmarks' if landmarks else ''}) but {free / 2**30:.2f} GiB of memory is available; crop or down-sample "
                                "it (data.crop, data.size)")
         self.moves, self.path_cost, self.corner_cutting = moves, path_cost, bool(corner_cutting)
         # Written whole here, so every page is in memory before the first search: no page faults in a query.
@@ -366,6 +432,49 @@ class VoxelPlanner:
         self._search_id = 0  # stamps 2 id and 2 id + 1 in 55 bits: they never wrap
         self._heap = (np.empty(_INITIAL_HEAP, np.int64), np.empty(_INITIAL_HEAP, np.int64),
                       np.empty(_INITIAL_HEAP, np.uint32))
+        self._fields = np.empty((1, 0), np.float32)  # (padded voxels, K) landmark cost fields
+        self._margin = 0
+        self.landmarks = np.empty((0, 3), np.int64)  # (K, 3) landmark voxels
+        if landmarks:
+            self._place_landmarks(walkable, int(landmarks))
+
+    def _place_landmarks(self, walkable: np.ndarray, count: int) -> None:
+        """Farthest-point landmarks (Goldberg & Harrelson 2005): the first voxel of the largest face-connected
+        free region, then each time the voxel farthest from its nearest landmark, with each landmark's exact
+        cost field from a whole-map Dijkstra search."""
+        from scipy import ndimage
+
+        moves = {tuple(m) for m in self.moves.tolist()}
+        if any((-a, -b, -c) not in moves for a, b, c in moves):
+            raise PlannerError("landmarks need a symmetric move set (every move's reverse a move too): the "
+                               "landmark bound |d(L, goal) - d(L, v)| assumes costs are the same both ways")
+        labels, found = ndimage.label(walkable)
+        if not found:
+            return
+        largest = np.bincount(labels.ravel())[1:].argmax() + 1
+        first = np.unravel_index(np.argmax(labels == largest), self.shape)
+        del labels
+        self._fields = np.empty((len(self._cells), count), np.float32)
+        source, largest_cost, chosen = self._voxel_id(tuple(int(c) for c in first), "landmark"), 0, []
+        no_fields = np.empty((1, 0), np.float32)
+        for k in range(count):
+            if k:
+                source = int(_farthest(self._fields, k))
+            chosen.append(source)
+            self._search_id += 1
+            _, _, _, *heap = _search(self._cells, self._stride_x, self._stride_y, self._deltas, self._move_nb,
+                               self._move_cost, self.moves, self._box, self._box_len, self._needed, source, -1,
+                               _NO_HEURISTIC, self._max_step_l1, _AXIS_COSTS, no_fields, 0, 2 * self._search_id,
+                               *self._heap)
+            self._heap = tuple(heap)
+            largest_cost = max(largest_cost, _store_field(self._cells, 2 * self._search_id + 1, COST_UNIT,
+                                                          self._fields, k))
+        # float32 rounds each cost by at most 2**-24 of it, so a difference of two by at most 2**-23 of the
+        # largest: the bound is lowered by twice that, and stays below the true cost
+        self._margin = (largest_cost >> 22) + 2
+        ids = np.array(chosen, np.int64)
+        self.landmarks = np.stack([ids // self._stride_x, ids // self._stride_y % (self._stride_x // self._stride_y),
+                                   ids % self._stride_y], 1) - 1
 
     def _voxel_id(self, point, name: str) -> int:
         p = tuple(point)
@@ -374,6 +483,17 @@ class VoxelPlanner:
             raise PlannerError(f"{name} {list(p)} must be three integer coordinates inside the "
                                f"{'x'.join(map(str, self.shape))} map (0-based)")
         return int((p[0] + 1) * self._stride_x + (p[1] + 1) * self._stride_y + p[2] + 1)
+
+    def heuristic(self, voxel, goal) -> float:
+        """The lower bound A* uses from `voxel` to `goal`: the move-count or octile bound, and with landmarks
+        the largest of that and the landmark bound."""
+        v, t = self._voxel_id(voxel, "voxel"), self._voxel_id(goal, "goal")
+        d = np.array(goal) - np.array(voxel)
+        bound = _heuristic(_MOVE_COUNT if self.path_cost == "moves" else _OCTILE, int(d[0]), int(d[1]), int(d[2]),
+                           self._max_step_l1, _AXIS_COSTS)
+        if self._fields.shape[1]:
+            bound = max(bound, _landmark_bound(self._fields[v], self._fields[t], self._margin, _AXIS_COSTS))
+        return bound / COST_UNIT
 
     def search(self, start, goal, algorithm: str = "astar") -> SearchResult | None:
         """Optimal path from `start` to `goal` (voxel coordinates), or None if either is blocked or none exists."""
@@ -386,8 +506,8 @@ class VoxelPlanner:
         try:
             found, cost, expanded, *heap = _search(
                 self._cells, self._stride_x, self._stride_y, self._deltas, self._move_nb, self._move_cost, self.moves,
-                self._box, self._box_len, self._needed, s, t, kind, self._max_step_l1, _AXIS_COSTS,
-                2 * self._search_id, *self._heap)
+                self._box, self._box_len, self._needed, s, t, kind, self._max_step_l1, _AXIS_COSTS, self._fields,
+                self._margin, 2 * self._search_id, *self._heap)
         except MemoryError:
             raise PlannerError(f"the search on the {'x'.join(map(str, self.shape))} map ran out of memory growing "
                                f"its heap ({HEAP_ENTRY_BYTES} bytes per entry)") from None

@@ -231,14 +231,10 @@ def run_config(checkpoint: str | Path | None = None, controller: str | None = No
         return config
     if checkpoint is not None:
         raise ValueError(f"a checkpoint is only for controller=checkpoint, not {controller!r}")
-    from hydra import compose, initialize_config_dir
+    from swarm_ppo.cli import compose_config
 
-    from swarm_ppo.cli import CONFIG_DIR
-
-    with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
-        cfg = compose("config", overrides=[*([f"experiment={experiment}"] if experiment else []),
-                                           f"eval.controller={controller}", *overrides])
-    return validate(cfg)
+    return compose_config([*([f"experiment={experiment}"] if experiment else []), f"eval.controller={controller}",
+                           *overrides])
 
 
 def episode_maps(config: Config, which: str = "heldout") -> MapSet:

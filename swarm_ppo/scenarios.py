@@ -106,7 +106,7 @@ def percentile_ms(seconds: list[float] | np.ndarray, q: float) -> float:
 
 def run(map_path: str | Path, scen_path: str | Path, count: int | None = None, planner: str = "astar",
         path_cost: str = "octile", corner_cutting: bool = False, moves: str = "moore26", out=None,
-        progress: bool = True) -> dict:
+        progress: bool = True, landmarks: int = 0) -> dict:
     """Plan the scenarios, print a row each to `out` (stdout), and return the summary (printed last)."""
     out = out or sys.stdout
     volume = load_volume(map_path)
@@ -118,7 +118,7 @@ def run(map_path: str | Path, scen_path: str | Path, count: int | None = None, p
     scen = ScenarioFile(scen.map_name, scen.points[chosen], scen.lengths[chosen], scen.lines[chosen])
     check_points(scen, walkable, scen_path)
     t0 = time.perf_counter()
-    voxel_planner = VoxelPlanner(walkable, move_set(moves), path_cost, corner_cutting)
+    voxel_planner = VoxelPlanner(walkable, move_set(moves), path_cost, corner_cutting, landmarks)
     setup = time.perf_counter() - t0
     free = tuple(int(c) for c in np.unravel_index(np.argmax(walkable), walkable.shape))  # the first free voxel
     voxel_planner.search(free, free, planner)  # loads the compiled search: the first timing is a search alone
@@ -144,7 +144,7 @@ def run(map_path: str | Path, scen_path: str | Path, count: int | None = None, p
                "median_ms": percentile_ms(seconds, 50), "p95_ms": percentile_ms(seconds, 95),
                "max_ms": percentile_ms(seconds, 100), "unsolved": int(unsolved), "map": str(map_path),
                "map_shape": list(volume.shape), "planner": planner, "path_cost": path_cost,
-               "corner_cutting": corner_cutting, "moves": moves, "setup_s": round(setup, 4)}
+               "corner_cutting": corner_cutting, "moves": moves, "landmarks": landmarks, "setup_s": round(setup, 4)}
     print(strict_json(summary), file=out)
     return summary
 
@@ -161,13 +161,17 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--corner-cutting", action="store_true",
                         help="let a move pass the edge or corner of a blocked voxel (the benchmark forbids it)")
     parser.add_argument("--moves", choices=list(MOVES), default="moore26")
+    parser.add_argument("--landmarks", type=int, default=0, metavar="K",
+                        help="A* with K landmark lower bounds (ALT), computed when the map is loaded (default: 0)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     args = parser.parse_args(argv)
     if args.scenarios is not None and args.scenarios < 1:
         parser.error(f"--scenarios={args.scenarios} must be >= 1")
+    if args.landmarks < 0:
+        parser.error(f"--landmarks={args.landmarks} must be >= 0")
     try:
         return run(args.map, args.scen, args.scenarios, args.planner, args.path_cost, args.corner_cutting, args.moves,
-                   progress=not args.no_progress)
+                   progress=not args.no_progress, landmarks=args.landmarks)
     except (ConfigError, DatasetError, OSError) as exc:  # MapFileError and PlannerError among them
         parser.exit(2, f"python -m swarm_ppo.scenarios: error: {exc}\n")
 

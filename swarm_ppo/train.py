@@ -32,7 +32,7 @@ from tqdm import tqdm
 
 from swarm_ppo import checkpoint, dataset, model
 from swarm_ppo.atomic import LockedError, exclusive_lock, strict_json
-from swarm_ppo.cli import CONFIG_DIR, Stopped, given_keys, hydra_entry, hydra_value, unwritable
+from swarm_ppo.cli import CONFIG_DIR, Stopped, compose_config, given_keys, hydra_entry, hydra_value, unwritable
 from swarm_ppo.config import Config, TrainingError, dotted_leaves, validate
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.ppo import ReturnNormalizer, gae, normalize_advantages, ppo_loss
@@ -448,23 +448,13 @@ def _override(value) -> str:
     return hydra_value(value) if isinstance(value, str) else repr(value)
 
 
-def _compose(overrides: list[str]) -> Config:
-    from hydra import compose, initialize_config_dir
-    from hydra.core.global_hydra import GlobalHydra
-
-    if GlobalHydra.instance().is_initialized():  # inside a Hydra app: its search path holds conf/
-        return validate(compose("config", overrides=overrides))
-    with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
-        return validate(compose("config", overrides=overrides))
-
-
 def evaluate_command(config: Config, run_dir: Path) -> str:
     """A command that evaluates the run's checkpoint on held-out maps of its own setting: its experiment
     preset plus every data, env and model key the run set otherwise (those evaluation must match)."""
     preset = config.experiment_name if (Path(CONFIG_DIR) / "experiment" / f"{config.experiment_name}.yaml").is_file() \
         else None
     group = [f"experiment={preset}"] if preset else []
-    ours, base = dotted_leaves(dataclasses.asdict(config)), dotted_leaves(dataclasses.asdict(_compose(group)))
+    ours, base = dotted_leaves(dataclasses.asdict(config)), dotted_leaves(dataclasses.asdict(compose_config(group)))
     keys = [f"{k}={_override(v)}" for k, v in ours.items() if k.startswith(("data.", "env.", "model."))
             and not k.startswith(EVALUATION_IGNORES) and v != base.get(k)]
     return shlex.join(["python", "-m", "swarm_ppo.evaluate", *group, *keys, f"eval.checkpoint={run_dir}"])

@@ -218,6 +218,60 @@ def test_heuristic_is_admissible_and_consistent(path_cost, moves_name):
     assert heuristic((0, 0, 0), d, MOVES["face6"], "moves") == 15
 
 
+@pytest.mark.parametrize("path_cost, corner_cutting", list(itertools.product(("octile", "moves"), (False, True))))
+def test_landmarks_keep_lengths_exact_and_the_bound_admissible(path_cost, corner_cutting):
+    rng = np.random.default_rng(zlib.crc32(f"landmarks {path_cost} {corner_cutting}".encode()))
+    moves = MOVES["moore26"]
+    checked = tighter = 0
+    for i in range(12):
+        shape = tuple(int(s) for s in rng.integers(4, 10, size=3))
+        walkable = rng.random(shape) > rng.uniform(0.1, 0.45)
+        planner = VoxelPlanner(walkable, moves, path_cost, corner_cutting, landmarks=int(rng.integers(1, 5)))
+        plain = VoxelPlanner(walkable, moves, path_cost, corner_cutting)
+        free = np.argwhere(walkable)
+        for goal in map(tuple, free[rng.choice(len(free), size=min(4, len(free)), replace=False)]):
+            goal = tuple(int(c) for c in goal)
+            to_goal = reference_costs(walkable, moves, path_cost, corner_cutting, goal).reshape(shape)
+            for start in map(tuple, free[rng.choice(len(free), size=min(6, len(free)), replace=False)]):
+                start = tuple(int(c) for c in start)
+                h = planner.heuristic(start, goal)
+                assert h <= to_goal[start] + 1e-9  # admissible (the graph is symmetric: costs from = costs to)
+                tighter += h > plain.heuristic(start, goal) + 1e-6
+                result = planner.search(start, goal)
+                if np.isinf(to_goal[start]):
+                    assert result is None
+                    continue
+                assert result.cost == pytest.approx(to_goal[start], rel=1e-9, abs=1e-9)
+                assert_legal_path(result.path, walkable, moves, start, goal, corner_cutting)
+                checked += 1
+            for landmark in map(tuple, planner.landmarks):  # the bound is exact from a landmark
+                if np.isfinite(to_goal[landmark]):
+                    assert planner.heuristic(landmark, goal) == pytest.approx(to_goal[landmark], abs=1e-5)  # less the margin
+    # unit cost with corner cutting: the Chebyshev bound is all but exact on grids this small and open
+    assert checked > 100 and (tighter > 0 or (path_cost, corner_cutting) == ("moves", True))
+
+
+def test_landmarks_settle_fewer_voxels_behind_a_wall():
+    # A wall across the map with one hole at its far end: the octile bound sees through the wall, the
+    # landmark bound (a landmark lies in a corner, behind the goal) counts the detour.
+    walkable = np.ones((30, 30, 3), bool)
+    walkable[15, :29] = False
+    moves = MOVES["moore26"]
+    plain = VoxelPlanner(walkable, moves, "octile", corner_cutting=False).search((5, 2, 1), (25, 2, 1))
+    alt = VoxelPlanner(walkable, moves, "octile", corner_cutting=False, landmarks=4).search((5, 2, 1), (25, 2, 1))
+    assert alt.cost == pytest.approx(plain.cost)
+    assert alt.expanded < plain.expanded / 2
+
+
+def test_bad_landmark_requests():
+    free = np.ones((3, 3, 3), bool)
+    with pytest.raises(PlannerError, match="landmarks=-1 must be an integer >= 0"):
+        VoxelPlanner(free, MOVES["face6"], landmarks=-1)
+    with pytest.raises(PlannerError, match="symmetric move set"):
+        VoxelPlanner(free, np.array([[1, 0, 0], [0, 1, 0]]), landmarks=2)
+    assert VoxelPlanner(~free, MOVES["face6"], landmarks=2).search((0, 0, 0), (1, 1, 1)) is None  # nothing free
+
+
 def test_one_planner_answers_many_queries_like_fresh_ones():
     rng = np.random.default_rng(5)
     walkable = rng.random((9, 8, 7)) > 0.3
@@ -241,7 +295,10 @@ def test_a_map_that_does_not_fit_memory_is_refused_before_allocating(monkeypatch
     with pytest.raises(PlannerError, match=r"planning on the 200x200x200 map needs 0\.12 GiB \(16 bytes per voxel\) "
                                            r"but 0\.01 GiB of memory is available"):
         VoxelPlanner(walkable, MOVES["moore26"])
+    with pytest.raises(PlannerError, match=r"needs 0\.21 GiB \(28 bytes per voxel with 3 landmarks\)"):
+        VoxelPlanner(walkable, MOVES["moore26"], landmarks=3)
     assert pathfinding.planner_bytes((200, 200, 200)) == 202**3 * pathfinding.BYTES_PER_VOXEL + 2**12 * 20
+    assert pathfinding.planner_bytes((200, 200, 200), 3) == 202**3 * (pathfinding.BYTES_PER_VOXEL + 3 * 4) + 2**12 * 20
     assert issubclass(PlannerError, ConfigError)  # so every entry point reports it in one line, exit 2
 
 

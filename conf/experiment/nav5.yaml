@@ -22,7 +22,7 @@ model:
   head_dim: 64
   value_head: linear
 ppo:
-  total_episodes: 30000
+  total_episodes: 60000  # the curves still rise at 30,000 (experiments/nav.md)
   learning_rate: 3e-4
   entropy_coef: 0.01
 eval:

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import resource
 import sys
 import time
 from pathlib import Path
@@ -14,7 +15,7 @@ import numpy as np
 from tqdm import tqdm
 
 from swarm_ppo.moves import move_set
-from swarm_ppo.pathfinding import PATH_COSTS, PLANNERS, VoxelPlanner, move_costs
+from swarm_ppo.pathfinding import PATH_COSTS, PLANNERS, VoxelPlanner, move_costs, planner_bytes
 from swarm_ppo.realmaps import MapFileError, load_volume
 from swarm_ppo.scenarios import percentile_ms
 from swarm_ppo.timing import machine
@@ -96,6 +97,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ours and scipy side by side on the map's cube of this side at (0,0,0)")
     parser.add_argument("--scipy-scenarios", type=int, default=200, help="random pairs on that cube")
     parser.add_argument("--planner", choices=PLANNERS, default="astar")
+    parser.add_argument("--landmarks", type=int, default=0, metavar="K",
+                        help="also A* with K landmarks (ALT) on the whole map, beside plain A* in the same run")
     parser.add_argument("--path-cost", choices=PATH_COSTS, default="octile")
     parser.add_argument("--corner-cutting", action="store_true")
     parser.add_argument("--seed", type=int, default=0)
@@ -113,6 +116,15 @@ def _time_ours(planner: VoxelPlanner, pairs: np.ndarray, algorithm: str, desc: s
         costs.append(math.inf if result is None else result.cost)
         expanded.append(0 if result is None else result.expanded)
     return np.array(seconds), np.array(costs), np.array(expanded)
+
+
+def _whole_map(planner: VoxelPlanner, pairs: np.ndarray, algorithm: str, desc: str) -> tuple[dict, np.ndarray]:
+    planner.search(tuple(pairs[0, :3]), tuple(pairs[0, :3]), algorithm)  # load the compiled search
+    seconds, costs, expanded = _time_ours(planner, pairs, algorithm, desc)
+    return {"scenarios": len(pairs), **_summary(seconds), "path_cost_median": round(float(np.median(costs)), 3),
+            "path_cost_max": round(float(costs.max()), 3), "expanded_median": int(np.median(expanded)),
+            "expanded_p95": int(np.percentile(expanded, 95)), "expanded_max": int(expanded.max()),
+            "unsolved": int(np.isinf(costs).sum())}, costs
 
 
 def _summary(seconds: np.ndarray) -> dict:
@@ -154,8 +166,9 @@ def bench(args) -> dict:
     """Per-scenario search times on the whole (tiled, boxed) map, then ours beside scipy on a cube of it."""
     from scipy.sparse.csgraph import dijkstra
 
-    if min(args.tile) < 1 or not 0 <= args.boxes < 1 or args.box_side < 1 or args.scipy_side < 2:
-        raise ValueError("--tile must be >= 1, --boxes in [0, 1), --box-side >= 1 and --scipy-side >= 2")
+    if min(args.tile) < 1 or not 0 <= args.boxes < 1 or args.box_side < 1 or args.scipy_side < 2 or args.landmarks < 0:
+        raise ValueError("--tile must be >= 1, --boxes in [0, 1), --box-side >= 1, --scipy-side >= 2 and "
+                         "--landmarks >= 0")
     volume = np.tile(load_volume(args.map), args.tile)
     if args.boxes:
         volume |= random_boxes(volume.shape, args.boxes, args.box_side, args.seed)
@@ -174,14 +187,18 @@ def bench(args) -> dict:
     t0 = time.perf_counter()
     planner = VoxelPlanner(walkable, moves, args.path_cost, args.corner_cutting)
     out["planner_setup_s"] = round(time.perf_counter() - t0, 4)
-    planner.search(tuple(pairs[0, :3]), tuple(pairs[0, :3]), args.planner)  # load the compiled search
-    seconds, costs, expanded = _time_ours(planner, pairs, args.planner, "whole map")
-    out["whole_map"] = {"scenarios": len(pairs), **_summary(seconds),
-                        "path_cost_median": round(float(np.median(costs)), 3),
-                        "path_cost_max": round(float(costs.max()), 3),
-                        "expanded_median": int(np.median(expanded)), "expanded_max": int(expanded.max()),
-                        "unsolved": int(np.isinf(costs).sum())}
+    out["whole_map"], costs = _whole_map(planner, pairs, args.planner, "whole map")
     del planner
+    if args.landmarks:  # the same scenarios with landmark bounds; the plain planner is freed first
+        t0 = time.perf_counter()
+        alt = VoxelPlanner(walkable, moves, args.path_cost, args.corner_cutting, landmarks=args.landmarks)
+        setup_s = time.perf_counter() - t0
+        out["whole_map_landmarks"], alt_costs = _whole_map(alt, pairs, "astar", f"whole map, {args.landmarks} landmarks")
+        out["whole_map_landmarks"].update(
+            landmarks=args.landmarks, setup_s=round(setup_s, 2),
+            field_gib=round((planner_bytes(walkable.shape, args.landmarks) - planner_bytes(walkable.shape)) / 2**30, 3),
+            max_abs_cost_difference_vs_plain=float(np.abs(alt_costs - costs).max()))  # both optimal
+        del alt
     # scipy needs the whole graph as a sparse matrix (about 26 edges x 12 bytes per voxel): a cube of the map,
     # at its origin (the first tile holds the original map's obstacles).
     side = np.minimum(args.scipy_side, walkable.shape)
@@ -210,5 +227,6 @@ def bench(args) -> dict:
                    "median_speedup": round(scipy_summary["median_ms"] / ours_summary["median_ms"], 1),
                    "max_abs_cost_difference": float(max(np.abs(ours_cost - scipy_cost).max(),
                                                         np.abs(dijkstra_cost - scipy_cost).max()))}
+    out["peak_rss_gib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2)
     return out
 

@@ -38,6 +38,7 @@ env:
   potential_gamma: 0.99
   potential_collision_cost: 10.0
   ego_radius: 2
+  ego_field: true
 model:
   kernel_size: 3
   conv_channels:
@@ -50,7 +51,7 @@ model:
   channels_last: false
   inference_chunk: 0
 ppo:
-  total_episodes: 30000
+  total_episodes: 60000
   num_envs: 64
   rollout_steps: 64
   gamma: 0.99

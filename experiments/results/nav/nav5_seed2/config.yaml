@@ -51,7 +51,7 @@ model:
   channels_last: false
   inference_chunk: 0
 ppo:
-  total_episodes: 30000
+  total_episodes: 60000
   num_envs: 64
   rollout_steps: 64
   gamma: 0.99
