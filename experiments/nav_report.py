@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 import re
 import statistics
 import sys
@@ -120,6 +121,51 @@ def ablation_table(setting: str, full: str, out) -> None:
               f"{t['collision_free_rate']:.3f} | {t['loss_entropy']:.3f} | {t['explained_variance']:.3f} |", file=out)
 
 
+def sign_test(wins: int, losses: int) -> float:
+    """Exact two-sided sign test of `wins` against `losses` discordant pairs (ties dropped)."""
+    n = wins + losses
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, k) for k in range(min(wins, losses) + 1)) / 2**n
+    return min(1.0, 2 * tail)
+
+
+def block1000_table(out) -> None:
+    """Block mode on 1,000 held-out maps, and a paired per-map comparison with move_to_extremum."""
+    folder = RESULTS / "block1000"
+    runs = sorted(folder.glob("seed*_*.json"))
+    rival = load(RESULTS / "baselines" / "nav1_block1000_move_to_extremum.json")
+    if not runs or rival is None:
+        return
+    print("| controller | reached-all [95% CI] | collision-free [95% CI] | collisions / episode |", file=out)
+    print("|---|---|---|---|", file=out)
+    rows = [(f"policy {path.stem.replace('_', ', ')}", load(path)) for path in runs]
+    rows += [(f"`{name}`", load(RESULTS / "baselines" / f"nav1_block1000_{name}.json"))
+             for name in ("corner", "static_shortest_path", "move_to_extremum", "oracle")]
+    for label, result in rows:
+        if result is None:
+            continue
+        row = result["rows"][0]
+        print(f"| {label} | {rate(row, 'reached_all_rate')} | {rate(row, 'collision_free_rate')} | "
+              f"{row['summary']['collisions_per_episode']['mean']:.3f} |", file=out)
+    theirs = rival["rows"][0]["episodes"]
+    print("\nPaired with `move_to_extremum` on the same maps and start sets (exact two-sided sign test over the "
+          "maps where exactly one of the two is collision-free; likewise for reaching t):\n", file=out)
+    print("| policy | collision-free only the policy / only `move_to_extremum` | p | reached-all only the policy / "
+          "only `move_to_extremum` | p |", file=out)
+    print("|---|---|---|---|---|", file=out)
+    for path in runs:
+        ours = load(path)["rows"][0]["episodes"]
+        free = [(a == 0, b == 0) for a, b in zip(ours["collisions"], theirs["collisions"], strict=True)]
+        reach = list(zip(ours["reached_all"], theirs["reached_all"], strict=True))
+        cells = []
+        for pairs in (free, reach):
+            wins = sum(bool(a) and not b for a, b in pairs)
+            losses = sum(bool(b) and not a for a, b in pairs)
+            cells += [f"{wins} / {losses}", f"{sign_test(wins, losses):.3g}"]
+        print(f"| {path.stem.replace('_', ', ')} | " + " | ".join(cells) + " |", file=out)
+
+
 def replay_table(out) -> None:
     files = sorted((RESULTS / "replay").glob("*.json"))
     if not files:
@@ -142,8 +188,10 @@ def replay_table(out) -> None:
 
 def write_report(path: Path) -> None:
     """Replace the generated blocks of nav.md (between `<!-- NAME:start -->` and `<!-- NAME:end -->`)."""
-    sections = {"replay": io.StringIO(), "tables": io.StringIO(), "ablation": io.StringIO()}
+    sections = {"replay": io.StringIO(), "tables": io.StringIO(), "ablation": io.StringIO(),
+                "block1000": io.StringIO()}
     replay_table(sections["replay"])
+    block1000_table(sections["block1000"])
     settings(sections["tables"])
     ablation_table("nav1", "nav1_seed0", sections["ablation"])
     ablation_table("nav5", "nav5_30k_seed0", sections["ablation"])
@@ -171,6 +219,7 @@ def main() -> None:
     settings(out)
     ablation_table("nav1", "nav1_seed0", out)
     ablation_table("nav5", "nav5_30k_seed0", out)
+    block1000_table(out)
 
 
 if __name__ == "__main__":

@@ -99,6 +99,7 @@ def test_bench_memory_and_eval(capsys, tmp_path):
     (["train", "--iterations", "0"], "must be >= 1"),
     (["eval", "--checkpoint", "/nonexistent/run"], "/nonexistent/run"),
     (["memory", "--experiment", "exp1", "--episodes", "1", "--device", "tpu"], "device='tpu' is not allowed"),
+    (["planner", "--landmarks", "-1"], "--landmarks >= 0"),
 ])
 def test_bench_bad_input_is_one_line(argv, needle, capsys):
     with pytest.raises(SystemExit) as exit_info:

@@ -295,7 +295,7 @@ def test_a_map_that_does_not_fit_memory_is_refused_before_allocating(monkeypatch
     with pytest.raises(PlannerError, match=r"planning on the 200x200x200 map needs 0\.12 GiB \(16 bytes per voxel\) "
                                            r"but 0\.01 GiB of memory is available"):
         VoxelPlanner(walkable, MOVES["moore26"])
-    with pytest.raises(PlannerError, match=r"needs 0\.21 GiB \(28 bytes per voxel with 3 landmarks\)"):
+    with pytest.raises(PlannerError, match=r"needs 0\.22 GiB \(28 bytes per voxel with 3 landmarks\)"):
         VoxelPlanner(walkable, MOVES["moore26"], landmarks=3)
     assert pathfinding.planner_bytes((200, 200, 200)) == 202**3 * pathfinding.BYTES_PER_VOXEL + 2**12 * 20
     assert pathfinding.planner_bytes((200, 200, 200), 3) == 202**3 * (pathfinding.BYTES_PER_VOXEL + 3 * 4) + 2**12 * 20

@@ -46,6 +46,14 @@ def test_every_planner_and_a_subset(capsys):
     assert [int(line.split()[0]) for line in lines[1:-1]] == [3 + i * 200 // 7 for i in range(7)]
 
 
+def test_landmarks_match_the_published_lengths_too(capsys):
+    lines, summary = run_cli(capsys, "--landmarks", "3")
+    assert summary["scenarios"] == 200 and summary["matched"] == 200 and summary["landmarks"] == 3
+    assert summary["max_rel_error"] < 1e-8
+    published = np.loadtxt(SCEN, skiprows=2)
+    np.testing.assert_allclose([float(line.split()[8]) for line in lines[1:-1]], published[:, 6], rtol=1e-3)
+
+
 def test_the_paper_cost_model_does_not_reproduce_the_benchmark(capsys):
     _, cut = run_cli(capsys, "--corner-cutting")
     _, moves = run_cli(capsys, "--path-cost", "moves", "--scenarios", "50")
@@ -123,11 +131,15 @@ def test_random_boxes_reach_the_fraction():
 
 def test_bench_planner_json(capsys, tmp_path):
     bench_main(["planner", "--tile", "1", "2", "1", "--scenarios", "6", "--scipy-side", "12", "--scipy-scenarios",
-                "6", "--load-check", "--out", str(tmp_path / "p.json")])
+                "6", "--load-check", "--landmarks", "2", "--out", str(tmp_path / "p.json")])
     result = json.loads(capsys.readouterr().out)
     assert result == json.loads((tmp_path / "p.json").read_text())
     assert result["map_shape"] == [105, 264, 105] and result["whole_map"]["scenarios"] == 6
     assert result["whole_map"]["unsolved"] == 0
+    alt = result["whole_map_landmarks"]
+    assert alt["landmarks"] == 2 and alt["scenarios"] == 6 and alt["unsolved"] == 0
+    assert alt["max_abs_cost_difference_vs_plain"] < 1e-9  # both exact
+    assert alt["field_gib"] == pytest.approx(107 * 266 * 107 * 2 * 4 / 2**30, abs=1e-3)
     cube = result["cube"]
     assert cube["shape"] == [12, 12, 12] and cube["scenarios"] == 6
     assert cube["max_abs_cost_difference"] < 1e-6  # ours and scipy agree on the same graph
