@@ -148,22 +148,27 @@ def block1000_table(out) -> None:
         row = result["rows"][0]
         print(f"| {label} | {rate(row, 'reached_all_rate')} | {rate(row, 'collision_free_rate')} | "
               f"{row['summary']['collisions_per_episode']['mean']:.3f} |", file=out)
-    theirs = rival["rows"][0]["episodes"]
     print("\nPaired with `move_to_extremum` on the same maps and start sets (exact two-sided sign test over the "
           "maps where exactly one of the two is collision-free; likewise for reaching t):\n", file=out)
-    print("| policy | collision-free only the policy / only `move_to_extremum` | p | reached-all only the policy / "
+    paired_table([(path.stem.replace("_", ", "), load(path)) for path in runs], rival, out)
+
+
+def paired_table(policies: list[tuple[str, dict]], rival: dict, out) -> None:
+    """Per particle count, maps where only the policy or only `move_to_extremum` succeeds, with the sign test."""
+    print("| policy | P | collision-free only the policy / only `move_to_extremum` | p | reached-all only the policy / "
           "only `move_to_extremum` | p |", file=out)
-    print("|---|---|---|---|---|", file=out)
-    for path in runs:
-        ours = load(path)["rows"][0]["episodes"]
-        free = [(a == 0, b == 0) for a, b in zip(ours["collisions"], theirs["collisions"], strict=True)]
-        reach = list(zip(ours["reached_all"], theirs["reached_all"], strict=True))
-        cells = []
-        for pairs in (free, reach):
-            wins = sum(bool(a) and not b for a, b in pairs)
-            losses = sum(bool(b) and not a for a, b in pairs)
-            cells += [f"{wins} / {losses}", f"{sign_test(wins, losses):.3g}"]
-        print(f"| {path.stem.replace('_', ', ')} | " + " | ".join(cells) + " |", file=out)
+    print("|---|---|---|---|---|---|", file=out)
+    for label, result in policies:
+        for p, row in per_count(result).items():
+            ours, theirs = row["episodes"], per_count(rival)[p]["episodes"]
+            free = [(a == 0, b == 0) for a, b in zip(ours["collisions"], theirs["collisions"], strict=True)]
+            reach = list(zip(ours["reached_all"], theirs["reached_all"], strict=True))
+            cells = []
+            for pairs in (free, reach):
+                wins = sum(bool(a) and not b for a, b in pairs)
+                losses = sum(bool(b) and not a for a, b in pairs)
+                cells += [f"{wins} / {losses}", f"{sign_test(wins, losses):.3g}"]
+            print(f"| {label} | {p} | " + " | ".join(cells) + " |", file=out)
 
 
 def replay_table(out) -> None:
@@ -205,9 +210,15 @@ def write_report(path: Path) -> None:
 
 def settings(out) -> None:
     for prefix, tag in (("nav1", "nav1"), ("nav1_block", "nav1_block"), ("nav3", "nav3"), ("nav5", "nav5"),
-                        ("nav5_30k", "nav5"), ("nav2", "nav2")):
+                        ("nav5_30k", "nav5"), ("nav5_block", "nav5_block"), ("nav2", "nav2")):
         setting_table(prefix, tag, out)
     setting_table("nav5_nofield", "nav5", out, extra=("abl_nav5_no_field",))
+    rival = load(RESULTS / "baselines" / "nav5_block_move_to_extremum.json")
+    seeds = sorted(RESULTS.glob("nav5_block_seed*"))
+    if rival is not None and seeds:
+        print("\n#### nav5_block, paired with `move_to_extremum`\n", file=out)
+        paired_table([(f"{seed_label(s)}, {mode}", load(s / f"eval_{mode}.json")) for s in seeds
+                      for mode in ("sampled", "greedy")], rival, out)
 
 
 def main() -> None:
