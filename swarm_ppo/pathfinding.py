@@ -24,8 +24,9 @@ one binary-heap loop compiled with numba; Dijkstra is that loop with a zero heur
 equal-cost plateaus of a grid, and the voxel id makes the order total, so results are deterministic.
 
 Landmarks (ALT: A*, landmarks and the triangle inequality; Goldberg & Harrelson, SODA 2005), opt-in with
-`VoxelPlanner(..., landmarks=K)` for large cluttered maps where the octile bound is far below the true cost
-and A* settles millions of voxels on a detour: K whole-map Dijkstra searches from farthest-point landmarks
+`VoxelPlanner(..., landmarks=K)` for maps whose geometry forces long detours, where the octile bound is far
+below the true cost (it barely helps on dense small clutter: docs/maps.md, "Planner speed"): K whole-map
+Dijkstra searches from farthest-point landmarks
 give exact cost fields d_k, and A* uses h(v) = max(octile(v, goal), max_k |d_k(goal) - d_k(v)|). The move
 graph is symmetric (a move is legal both ways: the box its ends span is the same, and both ends are
 walkable; the reverse move costs the same), so by the triangle inequality both terms are lower bounds.
@@ -415,10 +416,11 @@ class VoxelPlanner:
         need = planner_bytes(self.shape, int(landmarks))
         free = available_memory() if need > _ALWAYS_FITS else need  # skip the look-up for the many small maps
         if need > free:
-            per_voxel = BYTES_PER_VOXEL + LANDMARK_BYTES_PER_VOXEL * landmarks
-            raise PlannerError(f"planning on the {label} map needs {need / 2**30:.2f} GiB ({per_voxel} bytes per voxel"
-                               f"{f' with {landmarks} landmarks' if landmarks else ''}) but {free / 2**30:.2f} GiB of memory is available; crop or down-sample "
-                               "it (data.crop, data.size)")
+            per_voxel = f"{BYTES_PER_VOXEL + LANDMARK_BYTES_PER_VOXEL * landmarks} bytes per voxel" + \
+                (f" with {landmarks} landmarks" if landmarks else "")
+            raise PlannerError(f"planning on the {label} map needs {need / 2**30:.2f} GiB ({per_voxel}) but "
+                               f"{free / 2**30:.2f} GiB of memory is available; crop or down-sample it "
+                               "(data.crop, data.size)")
         self.moves, self.path_cost, self.corner_cutting = moves, path_cost, bool(corner_cutting)
         # Written whole here, so every page is in memory before the first search: no page faults in a query.
         self._cells = np.zeros((padded, 2), np.int64)

@@ -10,7 +10,8 @@ The command plans N scenarios spaced evenly through the file (all by default) wi
 prints one row per scenario (our optimal length beside the published one, the search time), a progress
 bar on stderr, and as its last line the JSON summary
 `{"scenarios", "matched", "max_rel_error", "median_ms", "p95_ms", "max_ms", ...}`, where a scenario is
-matched when |ours - published| <= 1e-3 * published.
+matched when |ours - published| <= 1e-3 * published. `--landmarks K` plans with A* and K landmark lower
+bounds (ALT, `pathfinding.VoxelPlanner`), computed once when the map is loaded.
 
 `python -m swarm_ppo.bench planner` (swarm_ppo/bench/planner.py) times the planner on a large map, beside
 scipy's `csgraph.dijkstra` on the same graph where scipy's graph fits in memory.

@@ -223,7 +223,7 @@ def test_landmarks_keep_lengths_exact_and_the_bound_admissible(path_cost, corner
     rng = np.random.default_rng(zlib.crc32(f"landmarks {path_cost} {corner_cutting}".encode()))
     moves = MOVES["moore26"]
     checked = tighter = 0
-    for i in range(12):
+    for _ in range(12):
         shape = tuple(int(s) for s in rng.integers(4, 10, size=3))
         walkable = rng.random(shape) > rng.uniform(0.1, 0.45)
         planner = VoxelPlanner(walkable, moves, path_cost, corner_cutting, landmarks=int(rng.integers(1, 5)))
@@ -246,7 +246,8 @@ def test_landmarks_keep_lengths_exact_and_the_bound_admissible(path_cost, corner
                 checked += 1
             for landmark in map(tuple, planner.landmarks):  # the bound is exact from a landmark
                 if np.isfinite(to_goal[landmark]):
-                    assert planner.heuristic(landmark, goal) == pytest.approx(to_goal[landmark], abs=1e-5)  # less the margin
+                    # exact but for the margin that keeps the float32 bound below the true cost
+                    assert planner.heuristic(landmark, goal) == pytest.approx(to_goal[landmark], abs=1e-5)
     # unit cost with corner cutting: the Chebyshev bound is all but exact on grids this small and open
     assert checked > 100 and (tighter > 0 or (path_cost, corner_cutting) == ("moves", True))
 

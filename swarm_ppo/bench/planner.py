@@ -106,9 +106,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="also write the map as a .3dmap file and time reading it: ours vs np.loadtxt")
 
 
-def _time_ours(planner: VoxelPlanner, pairs: np.ndarray, algorithm: str, desc: str):
+def _time_ours(planner: VoxelPlanner, pairs: np.ndarray, algorithm: str, desc: str | None):
     seconds, costs, expanded = [], [], []
-    for row in tqdm(pairs, desc=desc, unit="scen", file=sys.stderr):
+    for row in tqdm(pairs, desc=desc, unit="scen", file=sys.stderr, disable=desc is None):
         start, goal = tuple(int(c) for c in row[:3]), tuple(int(c) for c in row[3:])
         t = time.perf_counter()
         result = planner.search(start, goal, algorithm)
@@ -118,13 +118,24 @@ def _time_ours(planner: VoxelPlanner, pairs: np.ndarray, algorithm: str, desc: s
     return np.array(seconds), np.array(costs), np.array(expanded)
 
 
-def _whole_map(planner: VoxelPlanner, pairs: np.ndarray, algorithm: str, desc: str) -> tuple[dict, np.ndarray]:
-    planner.search(tuple(pairs[0, :3]), tuple(pairs[0, :3]), algorithm)  # load the compiled search
-    seconds, costs, expanded = _time_ours(planner, pairs, algorithm, desc)
-    return {"scenarios": len(pairs), **_summary(seconds), "path_cost_median": round(float(np.median(costs)), 3),
-            "path_cost_max": round(float(costs.max()), 3), "expanded_median": int(np.median(expanded)),
-            "expanded_p95": int(np.percentile(expanded, 95)), "expanded_max": int(expanded.max()),
-            "unsolved": int(np.isinf(costs).sum())}, costs
+def _whole_map(planners: list[tuple[VoxelPlanner, str]], pairs: np.ndarray) -> list[tuple[dict, np.ndarray]]:
+    """Per (planner, algorithm): its summary and costs. The planners take turns on each scenario, so that
+    load from other processes falls on all of them alike."""
+    for planner, algorithm in planners:
+        planner.search(tuple(pairs[0, :3]), tuple(pairs[0, :3]), algorithm)  # load the compiled search
+    runs = [([], [], []) for _ in planners]
+    for row in tqdm(pairs, desc="whole map", unit="scen", file=sys.stderr):
+        for (planner, algorithm), run in zip(planners, runs, strict=True):
+            for part, value in zip(run, _time_ours(planner, row[None], algorithm, None), strict=True):
+                part.append(value[0])
+    out = []
+    for seconds, costs, expanded in (map(np.array, run) for run in runs):
+        out.append(({"scenarios": len(pairs), **_summary(seconds),
+                     "path_cost_median": round(float(np.median(costs)), 3),
+                     "path_cost_max": round(float(costs.max()), 3), "expanded_median": int(np.median(expanded)),
+                     "expanded_p95": int(np.percentile(expanded, 95)), "expanded_max": int(expanded.max()),
+                     "unsolved": int(np.isinf(costs).sum())}, costs))
+    return out
 
 
 def _summary(seconds: np.ndarray) -> dict:
@@ -187,18 +198,20 @@ def bench(args) -> dict:
     t0 = time.perf_counter()
     planner = VoxelPlanner(walkable, moves, args.path_cost, args.corner_cutting)
     out["planner_setup_s"] = round(time.perf_counter() - t0, 4)
-    out["whole_map"], costs = _whole_map(planner, pairs, args.planner, "whole map")
-    del planner
-    if args.landmarks:  # the same scenarios with landmark bounds; the plain planner is freed first
+    planners = [(planner, args.planner)]
+    if args.landmarks:  # A* with landmark bounds beside it, on the same scenarios
         t0 = time.perf_counter()
-        alt = VoxelPlanner(walkable, moves, args.path_cost, args.corner_cutting, landmarks=args.landmarks)
+        planners.append((VoxelPlanner(walkable, moves, args.path_cost, args.corner_cutting, landmarks=args.landmarks),
+                         "astar"))
         setup_s = time.perf_counter() - t0
-        out["whole_map_landmarks"], alt_costs = _whole_map(alt, pairs, "astar", f"whole map, {args.landmarks} landmarks")
+    (out["whole_map"], costs), *alt = _whole_map(planners, pairs)
+    if args.landmarks:
+        out["whole_map_landmarks"], alt_costs = alt[0]
         out["whole_map_landmarks"].update(
             landmarks=args.landmarks, setup_s=round(setup_s, 2),
             field_gib=round((planner_bytes(walkable.shape, args.landmarks) - planner_bytes(walkable.shape)) / 2**30, 3),
             max_abs_cost_difference_vs_plain=float(np.abs(alt_costs - costs).max()))  # both optimal
-        del alt
+    del planner, planners
     # scipy needs the whole graph as a sparse matrix (about 26 edges x 12 bytes per voxel): a cube of the map,
     # at its origin (the first tile holds the original map's obstacles).
     side = np.minimum(args.scipy_side, walkable.shape)
