@@ -318,7 +318,5 @@ def make_controller(config: Config):
             raise ConfigError("eval.controller=checkpoint needs eval.checkpoint=RUN_DIR_OR_FILE")
         model = checkpoint.load_policy(ev.checkpoint, dataclasses.asdict(config), torch.device(config.device))
         return PolicyController(model, ev.greedy)
-    kwargs = {"budget": ev.oracle_budget} if ev.controller == "oracle" else {}
-    if ev.controller == "random":
-        kwargs = {"seed": config.seed}
+    kwargs = {"oracle": {"budget": ev.oracle_budget}, "random": {"seed": config.seed}}.get(ev.controller, {})
     return make_baseline(ev.controller, **kwargs)

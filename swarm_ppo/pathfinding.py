@@ -26,8 +26,8 @@ equal-cost plateaus of a grid, and the voxel id makes the order total, so result
 Landmarks (ALT: A*, landmarks and the triangle inequality; Goldberg & Harrelson, SODA 2005), opt-in with
 `VoxelPlanner(..., landmarks=K)` for maps whose geometry forces long detours, where the octile bound is far
 below the true cost (it barely helps on dense small clutter: docs/maps.md, "Planner speed"): K whole-map
-Dijkstra searches from farthest-point landmarks
-give exact cost fields d_k, and A* uses h(v) = max(octile(v, goal), max_k |d_k(goal) - d_k(v)|). The move
+Dijkstra searches from farthest-point landmarks give exact cost fields d_k, and A* uses
+h(v) = max(octile(v, goal), max_k |d_k(goal) - d_k(v)|). The move
 graph is symmetric (a move is legal both ways: the box its ends span is the same, and both ends are
 walkable; the reverse move costs the same), so by the triangle inequality both terms are lower bounds.
 
@@ -353,12 +353,16 @@ def path_cost_of(path: np.ndarray, path_cost: str = "moves") -> float:
     return float(move_costs(np.diff(np.asarray(path), axis=0), path_cost).sum())
 
 
+def _heuristic_kind(path_cost: str) -> int:
+    return _MOVE_COUNT if path_cost == "moves" else _OCTILE
+
+
 def heuristic(a, b, moves: np.ndarray, path_cost: str = "moves") -> float:
     """The A* heuristic from voxel `a` to voxel `b` (a lower bound on their path cost)."""
     _check_choice("data.path_cost", path_cost, PATH_COSTS)
     d = np.asarray(b, np.int64) - np.asarray(a, np.int64)
-    kind = _MOVE_COUNT if path_cost == "moves" else _OCTILE
-    return _heuristic(kind, int(d[0]), int(d[1]), int(d[2]), _max_step_l1(moves), _AXIS_COSTS) / COST_UNIT
+    bound = _heuristic(_heuristic_kind(path_cost), int(d[0]), int(d[1]), int(d[2]), _max_step_l1(moves), _AXIS_COSTS)
+    return bound / COST_UNIT
 
 
 def planner_bytes(shape, landmarks: int = 0) -> int:
@@ -465,9 +469,9 @@ class VoxelPlanner:
             chosen.append(source)
             self._search_id += 1
             _, _, _, *heap = _search(self._cells, self._stride_x, self._stride_y, self._deltas, self._move_nb,
-                               self._move_cost, self.moves, self._box, self._box_len, self._needed, source, -1,
-                               _NO_HEURISTIC, self._max_step_l1, _AXIS_COSTS, no_fields, 0, 2 * self._search_id,
-                               *self._heap)
+                                     self._move_cost, self.moves, self._box, self._box_len, self._needed, source, -1,
+                                     _NO_HEURISTIC, self._max_step_l1, _AXIS_COSTS, no_fields, 0,
+                                     2 * self._search_id, *self._heap)
             self._heap = tuple(heap)
             largest_cost = max(largest_cost, _store_field(self._cells, 2 * self._search_id + 1, COST_UNIT,
                                                           self._fields, k))
@@ -490,12 +494,10 @@ class VoxelPlanner:
         """The lower bound A* uses from `voxel` to `goal`: the move-count or octile bound, and with landmarks
         the largest of that and the landmark bound."""
         v, t = self._voxel_id(voxel, "voxel"), self._voxel_id(goal, "goal")
-        d = np.array(goal) - np.array(voxel)
-        bound = _heuristic(_MOVE_COUNT if self.path_cost == "moves" else _OCTILE, int(d[0]), int(d[1]), int(d[2]),
-                           self._max_step_l1, _AXIS_COSTS)
+        bound = heuristic(voxel, goal, self.moves, self.path_cost)
         if self._fields.shape[1]:
-            bound = max(bound, _landmark_bound(self._fields[v], self._fields[t], self._margin, _AXIS_COSTS))
-        return bound / COST_UNIT
+            bound = max(bound, _landmark_bound(self._fields[v], self._fields[t], self._margin, _AXIS_COSTS) / COST_UNIT)
+        return bound
 
     def search(self, start, goal, algorithm: str = "astar") -> SearchResult | None:
         """Optimal path from `start` to `goal` (voxel coordinates), or None if either is blocked or none exists."""
@@ -504,7 +506,7 @@ class VoxelPlanner:
         if not self._cells[s, 1] & 1 or not self._cells[t, 1] & 1:
             return None
         self._search_id += 1
-        kind = (_MOVE_COUNT if self.path_cost == "moves" else _OCTILE) if algorithm == "astar" else _NO_HEURISTIC
+        kind = _heuristic_kind(self.path_cost) if algorithm == "astar" else _NO_HEURISTIC
         try:
             found, cost, expanded, *heap = _search(
                 self._cells, self._stride_x, self._stride_y, self._deltas, self._move_nb, self._move_cost, self.moves,

@@ -476,6 +476,10 @@ def open_resume(resume: str) -> tuple[Path, dict, Path]:
     if path.parent.name != "checkpoints":
         raise checkpoint.CheckpointError(f"checkpoint {path}: resume continues the run it belongs to, but it is not "
                                          "in a run's checkpoints/ folder; give the run directory")
+    if "obs" not in state:  # an exported policy, or a run saved before SwarmEnv held its own state (issue 11)
+        raise checkpoint.CheckpointError(f"checkpoint {path}: holds no environment state to continue from (an "
+                                         "exported policy, or written before the env state layout changed); it "
+                                         "can be evaluated, not resumed")
     return path, state, path.parent.parent
 
 

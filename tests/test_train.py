@@ -214,3 +214,13 @@ def test_checkpoint_from_other_config_is_refused(tmp_path):
 def test_incompatible_values_are_rejected(override, needle):
     with pytest.raises(ConfigError, match=re.escape(needle)):
         validate(compose_config("experiment=exp1", override))
+
+
+def test_a_checkpoint_without_env_state_is_refused_for_resume_in_one_line(tmp_path):
+    """An exported policy (or a checkpoint from before SwarmEnv held its own state) placed in a run's
+    checkpoints/ can be evaluated, but a resume names the file and why instead of failing on a missing key."""
+    run = tmp_path / "run"
+    train(compose_config("experiment=exp1", *SMOKE, "logger.tensorboard=false"), run)
+    checkpoint.export_policy(run, run / "checkpoints" / "policy.pt")
+    with pytest.raises(checkpoint.CheckpointError, match=r"policy\.pt: holds no environment state .* not resumed"):
+        train(compose_config("experiment=exp1", *SMOKE, f"resume={run / 'checkpoints' / 'policy.pt'}"))
