@@ -130,17 +130,18 @@ def sign_test(wins: int, losses: int) -> float:
     return min(1.0, 2 * tail)
 
 
-def block1000_table(out) -> None:
-    """Block mode on 1,000 held-out maps, and a paired per-map comparison with move_to_extremum."""
-    folder = RESULTS / "block1000"
+def block_table(maps: int, out, folder: str | None = None) -> None:
+    """Block mode on `maps` held-out maps (the policies in results/nav/`folder`, default block`maps`), and a
+    paired per-map comparison with move_to_extremum."""
+    folder = RESULTS / (folder or f"block{maps}")
     runs = sorted(folder.glob("seed*_*.json"))
-    rival = load(RESULTS / "baselines" / "nav1_block1000_move_to_extremum.json")
+    rival = load(RESULTS / "baselines" / f"nav1_block{maps}_move_to_extremum.json")
     if not runs or rival is None:
         return
     print("| controller | reached-all [95% CI] | collision-free [95% CI] | collisions / episode |", file=out)
     print("|---|---|---|---|", file=out)
     rows = [(f"policy {path.stem.replace('_', ', ')}", load(path)) for path in runs]
-    rows += [(f"`{name}`", load(RESULTS / "baselines" / f"nav1_block1000_{name}.json"))
+    rows += [(f"`{name}`", load(RESULTS / "baselines" / f"nav1_block{maps}_{name}.json"))
              for name in ("corner", "static_shortest_path", "move_to_extremum", "oracle")]
     for label, result in rows:
         if result is None:
@@ -194,9 +195,11 @@ def replay_table(out) -> None:
 def write_report(path: Path) -> None:
     """Replace the generated blocks of nav.md (between `<!-- NAME:start -->` and `<!-- NAME:end -->`)."""
     sections = {"replay": io.StringIO(), "tables": io.StringIO(), "ablation": io.StringIO(),
-                "block1000": io.StringIO()}
+                "block1000": io.StringIO(), "block10000": io.StringIO(), "block10000_60k": io.StringIO()}
     replay_table(sections["replay"])
-    block1000_table(sections["block1000"])
+    block_table(1000, sections["block1000"])
+    block_table(10000, sections["block10000"])
+    block_table(10000, sections["block10000_60k"], "block10000_60k")
     settings(sections["tables"])
     ablation_table("nav1", "nav1_seed0", sections["ablation"])
     ablation_table("nav5", "nav5_30k_seed0", sections["ablation"])
@@ -209,7 +212,8 @@ def write_report(path: Path) -> None:
 
 
 def settings(out) -> None:
-    for prefix, tag in (("nav1", "nav1"), ("nav1_block", "nav1_block"), ("nav3", "nav3"), ("nav5", "nav5"),
+    for prefix, tag in (("nav1", "nav1"), ("nav1_block", "nav1_block"), ("nav1_block60k", "nav1_block"),
+                        ("nav3", "nav3"), ("nav5", "nav5"),
                         ("nav5_30k", "nav5"), ("nav5_block", "nav5_block"), ("nav2", "nav2")):
         setting_table(prefix, tag, out)
     setting_table("nav5_nofield", "nav5", out, extra=("abl_nav5_no_field",))
@@ -230,7 +234,9 @@ def main() -> None:
     settings(out)
     ablation_table("nav1", "nav1_seed0", out)
     ablation_table("nav5", "nav5_30k_seed0", out)
-    block1000_table(out)
+    block_table(1000, out)
+    block_table(10000, out)
+    block_table(10000, out, "block10000_60k")
 
 
 if __name__ == "__main__":

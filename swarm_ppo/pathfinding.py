@@ -31,10 +31,18 @@ h(v) = max(octile(v, goal), max_k |d_k(goal) - d_k(v)|). The move
 graph is symmetric (a move is legal both ways: the box its ends span is the same, and both ends are
 walkable; the reverse move costs the same), so by the triangle inequality both terms are lower bounds.
 
+Jump-point search (`search(..., "jps")`; Harabor & Grastien, AAAI 2011, in 3-D after Nobes et al., SoCS
+2022), for the 26 moves under the octile cost, with or without corner cutting: A* over jump points only,
+where a jump along a line of free voxels costs one table look-up instead of a heap entry per voxel. It
+settles 5-20x fewer points than A* on cluttered maps (docs/maps.md, "Planner speed"); its tables cost
+`JPS_BYTES_PER_VOXEL` and are built by the first query or `prepare_jps()`. The pruning rule, why it is exact
+and how the tables are filled are in the comment above `_jps_tables`.
+
 Memory: `BYTES_PER_VOXEL` (16) bytes per voxel of the map padded by one blocked voxel on every side, plus
 `HEAP_ENTRY_BYTES` (20) per heap entry (the heap grows with the search frontier), plus
-`LANDMARK_BYTES_PER_VOXEL` (4) per voxel and landmark. A map that would not fit
-the memory available raises `PlannerError` before anything is allocated.
+`LANDMARK_BYTES_PER_VOXEL` (4) per voxel and landmark, plus `JPS_BYTES_PER_VOXEL` (64) once a jump-point
+search has run. A map that would not fit the memory available raises `PlannerError` before anything is
+allocated.
 """
 
 from __future__ import annotations
@@ -49,7 +57,7 @@ import numpy as np
 
 from swarm_ppo.config import ConfigError
 
-PLANNERS = ("astar", "dijkstra")
+PLANNERS = ("astar", "dijkstra", "jps")
 PATH_COSTS = ("moves", "octile")
 # one record per voxel of the padded map: cost so far (int64), then search stamp, parent move, walkable (int64)
 BYTES_PER_VOXEL = 16
@@ -165,6 +173,38 @@ def _pop(hf, hh, hn, size):
     return top, size
 
 
+@numba.njit(cache=True, inline="always")
+def _open_start(cells, s, mark, parent, h0, hf, hh, hn):
+    """Puts the start on the heap at cost 0 with parent move `parent` (stamp `mark`): the new heap size."""
+    cells[s, 0] = 0
+    cells[s, 1] = (mark << 9) | (parent << 1) | 1
+    return _push(hf, hh, hn, 0, h0, h0, np.uint32(s))
+
+
+@numba.njit(cache=True, inline="always")
+def _settle_next(cells, hf, hh, hn, size, closed):
+    """Pops entries until one whose voxel is not settled yet and settles it (stamp `closed`): (voxel, new
+    size), voxel -1 when the heap runs out. Skipped entries are stale: their voxel was settled cheaper."""
+    while size > 0:
+        top, size = _pop(hf, hh, hn, size)
+        node = np.int64(top)
+        if cells[node, 1] >> 9 != closed:
+            cells[node, 1] = (closed << 9) | (cells[node, 1] & 511)
+            return node, size
+    return -1, size
+
+
+@numba.njit(cache=True, inline="always")
+def _push_growing(hf, hh, hn, size, f, h, v):
+    """`_push`, doubling the heap arrays first if they are full: (new size, hf, hh, hn). The workspace keeps
+    the larger arrays for later searches."""
+    if size == hf.shape[0]:
+        hf2, hh2, hn2 = np.empty(2 * size, hf.dtype), np.empty(2 * size, hh.dtype), np.empty(2 * size, hn.dtype)
+        hf2[:size], hh2[:size], hn2[:size] = hf, hh, hn
+        hf, hh, hn = hf2, hh2, hn2
+    return _push(hf, hh, hn, size, f, h, np.uint32(v)), hf, hh, hn
+
+
 @numba.njit(cache=True)
 def _heuristic(kind, dx, dy, dz, max_step_l1, axis_costs):
     """Lower bound, in cost units, on the cost to a voxel |(dx, dy, dz)| away; consistent for its cost model."""
@@ -210,16 +250,12 @@ def _search(cells, stride_x, stride_y, deltas, move_nb, move_cost, move_shift, b
     h0 = _heuristic(kind, tx - sx, ty - sy, tz - sz, max_step_l1, axis_costs)
     if use_landmarks:
         h0 = max(h0, _landmark_bound(fields[s], goal_field, margin, axis_costs))
-    cells[s, 0] = 0
-    cells[s, 1] = (mark << 9) | 1
-    size = _push(hf, hh, hn, 0, h0, h0, np.uint32(s))
+    size = _open_start(cells, s, mark, 0, h0, hf, hh, hn)
     expanded = 0
-    while size > 0:
-        top, size = _pop(hf, hh, hn, size)
-        node = np.int64(top)
-        if cells[node, 1] >> 9 == closed:
-            continue  # a stale entry: this voxel was already settled with a lower cost
-        cells[node, 1] = (closed << 9) | (cells[node, 1] & 511)
+    while True:
+        node, size = _settle_next(cells, hf, hh, hn, size, closed)
+        if node < 0:
+            break
         expanded += 1
         if node == t:
             return True, cells[node, 0], expanded, hf, hh, hn
@@ -246,11 +282,7 @@ def _search(cells, stride_x, stride_y, deltas, move_nb, move_cost, move_shift, b
                            max_step_l1, axis_costs)
             if use_landmarks:
                 h = max(h, _landmark_bound(fields[v], goal_field, margin, axis_costs))
-            if size == hf.shape[0]:  # grow the heap; the workspace keeps the larger arrays for later searches
-                hf2, hh2, hn2 = np.empty(2 * size, hf.dtype), np.empty(2 * size, hh.dtype), np.empty(2 * size, hn.dtype)
-                hf2[:size], hh2[:size], hn2[:size] = hf, hh, hn
-                hf, hh, hn = hf2, hh2, hn2
-            size = _push(hf, hh, hn, size, cost + h, h, np.uint32(v))
+            size, hf, hh, hn = _push_growing(hf, hh, hn, size, cost + h, h, v)
     return False, -1, expanded, hf, hh, hn
 
 
@@ -338,6 +370,372 @@ def _move_tables(moves_bytes: bytes, corner_cutting: bool, path_cost: str):
     move_nb = ((moves + 1) @ np.array([9, 3, 1])).astype(np.int64)
     units = _AXIS_COSTS[(moves != 0).sum(1)] if path_cost == "octile" else np.full(len(moves), COST_UNIT, np.int64)
     return move_nb, box, box_len, needed, units, _max_step_l1(moves)
+
+
+# ---------------------------------------------------------------- jump-point search
+# JPS (Harabor & Grastien, AAAI 2011) for the 26 moves under the octile cost (3-D form: Nobes et al., SoCS 2022),
+# with forced neighbours found by a local search instead of hand-derived rules, so that one rule serves both
+# move rules. Directions are neighbourhood indices (0..26; 13 = none, the start). A voxel reached by
+# direction d from p = voxel - d keeps every legal neighbour e as a successor except when e is not a
+# *component* of d (each coordinate 0 or d's) and, inside the voxel's 3x3x3 neighbourhood and avoiding the
+# voxel, either a path from p to voxel + e is strictly cheaper than d then e, or e contains d and the same two
+# moves in canonical order (e first, then d) are legal. In a free neighbourhood exactly the components are
+# kept, the natural successors of diagonal-first order (checked by tests/test_pathfinding.py).
+# Why it is exact: take, among the optimal paths to the goal, one that puts the higher-dimensional of two
+# consecutive moves first wherever that is legal (swapping moves the larger move earlier, so such a path
+# exists); no step of it is pruned, as a cheaper detour would contradict optimality and a legal swap its
+# choice. The search keeps one arrival direction per jump point (that of its first cheapest path); that this
+# loses nothing when two arrivals tie is checked, not proven here: lengths against scipy's Dijkstra on random
+# clutter and boxes, with and without corner cutting, and against the benchmark's published lengths.
+# A jump from a voxel along d stops at the goal, at a voxel with a forced successor, or (d diagonal) at a
+# voxel from which a jump along one of d's lower components stops; it dies where the move along d is
+# illegal. That depends on the map only, not on the query, so `_jump_tables` stores it per voxel and
+# direction and a jump is one look-up plus a check for the goal (`_goal_on_the_way`). Successor masks
+# depend only on the neighbourhood's 27 walkable bits and d: one table row per pattern the map has.
+_NO_DIRECTION = 13
+_ALL_FREE = (1 << 27) - 1
+_ALL_26 = {(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)} - {(0, 0, 0)}
+JPS_BYTES_PER_VOXEL = 64  # one record: a jump length per direction and the neighbourhood pattern id
+
+
+def _jps_tables(corner_cutting: bool):
+    """Per direction: components (bit mask, and as lists of the lower ones, 2-D first), cost in cost units,
+    number of coordinates it changes; per (neighbourhood voxel, move) inside the 3x3x3 cube: the voxels the
+    move needs walkable (its destination first; -1 rows where the destination leaves the cube)."""
+    offsets = _NEIGHBOURHOOD
+    ndim = np.abs(offsets).sum(1)
+    natural = np.zeros(27, np.int64)
+    lower = np.full((27, 6), -1, np.int64)
+    for d in range(27):
+        parts = [e for e in range(27) if e != _NO_DIRECTION
+                 and all(o == 0 or o == p for o, p in zip(offsets[e], offsets[d], strict=True))]
+        natural[d] = sum(1 << e for e in parts) if d != _NO_DIRECTION else sum(1 << e for e in range(27) if e != 13)
+        below = sorted((e for e in parts if ndim[e] < ndim[d]), key=lambda e: -ndim[e])
+        lower[d, : len(below)] = below
+    cube_box = np.full((27, 27, 8), -1, np.int64)
+    for u in range(27):
+        for m in range(27):
+            dest = offsets[u] + offsets[m]
+            if m == _NO_DIRECTION or np.abs(dest).max() > 1:
+                continue
+            spans = [[c] for c in offsets[m]] if corner_cutting else \
+                [range(min(c, 0), max(c, 0) + 1) for c in offsets[m]]
+            cells = [tuple(offsets[u] + (a, b, c)) for a in spans[0] for b in spans[1] for c in spans[2]
+                     if (a, b, c) != (0, 0, 0)]
+            cells.sort(key=lambda v: tuple(v) != tuple(dest))  # destination first
+            for j, v in enumerate(cells):
+                cube_box[u, m, j] = (v[0] + 1) * 9 + (v[1] + 1) * 3 + v[2] + 1
+    return natural, lower, _AXIS_COSTS[ndim], ndim, cube_box
+
+
+@numba.njit(cache=True)
+def _jps_mask(pattern, d, natural, direction_cost, cube_box):
+    """Successor mask (bit e: keep neighbour e) of a voxel with neighbourhood walkable bits `pattern`
+    reached by direction d (13: none, every legal move)."""
+    legal = 0
+    for e in range(27):
+        if e == _NO_DIRECTION:
+            continue
+        ok = True
+        for j in range(8):
+            c = cube_box[13, e, j]
+            if c < 0:
+                break
+            if not (pattern >> c) & 1:
+                ok = False
+                break
+        if ok:
+            legal |= 1 << e
+    if d == _NO_DIRECTION:
+        return legal
+    # cheapest paths from p = voxel - d to the neighbourhood, avoiding the voxel itself (a tiny Dijkstra)
+    big = np.int64(1) << 62
+    dist = np.full(27, big, np.int64)
+    done = np.zeros(27, np.bool_)
+    dist[26 - d] = 0
+    for _ in range(26):
+        u, best = -1, big
+        for i in range(27):
+            if i != _NO_DIRECTION and not done[i] and dist[i] < best:
+                u, best = i, dist[i]
+        if u < 0:
+            break
+        done[u] = True
+        for m in range(27):
+            v = cube_box[u, m, 0]
+            if v < 0 or v == _NO_DIRECTION:
+                continue
+            ok = True
+            for j in range(8):
+                c = cube_box[u, m, j]
+                if c < 0:
+                    break
+                if not (pattern >> c) & 1:
+                    ok = False
+                    break
+            if ok and best + direction_cost[m] < dist[v]:
+                dist[v] = best + direction_cost[m]
+    mask = 0
+    for e in range(27):
+        if not (legal >> e) & 1:
+            continue
+        if not (natural[d] >> e) & 1:
+            via = direction_cost[d] + direction_cost[e]
+            if dist[e] < via:
+                continue  # a strictly cheaper detour
+            if (natural[e] >> d) & 1:
+                # e contains d: the same two moves in canonical order, e first, cost the same; if that order
+                # is legal here, the optimal paths through voxel + e are kept by it
+                corner = cube_box[26 - d, e, 0]
+                if _cube_move_free(pattern, cube_box, 26 - d, e) and _cube_move_free(pattern, cube_box, corner, d):
+                    continue
+        mask |= 1 << e
+    return mask
+
+
+@numba.njit(cache=True, inline="always")
+def _cube_move_free(pattern, cube_box, u, m):
+    """Move m from neighbourhood voxel u stays inside the neighbourhood and every voxel it needs is walkable."""
+    if cube_box[u, m, 0] < 0:
+        return False
+    for j in range(8):
+        c = cube_box[u, m, j]
+        if c < 0:
+            break
+        if not (pattern >> c) & 1:
+            return False
+    return True
+
+
+# One 64-byte record per voxel (`_RECORD` int16 columns): the jump length along each direction (column
+# slot[d]: the 6 straight, the 12 planar, then the 8 diagonal directions), then the voxel's neighbourhood
+# pattern id in two 15-bit halves. A jump reads its voxel's record once; the successor masks of all the
+# map's patterns (tens of thousands) form a table small enough to stay in cache. Pattern id 0 is a free
+# neighbourhood.
+_RECORD = 32
+_PATTERN_LOW, _PATTERN_HIGH = 26, 27
+
+
+@numba.njit(cache=True)
+def _pattern_ids(cells, deltas, records):
+    """Writes each walkable voxel's neighbourhood pattern id into `records`; returns (P,) int64 the pattern of
+    each id (id 0: every neighbour walkable)."""
+    ids = {np.int64(_ALL_FREE): np.int64(0)}
+    for v in range(cells.shape[0]):
+        if cells[v, 1] & 1:
+            pattern = np.int64(0)
+            for i in range(27):
+                pattern |= (cells[v + deltas[i], 1] & 1) << i
+            k = ids.get(pattern, -1)
+            if k < 0:
+                k = len(ids)
+                ids[pattern] = k
+            records[v, _PATTERN_LOW] = k & 32767
+            records[v, _PATTERN_HIGH] = k >> 15
+    patterns = np.empty(len(ids), np.int64)
+    for pattern, k in ids.items():
+        patterns[k] = pattern
+    return patterns
+
+
+@numba.njit(cache=True)
+def _mask_table(patterns, natural, direction_cost, cube_box):
+    """(P, 27) int64: the successor mask of each pattern id and arrival direction."""
+    masks = np.empty((patterns.shape[0], 27), np.int64)
+    for k in range(patterns.shape[0]):
+        for d in range(27):
+            masks[k, d] = _jps_mask(patterns[k], d, natural, direction_cost, cube_box)
+    return masks
+
+
+@numba.njit(cache=True, inline="always")
+def _jps_successors(records, masks, node, d):
+    """The successor mask of `node` reached by direction d (13: none)."""
+    return masks[np.int64(records[node, _PATTERN_LOW]) | (np.int64(records[node, _PATTERN_HIGH]) << 15), d]
+
+
+@numba.njit(cache=True)
+def _jump_tables(cells, records, masks, deltas, natural, lower, slots):
+    """Fills the jump columns of `records`: per voxel and direction d, the distance j > 0 to the first jump
+    point of a jump from the voxel along d, or -j when the jump dies after j voxels, none a jump point (goals
+    aside: a query checks its own). Line by line from the far end, since a jump from v is one step and then
+    the jump from v + d; lower dimensions first, as a jump stops where one along a lower component from its
+    voxels does."""
+    order = np.argsort(slots)[1:]  # the directions by column (13, none, first): straight, planar, diagonal
+    for d in order:
+        column = slots[d]
+        step = deltas[d]
+        first, last, by = (cells.shape[0] - 1, -1, -1) if step > 0 else (0, cells.shape[0], 1)
+        for v in range(first, last, by):
+            w = v + step
+            if not cells[v, 1] & 1 or not cells[w, 1] & 1:
+                continue
+            mask = _jps_successors(records, masks, w, d)
+            stops = (mask & ~natural[d]) != 0
+            for k in range(6):
+                c = lower[d, k]
+                if c < 0:
+                    break
+                stops = stops or ((mask >> c) & 1 and records[w, slots[c]] > 0)
+            if stops:
+                records[v, column] = 1
+            elif not (mask >> d) & 1:
+                records[v, column] = -1
+            else:
+                after = records[w, column]
+                records[v, column] = after + 1 if after > 0 else after - 1
+
+
+@numba.njit(cache=True, inline="always")
+def _goal_on_the_way(gx, gy, gz, d, reach):
+    """Where a jump along d that visits `reach` voxels meets the goal, (gx, gy, gz) away: (i, c), the goal
+    being the i-th voxel w of the line (c = 13) or covered by the jump from w along d's lower component c;
+    (0, 13) if it meets the goal nowhere."""
+    o = _NEIGHBOURHOOD[d]
+    if (not o[0] and gx) or (not o[1] and gy) or (not o[2] and gz):
+        return 0, _NO_DIRECTION  # off the line, plane or octant the jump covers
+    a, b, e = gx * o[0], gy * o[1], gz * o[2]  # steps along d's axes, d's signs applied
+    big = np.int64(1) << 62
+    i = min(a if o[0] else big, min(b if o[1] else big, e if o[2] else big))
+    if not 1 <= i <= reach:
+        return 0, _NO_DIRECTION
+    c = ((o[0] if a > i else 0) + 1) * 9 + ((o[1] if b > i else 0) + 1) * 3 + (o[2] if e > i else 0) + 1
+    return i, c
+
+
+@numba.njit(cache=True, inline="always")
+def _jump_straight(records, slot, deltas, node, d, t, gx, gy, gz):
+    """The first jump point along straight direction d after `node` (whose move along d is legal), or -1:
+    the goal, (gx, gy, gz) away, if it lies on the way, else from the table."""
+    j = np.int64(records[node, slot[d]])
+    if _goal_on_the_way(gx, gy, gz, d, abs(j))[0]:
+        return t
+    return node + j * deltas[d] if j > 0 else -1
+
+
+@numba.njit(cache=True, inline="always")
+def _lower_jump_head(records, slot, deltas, node, d, gx, gy, gz):
+    """For a diagonal jump along d: (j, i, c, w, wx, wy, wz), its table entry j, where it meets the goal (i, c as
+    in `_goal_on_the_way`), that i-th voxel w and the goal's offset from w."""
+    j = np.int64(records[node, slot[d]])
+    i, c = _goal_on_the_way(gx, gy, gz, d, abs(j))
+    o = _NEIGHBOURHOOD[d]
+    return j, i, c, node + i * deltas[d], gx - i * o[0], gy - i * o[1], gz - i * o[2]
+
+
+@numba.njit(cache=True)
+def _jump_planar(records, masks, slot, deltas, node, d, t, gx, gy, gz):
+    """As `_jump_straight`, for a 2-D diagonal d, whose jumps also stop where a straight jump along one of
+    its components does: from the table, unless the goal is met first."""
+    j, i, c, w, wx, wy, wz = _lower_jump_head(records, slot, deltas, node, d, gx, gy, gz)
+    if i:
+        if c == _NO_DIRECTION:
+            return t
+        if (_jps_successors(records, masks, w, d) >> c) & 1 and \
+                _jump_straight(records, slot, deltas, w, c, t, wx, wy, wz) >= 0:
+            return w
+    return node + j * deltas[d] if j > 0 else -1
+
+
+@numba.njit(cache=True)
+def _jump_diagonal(records, masks, slot, deltas, node, d, t, gx, gy, gz):
+    """As `_jump_planar`, for a 3-D diagonal d, whose jumps also stop where a jump along a 2-D or straight
+    component does."""
+    j, i, c, w, wx, wy, wz = _lower_jump_head(records, slot, deltas, node, d, gx, gy, gz)
+    if i:
+        if c == _NO_DIRECTION:
+            return t
+        if (_jps_successors(records, masks, w, d) >> c) & 1:
+            if slot[c] >= 6:
+                found = _jump_planar(records, masks, slot, deltas, w, c, t, wx, wy, wz)
+            else:
+                found = _jump_straight(records, slot, deltas, w, c, t, wx, wy, wz)
+            if found >= 0:
+                return w
+    return node + j * deltas[d] if j > 0 else -1
+
+
+@numba.njit(cache=True)
+def _jps_search(cells, records, masks, slot, stride_x, stride_y, deltas, s, t, direction_cost, ndim, axis_costs,
+                mark, hf, hh, hn):
+    """A* over jump points; returns (found, cost, jump points settled, hf, hh, hn). The stored parent move of
+    a jump point is its arrival direction (13 for the start)."""
+    closed = mark + 1
+    ny = stride_x // stride_y
+    tx, ty, tz = t // stride_x, (t // stride_y) % ny, t % stride_y
+    h0 = _heuristic(_OCTILE, tx - s // stride_x, ty - (s // stride_y) % ny, tz - s % stride_y, 3, axis_costs)
+    size = _open_start(cells, s, mark, _NO_DIRECTION, h0, hf, hh, hn)
+    expanded = 0
+    while True:
+        node, size = _settle_next(cells, hf, hh, hn, size, closed)
+        if node < 0:
+            break
+        expanded += 1
+        if node == t:
+            return True, cells[node, 0], expanded, hf, hh, hn
+        gx, gy, gz = tx - node // stride_x, ty - (node // stride_y) % ny, tz - node % stride_y
+        mask = _jps_successors(records, masks, node, (cells[node, 1] >> 1) & 255)
+        base = cells[node, 0]
+        for e in range(27):
+            if not (mask >> e) & 1:
+                continue
+            if ndim[e] == 1:
+                v = _jump_straight(records, slot, deltas, node, e, t, gx, gy, gz)
+            elif ndim[e] == 2:
+                v = _jump_planar(records, masks, slot, deltas, node, e, t, gx, gy, gz)
+            else:
+                v = _jump_diagonal(records, masks, slot, deltas, node, e, t, gx, gy, gz)
+            if v < 0:
+                continue
+            k = (v - node) // deltas[e]
+            cost = base + k * direction_cost[e]
+            seen = cells[v, 1] >> 9
+            if (seen == mark or seen == closed) and cost >= cells[v, 0]:
+                continue
+            cells[v, 0] = cost
+            cells[v, 1] = (mark << 9) | (e << 1) | 1
+            o = _NEIGHBOURHOOD[e]
+            h = _heuristic(_OCTILE, gx - k * o[0], gy - k * o[1], gz - k * o[2], 3, axis_costs)
+            size, hf, hh, hn = _push_growing(hf, hh, hn, size, cost + h, h, v)
+    return False, -1, expanded, hf, hh, hn
+
+
+@numba.njit(cache=True)
+def _jps_parent(cells, deltas, direction_cost, node, closed):
+    """The voxel a jump point was reached from: back along its arrival direction to the first voxel settled
+    in this search whose cost plus the straight segment's equals the jump point's (the jump's origin, or
+    another voxel on the same segment with that cost, which is as good a predecessor)."""
+    e = (cells[node, 1] >> 1) & 255
+    target, v, k = cells[node, 0], node, 0
+    while True:
+        v -= deltas[e]
+        k += 1
+        if cells[v, 1] >> 9 == closed and cells[v, 0] + k * direction_cost[e] == target:
+            return v, k
+
+
+@numba.njit(cache=True)
+def _trace_jps(cells, deltas, direction_cost, s, t, closed, stride_x, stride_y):
+    """(L, 3) int64 voxels s..t of the padded grid, unpadded, every voxel of the path."""
+    length, node = 1, t
+    while node != s:
+        node, k = _jps_parent(cells, deltas, direction_cost, node, closed)
+        length += k
+    path = np.empty((length, 3), np.int64)
+    i, node = length - 1, t
+    while True:
+        parent, k = (node, 0) if node == s else _jps_parent(cells, deltas, direction_cost, node, closed)
+        step = (node - parent) // k if k else 0
+        for j in range(max(k, 1)):
+            v = node - j * step
+            path[i, 0] = v // stride_x - 1
+            path[i, 1] = (v // stride_y) % (stride_x // stride_y) - 1
+            path[i, 2] = v % stride_y - 1
+            i -= 1
+        if node == s:
+            break
+        node = parent
+    return path
 
 
 # ---------------------------------------------------------------- public interface
@@ -441,6 +839,7 @@ class VoxelPlanner:
         self._fields = np.empty((1, 0), np.float32)  # (padded voxels, K) landmark cost fields
         self._margin = 0
         self.landmarks = np.empty((0, 3), np.int64)  # (K, 3) landmark voxels
+        self._jps = None  # jump-point search tables, built by its first query
         if landmarks:
             self._place_landmarks(walkable, int(landmarks))
 
@@ -482,6 +881,46 @@ class VoxelPlanner:
         self.landmarks = np.stack([ids // self._stride_x, ids // self._stride_y % (self._stride_x // self._stride_y),
                                    ids % self._stride_y], 1) - 1
 
+    def prepare_jps(self) -> None:
+        """Builds the jump-point tables now (else the first 'jps' query does): `JPS_BYTES_PER_VOXEL` per voxel,
+        the jump along each direction and the neighbourhood pattern, and the successor masks per pattern."""
+        if self._jps is not None:
+            return
+        if self.path_cost != "octile" or {tuple(m) for m in self.moves.tolist()} != _ALL_26:
+            raise PlannerError("planner 'jps' needs the 26 moves and path_cost 'octile' (its natural successors "
+                               f"assume them); got {len(self.moves)} moves and path_cost {self.path_cost!r}")
+        if max(self.shape) >= 1 << 15:
+            raise PlannerError(f"planner 'jps' stores jump lengths as int16: the {'x'.join(map(str, self.shape))} "
+                               "map has a side of 32768 voxels or more; crop it or use 'astar'")
+        need = len(self._cells) * JPS_BYTES_PER_VOXEL
+        if need > _ALWAYS_FITS and need > available_memory():
+            raise PlannerError(f"planner 'jps' on the {'x'.join(map(str, self.shape))} map needs {need / 2**30:.2f} "
+                               f"GiB more ({JPS_BYTES_PER_VOXEL} bytes per voxel) but {available_memory() / 2**30:.2f} "
+                               "GiB of memory is available; use 'astar'")
+        natural, lower, direction_cost, ndim, cube_box = _jps_tables(self.corner_cutting)
+        slot = np.full(27, -1, np.int64)
+        slot[ndim == 1], slot[ndim == 2], slot[ndim == 3] = np.arange(6), np.arange(6, 18), np.arange(18, 26)
+        records = np.zeros((len(self._cells), _RECORD), np.int16)
+        masks = _mask_table(_pattern_ids(self._cells, self._deltas, records), natural, direction_cost, cube_box)
+        _jump_tables(self._cells, records, masks, self._deltas, natural, lower, slot)
+        self._jps = (records, masks, slot, direction_cost, ndim)
+
+    def _search_jps(self, s: int, t: int) -> SearchResult | None:
+        records, masks, slot, direction_cost, ndim = self._jps
+        mark = 2 * self._search_id
+        try:
+            found, cost, expanded, *heap = _jps_search(
+                self._cells, records, masks, slot, self._stride_x, self._stride_y, self._deltas, s, t,
+                direction_cost, ndim, _AXIS_COSTS, mark, *self._heap)
+        except MemoryError:
+            raise PlannerError(f"the search on the {'x'.join(map(str, self.shape))} map ran out of memory growing "
+                               f"its heap ({HEAP_ENTRY_BYTES} bytes per entry)") from None
+        self._heap = tuple(heap)
+        if not found:
+            return None
+        path = _trace_jps(self._cells, self._deltas, direction_cost, s, t, mark + 1, self._stride_x, self._stride_y)
+        return SearchResult(path, cost / COST_UNIT, int(expanded))
+
     def _voxel_id(self, point, name: str) -> int:
         p = tuple(point)
         if len(p) != 3 or not all(isinstance(c, int | np.integer) and 0 <= c < s
@@ -500,12 +939,19 @@ class VoxelPlanner:
         return bound
 
     def search(self, start, goal, algorithm: str = "astar") -> SearchResult | None:
-        """Optimal path from `start` to `goal` (voxel coordinates), or None if either is blocked or none exists."""
+        """Optimal path from `start` to `goal` (voxel coordinates), or None if either is blocked or none exists.
+
+        `algorithm="jps"` (jump-point search) needs the 26 moves and the octile cost; its first query builds
+        its tables (`JPS_BYTES_PER_VOXEL` more bytes per voxel)."""
         _check_choice("data.planner", algorithm, PLANNERS)
         s, t = self._voxel_id(start, "start"), self._voxel_id(goal, "goal")
+        if algorithm == "jps":
+            self.prepare_jps()
         if not self._cells[s, 1] & 1 or not self._cells[t, 1] & 1:
             return None
         self._search_id += 1
+        if algorithm == "jps":
+            return self._search_jps(s, t)
         kind = _heuristic_kind(self.path_cost) if algorithm == "astar" else _NO_HEURISTIC
         try:
             found, cost, expanded, *heap = _search(

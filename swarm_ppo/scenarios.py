@@ -11,7 +11,8 @@ prints one row per scenario (our optimal length beside the published one, the se
 bar on stderr, and as its last line the JSON summary
 `{"scenarios", "matched", "max_rel_error", "median_ms", "p95_ms", "max_ms", ...}`, where a scenario is
 matched when |ours - published| <= 1e-3 * published. `--landmarks K` plans with A* and K landmark lower
-bounds (ALT, `pathfinding.VoxelPlanner`), computed once when the map is loaded.
+bounds (ALT, `pathfinding.VoxelPlanner`), computed once when the map is loaded; `--planner jps` with
+jump-point search, whose tables are built when the map is loaded (both count in the summary's `setup_s`).
 
 `python -m swarm_ppo.bench planner` (swarm_ppo/bench/planner.py) times the planner on a large map, beside
 scipy's `csgraph.dijkstra` on the same graph where scipy's graph fits in memory.
@@ -120,6 +121,8 @@ def run(map_path: str | Path, scen_path: str | Path, count: int | None = None, p
     check_points(scen, walkable, scen_path)
     t0 = time.perf_counter()
     voxel_planner = VoxelPlanner(walkable, move_set(moves), path_cost, corner_cutting, landmarks)
+    if planner == "jps":
+        voxel_planner.prepare_jps()
     setup = time.perf_counter() - t0
     free = tuple(int(c) for c in np.unravel_index(np.argmax(walkable), walkable.shape))  # the first free voxel
     voxel_planner.search(free, free, planner)  # loads the compiled search: the first timing is a search alone
@@ -170,6 +173,8 @@ def main(argv: list[str] | None = None) -> dict:
         parser.error(f"--scenarios={args.scenarios} must be >= 1")
     if args.landmarks < 0:
         parser.error(f"--landmarks={args.landmarks} must be >= 0")
+    if args.landmarks and args.planner != "astar":
+        parser.error(f"--landmarks applies to --planner astar only, not {args.planner}")
     try:
         return run(args.map, args.scen, args.scenarios, args.planner, args.path_cost, args.corner_cutting, args.moves,
                    progress=not args.no_progress, landmarks=args.landmarks)

@@ -346,3 +346,88 @@ def test_a_warframe_sized_map_plans_whole():
     # x, since its box reaches x = 200 at the start's y, z), face moves through, and back: 360 sqrt(2) + 2.
     detour = planner.search((199, 0, 0), (201, 0, 0))
     assert detour.cost == pytest.approx(360 * math.sqrt(2) + 2, rel=1e-9)
+
+
+@pytest.mark.parametrize("corner_cutting", [False, True])
+def test_jump_point_search_matches_the_plain_reference(corner_cutting):
+    """JPS against scipy on independently built graphs: random clutter of every density, boxes in open space
+    (long jumps, the forced neighbours at box edges), start and goal anywhere; every path legal voxel by voxel."""
+    rng = np.random.default_rng(zlib.crc32(f"jps {corner_cutting}".encode()))
+    moves = MOVES["moore26"]
+    checked = unreachable = 0
+    for i in range(40):
+        shape = tuple(int(s) for s in rng.integers(3, 12, size=3))
+        if i % 2:
+            walkable = rng.random(shape) > rng.uniform(0.0, 0.6)
+        else:
+            walkable = np.ones(shape, bool)
+            for _ in range(int(rng.integers(1, 8))):
+                lo = rng.integers(0, shape)
+                hi = lo + rng.integers(1, 6, size=3)
+                walkable[lo[0]:hi[0], lo[1]:hi[1], lo[2]:hi[2]] = False
+        if i % 5 == 4:  # a wall across the map: pairs on its two sides are unreachable whatever the move rule
+            walkable[shape[0] // 2] = False
+        planner = VoxelPlanner(walkable, moves, "octile", corner_cutting)
+        free = np.argwhere(walkable)
+        if len(free) < 2:
+            continue
+        for start in map(tuple, free[rng.choice(len(free), size=min(3, len(free)), replace=False)]):
+            start = tuple(int(c) for c in start)
+            costs = reference_costs(walkable, moves, "octile", corner_cutting, start).reshape(shape)
+            for goal in map(tuple, free[rng.choice(len(free), size=min(8, len(free)), replace=False)]):
+                goal = tuple(int(c) for c in goal)
+                result = planner.search(start, goal, "jps")
+                if np.isinf(costs[goal]):
+                    assert result is None
+                    unreachable += 1
+                    continue
+                assert result.cost == pytest.approx(costs[goal], rel=1e-9, abs=1e-9)
+                assert path_cost_of(result.path, "octile") == pytest.approx(costs[goal], rel=1e-9, abs=1e-9)
+                assert_legal_path(result.path, walkable, moves, start, goal, corner_cutting)
+                checked += 1
+    assert checked > 500 and unreachable > 0
+
+
+def test_jump_points_in_free_space_are_the_components():
+    """In a free neighbourhood the local rule keeps exactly the components of the arrival direction (1, 3 or 7
+    of them): the natural successors of diagonal-first order, which the jumps are built on."""
+    for corner_cutting in (False, True):
+        natural, _, _, ndim, cube_box = pathfinding._jps_tables(corner_cutting)
+        direction_cost = pathfinding._AXIS_COSTS[ndim]
+        for d in range(27):
+            if d == 13:
+                continue
+            mask = pathfinding._jps_mask((1 << 27) - 1, d, natural, direction_cost, cube_box)
+            offset = pathfinding._NEIGHBOURHOOD[d]
+            kept = {tuple(pathfinding._NEIGHBOURHOOD[e]) for e in range(27) if mask >> e & 1}
+            components = {c for c in itertools.product(*[(0, o) if o else (0,) for o in offset]) if any(c)}
+            assert kept == components and len(kept) == 2 ** int(ndim[d]) - 1
+
+
+def test_jump_point_search_settles_few_points_and_shares_the_workspace():
+    walkable = np.ones((40, 40, 40), bool)
+    walkable[20, 5:35, 5:35] = False  # a slab to go around
+    moves = MOVES["moore26"]
+    planner = VoxelPlanner(walkable, moves, "octile", corner_cutting=False)
+    rng = np.random.default_rng(2)
+    free = np.argwhere(walkable)
+    for i in range(30):  # interleaved with A* on the same workspace, each equal to a fresh planner's answer
+        start, goal = (tuple(int(c) for c in free[rng.integers(len(free))]) for _ in range(2))
+        algorithm = ("jps", "astar")[i % 2]
+        fresh = VoxelPlanner(walkable, moves, "octile", corner_cutting=False).search(start, goal, algorithm)
+        assert planner.search(start, goal, algorithm).cost == fresh.cost
+    astar = planner.search((2, 20, 20), (38, 20, 20), "astar")
+    jps = planner.search((2, 20, 20), (38, 20, 20), "jps")
+    assert jps.cost == pytest.approx(astar.cost) and jps.expanded * 10 < astar.expanded
+
+
+def test_bad_jump_point_requests():
+    free = np.ones((3, 3, 3), bool)
+    with pytest.raises(PlannerError, match="planner 'jps' needs the 26 moves and path_cost 'octile'"):
+        VoxelPlanner(free, MOVES["moore26"], "moves").search((0, 0, 0), (2, 2, 2), "jps")
+    with pytest.raises(PlannerError, match="got 6 moves"):
+        VoxelPlanner(free, MOVES["face6"], "octile").search((0, 0, 0), (2, 2, 2), "jps")
+    assert VoxelPlanner(free, MOVES["moore26"], "octile").search((1, 1, 1), (1, 1, 1), "jps").cost == 0
+    blocked = free.copy()
+    blocked[1] = False
+    assert VoxelPlanner(blocked, MOVES["moore26"], "octile").search((0, 0, 0), (2, 2, 2), "jps") is None

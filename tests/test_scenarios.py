@@ -46,9 +46,12 @@ def test_every_planner_and_a_subset(capsys):
     assert [int(line.split()[0]) for line in lines[1:-1]] == [3 + i * 200 // 7 for i in range(7)]
 
 
-def test_landmarks_match_the_published_lengths_too(capsys):
-    lines, summary = run_cli(capsys, "--landmarks", "3")
-    assert summary["scenarios"] == 200 and summary["matched"] == 200 and summary["landmarks"] == 3
+@pytest.mark.parametrize("search", [("--landmarks", "3"), ("--planner", "jps")])
+def test_landmarks_and_jump_points_match_the_published_lengths_too(capsys, search):
+    lines, summary = run_cli(capsys, *search)
+    assert summary["scenarios"] == 200 and summary["matched"] == 200 and summary["unsolved"] == 0
+    assert summary["landmarks"] == (3 if search[0] == "--landmarks" else 0)
+    assert summary["planner"] == ("jps" if search[0] == "--planner" else "astar")
     assert summary["max_rel_error"] < 1e-8
     published = np.loadtxt(SCEN, skiprows=2)
     np.testing.assert_allclose([float(line.split()[8]) for line in lines[1:-1]], published[:, 6], rtol=1e-3)
@@ -144,3 +147,25 @@ def test_bench_planner_json(capsys, tmp_path):
     assert cube["shape"] == [12, 12, 12] and cube["scenarios"] == 6
     assert cube["max_abs_cost_difference"] < 1e-6  # ours and scipy agree on the same graph
     assert result["load"]["blocked_voxels"] == 1024 and result["load"]["ours_s"] > 0
+
+
+def test_bench_planner_runs_jump_point_search_beside_astar(capsys):
+    bench_main(["planner", "--tile", "1", "2", "1", "--boxes", "0.1", "--scenarios", "8", "--planner", "jps",
+                "--beside", "astar", "--scipy-side", "10", "--scipy-scenarios", "4"])
+    result = json.loads(capsys.readouterr().out)
+    assert result["planner"] == "jps" and result["jps_setup_s"] > 0
+    assert result["whole_map"]["unsolved"] == 0 and result["whole_map_astar"]["scenarios"] == 8
+    assert result["whole_map_astar"]["max_abs_cost_difference"] < 1e-9  # both exact on the same scenarios
+    assert result["whole_map"]["expanded_median"] < result["whole_map_astar"]["expanded_median"]
+    assert result["cube"]["max_abs_cost_difference"] < 1e-6  # JPS on the cube against scipy
+
+
+def test_jump_point_search_refuses_other_cost_models_in_one_line(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        scenarios.main([str(MAP), str(SCEN), "--no-progress", "--planner", "jps", "--path-cost", "moves"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "planner 'jps' needs the 26 moves and path_cost 'octile'" in err[0]
+    with pytest.raises(SystemExit) as exit_info:
+        scenarios.main([str(MAP), str(SCEN), "--planner", "jps", "--landmarks", "2"])
+    assert exit_info.value.code == 2 and "--landmarks applies to --planner astar only" in capsys.readouterr().err

@@ -97,6 +97,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ours and scipy side by side on the map's cube of this side at (0,0,0)")
     parser.add_argument("--scipy-scenarios", type=int, default=200, help="random pairs on that cube")
     parser.add_argument("--planner", choices=PLANNERS, default="astar")
+    parser.add_argument("--beside", choices=PLANNERS, action="append", default=[], metavar="PLANNER",
+                        help="also this planner on the whole map, taking turns with --planner on each scenario "
+                             "(repeatable; e.g. --planner jps --beside astar)")
     parser.add_argument("--landmarks", type=int, default=0, metavar="K",
                         help="also A* with K landmarks (ALT) on the whole map, beside plain A* in the same run")
     parser.add_argument("--path-cost", choices=PATH_COSTS, default="octile")
@@ -198,15 +201,24 @@ def bench(args) -> dict:
     t0 = time.perf_counter()
     planner = VoxelPlanner(walkable, moves, args.path_cost, args.corner_cutting)
     out["planner_setup_s"] = round(time.perf_counter() - t0, 4)
-    planners = [(planner, args.planner)]
+    if "jps" in [args.planner, *args.beside]:
+        VoxelPlanner(np.ones((3, 3, 3), bool), moves, args.path_cost, args.corner_cutting).prepare_jps()  # compile
+        t0 = time.perf_counter()
+        planner.prepare_jps()
+        out["jps_setup_s"] = round(time.perf_counter() - t0, 2)
+    planners = [(planner, args.planner)] + [(planner, other) for other in args.beside]
     if args.landmarks:  # A* with landmark bounds beside it, on the same scenarios
         t0 = time.perf_counter()
         planners.append((VoxelPlanner(walkable, moves, args.path_cost, args.corner_cutting, landmarks=args.landmarks),
                          "astar"))
         setup_s = time.perf_counter() - t0
     (out["whole_map"], costs), *alt = _whole_map(planners, pairs)
+    out["huge_pages_gib"] = _huge_pages_gib()  # of the whole-map workspace, still in memory
+    for other, (summary, other_costs) in zip(args.beside, alt, strict=False):
+        out[f"whole_map_{other}"] = {**summary,  # both optimal: their costs agree
+                                     "max_abs_cost_difference": float(np.abs(other_costs - costs).max())}
     if args.landmarks:
-        out["whole_map_landmarks"], alt_costs = alt[0]
+        out["whole_map_landmarks"], alt_costs = alt[len(args.beside)]
         out["whole_map_landmarks"].update(
             landmarks=args.landmarks, setup_s=round(setup_s, 2),
             field_gib=round((planner_bytes(walkable.shape, args.landmarks) - planner_bytes(walkable.shape)) / 2**30, 3),
@@ -242,4 +254,17 @@ def bench(args) -> dict:
                                                         np.abs(dijkstra_cost - scipy_cost).max()))}
     out["peak_rss_gib"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20, 2)
     return out
+
+
+def _huge_pages_gib() -> float | None:
+    """GiB of this process's memory on transparent huge pages now (Linux): with the workspace on 4 KiB pages
+    instead, random look-ups on a map this size miss the TLB, and the times move with it."""
+    try:
+        with open("/proc/self/smaps_rollup") as fh:
+            for line in fh:
+                if line.startswith("AnonHugePages:"):
+                    return round(int(line.split()[1]) / 2**20, 2)
+    except OSError:
+        pass
+    return None
 
