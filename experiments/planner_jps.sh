@@ -18,3 +18,4 @@ run boxed_jps_repeat --boxes 0.2 --scenarios 200 --scipy-side 32 --scipy-scenari
 run boxed_jps_seed1 --boxes 0.2 --scenarios 200 --seed 1 --scipy-side 32 --scipy-scenarios 20
 run tiled_jps --scenarios 1000 --scipy-side 32 --scipy-scenarios 20
 run boxed_jps_third --boxes 0.2 --scenarios 200 --scipy-side 32 --scipy-scenarios 20  # with huge_pages_gib
+run boxed_jps_final --boxes 0.2 --scenarios 200 --scipy-side 32 --scipy-scenarios 20  # the committed code (runs 1-3 predate a refactor of the search loop)

@@ -194,15 +194,13 @@ def _settle_next(cells, hf, hh, hn, size, closed):
     return -1, size
 
 
-@numba.njit(cache=True, inline="always")
-def _push_growing(hf, hh, hn, size, f, h, v):
-    """`_push`, doubling the heap arrays first if they are full: (new size, hf, hh, hn). The workspace keeps
-    the larger arrays for later searches."""
-    if size == hf.shape[0]:
-        hf2, hh2, hn2 = np.empty(2 * size, hf.dtype), np.empty(2 * size, hh.dtype), np.empty(2 * size, hn.dtype)
-        hf2[:size], hh2[:size], hn2[:size] = hf, hh, hn
-        hf, hh, hn = hf2, hh2, hn2
-    return _push(hf, hh, hn, size, f, h, np.uint32(v)), hf, hh, hn
+@numba.njit(cache=True)
+def _grown(hf, hh, hn, size):
+    """The heap arrays doubled, their first `size` entries copied: the workspace keeps the larger arrays for
+    later searches."""
+    hf2, hh2, hn2 = np.empty(2 * size, hf.dtype), np.empty(2 * size, hh.dtype), np.empty(2 * size, hn.dtype)
+    hf2[:size], hh2[:size], hn2[:size] = hf, hh, hn
+    return hf2, hh2, hn2
 
 
 @numba.njit(cache=True)
@@ -282,7 +280,9 @@ def _search(cells, stride_x, stride_y, deltas, move_nb, move_cost, move_shift, b
                            max_step_l1, axis_costs)
             if use_landmarks:
                 h = max(h, _landmark_bound(fields[v], goal_field, margin, axis_costs))
-            size, hf, hh, hn = _push_growing(hf, hh, hn, size, cost + h, h, v)
+            if size == hf.shape[0]:
+                hf, hh, hn = _grown(hf, hh, hn, size)
+            size = _push(hf, hh, hn, size, cost + h, h, np.uint32(v))
     return False, -1, expanded, hf, hh, hn
 
 
@@ -395,6 +395,7 @@ def _move_tables(moves_bytes: bytes, corner_cutting: bool, path_cost: str):
 _NO_DIRECTION = 13
 _ALL_FREE = (1 << 27) - 1
 _ALL_26 = {(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)} - {(0, 0, 0)}
+_MOVES_26 = [e for e in range(27) if e != _NO_DIRECTION]  # the 26 directions as neighbourhood indices
 JPS_BYTES_PER_VOXEL = 64  # one record: a jump length per direction and the neighbourhood pattern id
 
 
@@ -409,7 +410,7 @@ def _jps_tables(corner_cutting: bool):
     for d in range(27):
         parts = [e for e in range(27) if e != _NO_DIRECTION
                  and all(o == 0 or o == p for o, p in zip(offsets[e], offsets[d], strict=True))]
-        natural[d] = sum(1 << e for e in parts) if d != _NO_DIRECTION else sum(1 << e for e in range(27) if e != 13)
+        natural[d] = sum(1 << e for e in parts) if d != _NO_DIRECTION else sum(1 << e for e in _MOVES_26)
         below = sorted((e for e in parts if ndim[e] < ndim[d]), key=lambda e: -ndim[e])
         lower[d, : len(below)] = below
     cube_box = np.full((27, 27, 8), -1, np.int64)
@@ -428,23 +429,27 @@ def _jps_tables(corner_cutting: bool):
     return natural, lower, _AXIS_COSTS[ndim], ndim, cube_box
 
 
+@numba.njit(cache=True, inline="always")
+def _cube_move_free(pattern, cube_box, u, m):
+    """Move m from neighbourhood voxel u stays inside the neighbourhood and every voxel it needs is walkable."""
+    if cube_box[u, m, 0] < 0:
+        return False
+    for j in range(8):
+        c = cube_box[u, m, j]
+        if c < 0:
+            break
+        if not (pattern >> c) & 1:
+            return False
+    return True
+
+
 @numba.njit(cache=True)
 def _jps_mask(pattern, d, natural, direction_cost, cube_box):
     """Successor mask (bit e: keep neighbour e) of a voxel with neighbourhood walkable bits `pattern`
     reached by direction d (13: none, every legal move)."""
     legal = 0
     for e in range(27):
-        if e == _NO_DIRECTION:
-            continue
-        ok = True
-        for j in range(8):
-            c = cube_box[13, e, j]
-            if c < 0:
-                break
-            if not (pattern >> c) & 1:
-                ok = False
-                break
-        if ok:
+        if e != _NO_DIRECTION and _cube_move_free(pattern, cube_box, _NO_DIRECTION, e):
             legal |= 1 << e
     if d == _NO_DIRECTION:
         return legal
@@ -463,17 +468,7 @@ def _jps_mask(pattern, d, natural, direction_cost, cube_box):
         done[u] = True
         for m in range(27):
             v = cube_box[u, m, 0]
-            if v < 0 or v == _NO_DIRECTION:
-                continue
-            ok = True
-            for j in range(8):
-                c = cube_box[u, m, j]
-                if c < 0:
-                    break
-                if not (pattern >> c) & 1:
-                    ok = False
-                    break
-            if ok and best + direction_cost[m] < dist[v]:
+            if v != _NO_DIRECTION and _cube_move_free(pattern, cube_box, u, m) and best + direction_cost[m] < dist[v]:
                 dist[v] = best + direction_cost[m]
     mask = 0
     for e in range(27):
@@ -491,20 +486,6 @@ def _jps_mask(pattern, d, natural, direction_cost, cube_box):
                     continue
         mask |= 1 << e
     return mask
-
-
-@numba.njit(cache=True, inline="always")
-def _cube_move_free(pattern, cube_box, u, m):
-    """Move m from neighbourhood voxel u stays inside the neighbourhood and every voxel it needs is walkable."""
-    if cube_box[u, m, 0] < 0:
-        return False
-    for j in range(8):
-        c = cube_box[u, m, j]
-        if c < 0:
-            break
-        if not (pattern >> c) & 1:
-            return False
-    return True
 
 
 # One 64-byte record per voxel (`_RECORD` int16 columns): the jump length along each direction (column
@@ -696,7 +677,9 @@ def _jps_search(cells, records, masks, slot, stride_x, stride_y, deltas, s, t, d
             cells[v, 1] = (mark << 9) | (e << 1) | 1
             o = _NEIGHBOURHOOD[e]
             h = _heuristic(_OCTILE, gx - k * o[0], gy - k * o[1], gz - k * o[2], 3, axis_costs)
-            size, hf, hh, hn = _push_growing(hf, hh, hn, size, cost + h, h, v)
+            if size == hf.shape[0]:
+                hf, hh, hn = _grown(hf, hh, hn, size)
+            size = _push(hf, hh, hn, size, cost + h, h, np.uint32(v))
     return False, -1, expanded, hf, hh, hn
 
 
