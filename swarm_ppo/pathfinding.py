@@ -34,9 +34,9 @@ walkable; the reverse move costs the same), so by the triangle inequality both t
 Jump-point search (`search(..., "jps")`; Harabor & Grastien, AAAI 2011, in 3-D after Nobes et al., SoCS
 2022), for the 26 moves under the octile cost, with or without corner cutting: A* over jump points only,
 where a jump along a line of free voxels costs one table look-up instead of a heap entry per voxel. It
-settles 5-20x fewer points than A* on cluttered maps (docs/maps.md, "Planner speed"); its tables cost
-`JPS_BYTES_PER_VOXEL` and are built by the first query or `prepare_jps()`. The pruning rule, why it is exact
-and how the tables are filled are in the comment above `_jps_tables`.
+settles 5-10x fewer points than A* settles voxels on the 93 M-voxel maps of docs/maps.md ("Planner
+speed"); its tables cost `JPS_BYTES_PER_VOXEL` and are built by the first query or `prepare_jps()`. The
+pruning rule, why it is exact and how the tables are filled are in the comment above `_jps_tables`.
 
 Memory: `BYTES_PER_VOXEL` (16) bytes per voxel of the map padded by one blocked voxel on every side, plus
 `HEAP_ENTRY_BYTES` (20) per heap entry (the heap grows with the search frontier), plus
