@@ -394,8 +394,7 @@ def _move_tables(moves_bytes: bytes, corner_cutting: bool, path_cost: str):
 # depend only on the neighbourhood's 27 walkable bits and d: one table row per pattern the map has.
 _NO_DIRECTION = 13
 _ALL_FREE = (1 << 27) - 1
-_ALL_26 = {(a, b, c) for a in (-1, 0, 1) for b in (-1, 0, 1) for c in (-1, 0, 1)} - {(0, 0, 0)}
-_MOVES_26 = [e for e in range(27) if e != _NO_DIRECTION]  # the 26 directions as neighbourhood indices
+_ALL_26 = {tuple(o) for o in _NEIGHBOURHOOD.tolist() if any(o)}  # the moves JPS's natural successors assume
 JPS_BYTES_PER_VOXEL = 64  # one record: a jump length per direction and the neighbourhood pattern id
 
 
@@ -410,7 +409,8 @@ def _jps_tables(corner_cutting: bool):
     for d in range(27):
         parts = [e for e in range(27) if e != _NO_DIRECTION
                  and all(o == 0 or o == p for o, p in zip(offsets[e], offsets[d], strict=True))]
-        natural[d] = sum(1 << e for e in parts) if d != _NO_DIRECTION else sum(1 << e for e in _MOVES_26)
+        # the start (no arrival direction) keeps every move
+        natural[d] = sum(1 << e for e in parts) if d != _NO_DIRECTION else _ALL_FREE ^ (1 << _NO_DIRECTION)
         below = sorted((e for e in parts if ndim[e] < ndim[d]), key=lambda e: -ndim[e])
         lower[d, : len(below)] = below
     cube_box = np.full((27, 27, 8), -1, np.int64)
@@ -493,7 +493,7 @@ def _jps_mask(pattern, d, natural, direction_cost, cube_box):
 # pattern id in two 15-bit halves. A jump reads its voxel's record once; the successor masks of all the
 # map's patterns (tens of thousands) form a table small enough to stay in cache. Pattern id 0 is a free
 # neighbourhood.
-_RECORD = 32
+_RECORD = JPS_BYTES_PER_VOXEL // 2
 _PATTERN_LOW, _PATTERN_HIGH = 26, 27
 
 
