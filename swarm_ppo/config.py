@@ -140,6 +140,9 @@ class ComputeConfig:
     # obs: store the rendered grids, (C, n, m, l) uint8 per step | state: store particle positions and the map
     # index, a few integers per step, and re-render each minibatch (the same observations)
     rollout_storage: str = "obs"
+    # env.obs=paper|channels: compute the conv stack once per distinct map of a batch and only in windows around
+    # the particles (swarm_ppo/windows.py): the same function up to float rounding
+    particle_windows: bool = False
 
 
 @dataclass
@@ -267,6 +270,10 @@ def validate_env(e: EnvConfig, size: list[int] | tuple[int, ...]) -> None:
                           f"{e.potential_collision_cost} must be finite and >= 0")
     if e.ego_radius < 1:
         raise ConfigError(f"env.ego_radius={e.ego_radius} must be >= 1")
+    if e.obs == "ego" and e.ego_radius > max(size) - 1:
+        # a larger view shows only more of the outside: its tables would grow as (2r+1)^3 for nothing
+        raise ConfigError(f"env.ego_radius={e.ego_radius} exceeds what maps of size {list(size)} can show: at most "
+                          f"{max(size) - 1} (a view of 2r+1 voxels then sees the whole map from any voxel)")
 
 
 def validate(cfg: Config | DictConfig) -> Config:
@@ -325,6 +332,9 @@ def validate(cfg: Config | DictConfig) -> Config:
     _choice("compute.rollout_storage", c.rollout_storage, ROLLOUT_STORAGE)
     if c.microbatch_size < 0:
         raise ConfigError(f"compute.microbatch_size={c.microbatch_size} must be >= 0 (0: the whole minibatch at once)")
+    if c.particle_windows and e.obs == "ego":
+        raise ConfigError("compute.particle_windows=true needs env.obs=paper or channels; env.obs=ego's network "
+                          "already reads only the views around the particles")
     for key in ("total_episodes", "num_envs", "rollout_steps", "epochs", "minibatches", "learning_rate"):
         _positive(f"ppo.{key}", getattr(p, key))
     if (p.num_envs * p.rollout_steps) % p.minibatches:

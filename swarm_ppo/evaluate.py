@@ -37,7 +37,11 @@ from swarm_ppo.timing import machine, time_pathfinding
 def held_out_maps(config: Config, particle_counts: list[int]) -> dataset.MapSet:
     """`eval.num_maps` maps from `eval.data_seed` with room for the largest swarm evaluated; or the first
     `eval.num_maps` maps of the file `eval.maps` (a data set or real maps) when one is named. `data.path`
-    and `data.source` name training maps and are never used here."""
+    and `data.source` name training maps: given here, they are refused rather than silently ignored."""
+    for key, value in (("data.source", config.data.source), ("data.path", config.data.path)):
+        if value is not None:
+            raise ConfigError(f"{key}={value} names training maps, which evaluation never reads; evaluate on "
+                              f"them with eval.maps={value}, or drop {key} for maps generated from eval.data_seed")
     env = dataclasses.replace(config.env, num_particles=max(particle_counts))
     source = config.eval.maps
     if source is None:

@@ -16,6 +16,7 @@ import torch
 from torch import nn
 from torch.distributions import Categorical
 
+from swarm_ppo import windows
 from swarm_ppo.config import ComputeConfig, EnvConfig, ModelConfig, obs_channels
 
 
@@ -64,7 +65,7 @@ class EgoEncoder(nn.Module):
 
 class ActorCritic(nn.Module):
     def __init__(self, cfg: ModelConfig, in_channels: int, map_size: tuple[int, int, int], num_actions: int,
-                 ego_view: int = 0, compute: ComputeConfig | None = None):
+                 ego_view: int = 0, compute: ComputeConfig | None = None, obs_mode: str = "paper"):
         super().__init__()
         compute = compute or ComputeConfig()  # how it computes; `cfg` says what
         self.precision = compute.precision
@@ -73,6 +74,12 @@ class ActorCritic(nn.Module):
         self.memory_format = (torch.channels_last_3d if compute.channels_last and not ego_view
                               else torch.contiguous_format)
         self.inference_chunk = compute.inference_chunk
+        # compute.particle_windows: the conv stack once per map plus windows around the particles (windows.py);
+        # the same function, so checkpoints are interchangeable. Maps too small for a window run densely.
+        self.particle_windows = (compute.particle_windows and not ego_view
+                                 and windows.applies(map_size, cfg.kernel_size))
+        self.obs_mode, self.kernel_size = obs_mode, cfg.kernel_size
+        self.map_cache = windows.MapFeatureCache()
         if ego_view:  # obs=ego: views of side ego_view around each particle
             self.features = EgoEncoder(cfg, ego_view)
             width = self.features.out_dim
@@ -109,10 +116,16 @@ class ActorCritic(nn.Module):
         logits, values = [], []
         for piece in self._pieces(obs):
             with self._autocast(piece):
-                h = self.features(self._input(piece))
+                h = self._features(piece)
                 logits.append(self.actor(h).float())
                 values.append(self.critic(h).squeeze(-1).float())
         return torch.cat(logits), torch.cat(values)
+
+    def _features(self, obs: torch.Tensor) -> torch.Tensor:
+        if self.particle_windows:
+            return windows.features(self.features[:4], self.features[5], self.features[6:], obs, self.obs_mode,
+                                    self.kernel_size, self._input, self.map_cache)
+        return self.features(self._input(obs))
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         return self(obs)[1]  # the actor head costs < 1% of the convolutions it shares them with
@@ -129,4 +142,4 @@ def build(cfg: ModelConfig, env: EnvConfig, map_size: tuple[int, int, int], num_
           compute: ComputeConfig | None = None) -> ActorCritic:
     """The actor-critic that reads the observations of `env` (`env.obs` picks the feature network)."""
     view = 2 * env.ego_radius + 1 if env.obs == "ego" else 0
-    return ActorCritic(cfg, obs_channels(env), map_size, num_actions, ego_view=view, compute=compute)
+    return ActorCritic(cfg, obs_channels(env), map_size, num_actions, ego_view=view, compute=compute, obs_mode=env.obs)

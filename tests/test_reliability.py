@@ -26,7 +26,7 @@ from hypothesis import strategies as st
 
 from swarm_ppo import checkpoint, dataset
 from swarm_ppo.atomic import strict_json
-from swarm_ppo.cli import describe
+from swarm_ppo.cli import CONFIG_DIR, describe
 from swarm_ppo.config import Config, ConfigError, DataConfig, EnvConfig, TrainingError, validate
 from swarm_ppo.train import main as train_main
 from swarm_ppo.train import train
@@ -343,10 +343,12 @@ def test_a_read_only_run_directory_is_one_line_in_code_too(open_dir):
     run = open_dir / "run"
     train(compose_config(*SMOKE_NO_TB), run)
     run.chmod(0o555)
-    # permission bits do not stop root: check as nobody (the effective uid alone, restored after)
+    # Permission bits do not stop root: check as nobody (the effective uid alone, restored after). The config is
+    # composed first, as the caller: nobody may not enter the checkout (a private home or `mktemp -d` directory).
+    resume = compose_config(*SMOKE_NO_TB, "ppo.total_episodes=40", f"resume={run}")
     as_reader = effective_uid(NOBODY) if os.geteuid() == 0 else contextlib.nullcontext()
     with as_reader, pytest.raises(TrainingError, match=rf"output directory {run} is not writable \(Permission"):
-        train(compose_config(*SMOKE_NO_TB, "ppo.total_episodes=40", f"resume={run}"))
+        train(resume)
     assert read_metrics(run) and checkpoint.load(run)  # untouched
 
 
@@ -410,7 +412,9 @@ for case in json.load(open(sys.argv[1])):
     os.chdir(case["cwd"])
     sys.argv = [case["module"], *case["argv"]]
     out, err, code = io.StringIO(), io.StringIO(), 0
-    if case["as_nobody"]:
+    if case["as_nobody"]:  # Hydra reads a copy of conf/ that nobody may read; the modules are imported already
+        import swarm_ppo.cli
+        checkout_conf, swarm_ppo.cli.CONFIG_DIR = swarm_ppo.cli.CONFIG_DIR, case["config_dir"]
         os.seteuid(65534)
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -422,6 +426,7 @@ for case in json.load(open(sys.argv[1])):
     finally:
         if case["as_nobody"]:
             os.seteuid(0)
+            swarm_ppo.cli.CONFIG_DIR = checkout_conf
     results[case["id"]] = {"code": code, "stdout": out.getvalue(), "stderr": err.getvalue()}
 print(json.dumps(results))
 """
@@ -482,14 +487,44 @@ CLI_CASES = {
                                "held-out maps"),
     "evaluate_training_seed": ("evaluate", [*EVAL_SMOKE, "eval.checkpoint={run}", "eval.data_seed=5"], 2,
                                "eval.data_seed=5 is the seed the checkpoint's training maps came from"),
-    "evaluate_repro": ("evaluate", [*EVAL_SMOKE, "eval.checkpoint={run}", "data.path={maps}", "eval.data_seed=123",
+    "evaluate_repro": ("evaluate", [*EVAL_SMOKE, "eval.checkpoint={run}", "eval.data_seed=123",
                                     "eval.out={cwd}/eval.json", "hydra.run.dir={cwd}/h"], 0, None),
+    # issue 20: a view larger than any map can fill is one line, not minutes of building view tables
+    "ego_radius_beyond_map": ("train", ["experiment=nav1", "env.ego_radius=50"], 2,
+                              "env.ego_radius=50 exceeds what maps of size [10, 10, 10] can show: at most 9"),
+    # issue 20: training maps named for an evaluation are refused, not silently replaced by generated ones
+    "evaluate_data_path": ("evaluate", [*EVAL_SMOKE, "eval.checkpoint={run}", "data.path={maps}"], 2,
+                           "data.path={maps} names training maps, which evaluation never reads; evaluate on them "
+                           "with eval.maps={maps}"),
+    "evaluate_data_source": ("evaluate", [*EVAL_SMOKE, "eval.controller=corner", "data.source={cwd}"], 2,
+                             "data.source={cwd} names training maps, which evaluation never reads"),
     "evaluate_allowed": ("evaluate", [*EVAL_SMOKE, "eval.checkpoint={run}", "eval.maps={maps}",
                                       "eval.allow_training_maps=true", "eval.report={cwd}/report.md",
                                       "eval.out={cwd}/eval.json", "hydra.run.dir={cwd}/h"], 0, None),
     # item 7: evaluation runs in their own tree; a Hydra group override (hydra/...) still works
     "evaluate_tree": ("evaluate", [*EVAL_SMOKE, "eval.controller=corner", "hydra/job_logging=disabled"], 0, None),
 }
+
+
+HYDRA_PACKAGE_CONFIGS = Path(__import__("hydra").__file__).parent / "conf"
+
+
+def nobody_can_read(directory: Path) -> bool:
+    """Whether the user nobody can list `directory` and read its files (checked in a forked child)."""
+    pid = os.fork()
+    if pid == 0:
+        try:
+            os.seteuid(NOBODY)
+            def refuse(error):  # os.walk and rglob alone skip an unreadable directory silently
+                raise error
+
+            for root, _, files in os.walk(directory, onerror=refuse):
+                for name in files:
+                    Path(root, name).read_bytes()
+            os._exit(0)
+        except BaseException:
+            os._exit(1)
+    return os.waitpid(pid, 0)[1] == 0
 
 
 @pytest.fixture(scope="module")
@@ -505,13 +540,24 @@ def cli(tmp_path_factory):
     dataset.save(training_maps(validate(compose_config(*config))), paths["maps"])
     shutil.copytree(paths["run"], paths["ro"])
     paths["ro"].chmod(0o555)
+    shutil.copytree(CONFIG_DIR, shared / "conf")  # for the cases run as nobody, who may not enter the checkout
     base = tmp_path_factory.mktemp("cli")
-    cases = []
+    cases, paths["skipped"] = [], {}
+    if os.geteuid() == 0 and not nobody_can_read(HYDRA_PACKAGE_CONFIGS):
+        # as root the read-only directory is writable: only nobody can see the refusal, and Hydra reads its
+        # package configs on every run (the modules, imported already, and conf/, copied, are no obstacle)
+        paths["skipped"]["read_only_resume"] = (f"as root this case runs as nobody, who cannot read Hydra's package "
+                                                f"configs in {HYDRA_PACKAGE_CONFIGS} (a private checkout or venv); "
+                                                "test_a_read_only_run_directory_is_one_line_in_code_too checks the "
+                                                "same refusal in-process")
     for case_id, (module, argv, _, _) in CLI_CASES.items():
+        if case_id in paths["skipped"]:
+            continue
         cwd = (shared if case_id == "read_only_resume" else base) / case_id
         cases.append({"id": case_id, "module": f"swarm_ppo.{module}", "cwd": str(cwd),
                       "argv": [a.format(cwd=cwd, **paths) for a in argv],
-                      "as_nobody": case_id == "read_only_resume" and os.geteuid() == 0})
+                      "as_nobody": case_id == "read_only_resume" and os.geteuid() == 0,
+                      "config_dir": str(shared / "conf")})
         paths[case_id] = cwd
     (base / "cases.json").write_text(json.dumps(cases))
     r = subprocess.run([sys.executable, "-c", DRIVER, str(base / "cases.json")], capture_output=True, text=True,
@@ -525,6 +571,8 @@ def cli(tmp_path_factory):
 @pytest.mark.parametrize("case_id", CLI_CASES)
 def test_cli_case(cli, case_id):
     results, paths = cli
+    if case_id in paths["skipped"]:
+        pytest.skip(paths["skipped"][case_id])
     _, _, code, needle = CLI_CASES[case_id]
     result, cwd = results[case_id], paths[case_id]
     assert result["code"] == code, result["stderr"][-3000:]
@@ -540,7 +588,7 @@ def test_cli_successes_write_where_they_say(cli):
     # generate wrote its data set; the refused overwrite left the training maps as they were
     assert dataset.load(paths["generate"] / "maps.npz").num_maps == 7
     assert dataset.load(paths["maps"]).meta["seed"] == 5
-    # the issue's reproduction (evaluate with the training file as data.path) now evaluates on held-out maps
+    # evaluation on generated held-out maps records their seed (data.path is refused: evaluate_data_path)
     strict = {"parse_constant": lambda name: pytest.fail(f"non-strict JSON constant {name}")}
     repro = json.loads((paths["evaluate_repro"] / "eval.json").read_text(), **strict)
     assert repro["data_seed"] == 123 and repro["maps"]["source"] == "generated" and repro["maps"]["seed"] == 123

@@ -103,7 +103,9 @@ def _training_row(experiment, variant, trainer, seconds, splits, peaks, args) ->
     config, p = trainer.config, trainer.config.ppo
     steps = p.num_envs * p.rollout_steps
     model = trainer.model
-    obs = trainer.rollout.observations(torch.arange(steps // p.minibatches), trainer.env)  # a real minibatch
+    # a real minibatch: a random quarter of the rollout, as the update draws it (the maps of many episodes)
+    picked = torch.randperm(steps, generator=torch.Generator().manual_seed(0))[:steps // p.minibatches]
+    obs = trainer.rollout.observations(picked.to(trainer.device), trainer.env)
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-9)
 
     def forward_backward():  # in the variant's microbatches, as its update runs them

@@ -1,0 +1,216 @@
+"""compute.particle_windows: the paper network's features with each map's convolutions computed once (issue 23).
+
+A grid observation is its map plus a few particles. Two unpadded k^3 convolutions see a cube of r = 2k - 1
+voxels (5 for k = 3), so an output voxel farther than that from every particle equals what the map without
+particles gives there. The features of a batch are therefore computed exactly as
+  1. the conv stack once per distinct particle-free map in the batch (U maps, U << B in a PPO minibatch);
+  2. per voxel holding particles, the conv stack over the input window that feeds the r^3 output voxels it can
+     change (input (2r - 1)^3 -> output r^3, the window's start clamped to stay inside the map);
+  3. the map's output with the windows written over it (a voxel in several windows of one sample is written
+     once), then the network's own flatten -> Linear -> ReLU.
+Every value comes from the same layers on the same inputs, so logits, values and all gradients equal the dense
+network's up to float rounding (autograd differentiates the gathers and the index_put; tests/test_windows.py).
+The particles are read off the observation itself (paper: value >= 2; channels: the count channel), so every
+caller — rollout, update, evaluation, gym — gets it unchanged.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+
+def reach(kernel_size: int) -> int:
+    """Side of the input cube one output voxel of the two-layer stack depends on."""
+    return 2 * kernel_size - 1
+
+
+def applies(size, kernel_size: int) -> bool:
+    """Whether maps of `size` run windowed at all. A window needs the valid output to hold one whole r^3 window
+    (every extent >= 2r - 1), and it must be small beside the map: on 10^3 maps one 9^3 window is 73% of the map
+    and exp1 trained slower with windows in every variant measured (docs/performance.md), so a window may be at
+    most a quarter of the map (20^3: 9%)."""
+    side = 2 * reach(kernel_size) - 1
+    return min(size) >= side and 4 * side**3 <= size[0] * size[1] * size[2]
+
+
+def split(obs: torch.Tensor, obs_mode: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, C, X, Y, Z) observations -> the particle-free maps (same shape and dtype) and (B, X, Y, Z) bool, the
+    voxels that hold particles."""
+    if obs_mode == "paper":  # obstacle 1 + 2 per particle (paper §3.2)
+        obstacles = obs & 1 if obs.dtype == torch.uint8 else obs.remainder(2)  # the bit test is 4x faster
+        return obstacles, obs[:, 0] >= 2
+    empty = obs.clone()
+    empty[:, 1] = 0  # channels: obstacles, particle counts, optimal path
+    return empty, obs[:, 1] > 0
+
+
+def map_words(empty: torch.Tensor) -> torch.Tensor:
+    """(B, W) int64: the exact identity of each particle-free map, 8 voxels a word."""
+    flat = empty.reshape(empty.shape[0], -1).to(torch.uint8)
+    pad = -flat.shape[1] % 8
+    if pad:
+        flat = torch.nn.functional.pad(flat, (0, pad))
+    return flat.view(torch.int64)
+
+
+def distinct_rows(words: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Indices (U,) of one row per distinct row of `words` (B, W), and each row's group (B,) as an index into
+    them."""
+    b = words.shape[0]
+    # Group by a random projection of the 32-bit halves of the words (one float64 product; each half is exact), then check that every row equals its
+    # group's first row: exact, and several times faster than torch.unique(dim=0), which copies row by row.
+    # The same draw every call (the group order, and so the rounding of summed gradients, depends on it) and
+    # never from the global generator, which training's sampling uses.
+    weights = torch.rand(words.shape[1] * 2, generator=torch.Generator().manual_seed(0x5EED),
+                         dtype=torch.float64).to(words.device)
+    _, inverse = torch.unique(words.view(torch.int32).to(torch.float64) @ weights, return_inverse=True)
+    first = torch.full((int(inverse.max()) + 1,), b, dtype=torch.long, device=words.device)
+    first.scatter_reduce_(0, inverse, torch.arange(b, device=words.device), "amin")
+    if torch.equal(words, words[first[inverse]]):
+        return first, inverse
+    _, inverse = torch.unique(words, dim=0, return_inverse=True)  # two maps met on the projection
+    first = torch.full((int(inverse.max()) + 1,), b, dtype=torch.long, device=words.device)
+    first.scatter_reduce_(0, inverse, torch.arange(b, device=words.device), "amin")
+    return first, inverse
+
+
+def plan(cells: torch.Tensor, num_samples: int, out, kernel_size: int) -> tuple[torch.Tensor, int, int]:
+    """Which samples get one window around all their particle voxels instead of one per voxel.
+
+    cells: (K, 4) sample, x, y, z of the voxels holding particles. A swarm moved by one uniform input keeps
+    its shape, so a sample's particles usually lie within a few voxels of each other and their windows overlap:
+    one window of side 2r - 1 + e covers every voxel of a sample whose particles span <= e voxels per axis.
+    Input volume is the cost (docs/performance.md); the one `e` of the call is the one that minimises it.
+    Returns merged (B,) bool, e, the input voxels the windows read, and each sample's lowest particle voxel
+    (B, 3) per axis."""
+    side = 2 * reach(kernel_size) - 1
+    sample = cells[:, 0]
+    count = torch.zeros(num_samples, dtype=torch.long, device=cells.device).index_add_(
+        0, sample, torch.ones_like(sample))
+    low = torch.full((num_samples, 3), 1 << 30, dtype=torch.long, device=cells.device)
+    high = torch.full((num_samples, 3), -1, dtype=torch.long, device=cells.device)
+    low.scatter_reduce_(0, sample[:, None].expand(-1, 3), cells[:, 1:], "amin")
+    high.scatter_reduce_(0, sample[:, None].expand(-1, 3), cells[:, 1:], "amax")
+    span = (high - low).amax(1)  # (B,) per-axis extent of each sample's particle voxels, -2^30 when none
+    apart = count * side**3  # what per-voxel windows read
+    best = (torch.zeros(num_samples, dtype=torch.bool, device=cells.device), 0, int(apart.sum()))
+    for extra in range(1, min(out) - reach(kernel_size) + 1):
+        merged = (count > 1) & (span <= extra) & (apart > (side + extra) ** 3)
+        cost = int(torch.where(merged, (side + extra) ** 3, apart).sum())
+        if cost < best[2]:
+            best = (merged, extra, cost)
+    return (*best, low)
+
+
+def pays(num_samples: int, num_maps: int, window_voxels: int, size) -> bool:
+    """Whether the per-map stack and the windows read fewer input voxels than the dense stack. On 2 AVX-512 cores
+    oneDNN runs the stack at about the same time per input voxel on 9^3 windows as on whole maps
+    (docs/performance.md), so input volume is the cost: many particles on a small map (10^3) run densely."""
+    voxels = size[0] * size[1] * size[2]
+    return num_maps * voxels + window_voxels < num_samples * voxels
+
+
+class MapFeatureCache:
+    """Forwards without gradients (rollout steps, evaluation) see the same maps call after call: the conv stack
+    of the maps of the last call is kept and reused while the weights are unchanged (their in-place version
+    counters, which every optimiser step and load_state_dict advance), so a map costs once per episode."""
+
+    def __init__(self):
+        self.words = self.per_map = self.key = None
+
+    def stack(self, stack: nn.Sequential, maps: torch.Tensor, words: torch.Tensor, to_input) -> torch.Tensor:
+        """stack(to_input(maps)) for the (U, C, X, Y, Z) distinct maps with identities `words` (U, W)."""
+        key = (tuple((p._version, p.data_ptr()) for p in stack.parameters()), torch.is_autocast_enabled(),
+               tuple(maps.shape[1:]))
+        if self.key != key or self.words is None:
+            per_map = stack(to_input(maps))
+        else:
+            _, group = distinct_rows(torch.cat([self.words, words]))
+            cached, wanted = group[:len(self.words)], group[len(self.words):]
+            slot = torch.full((int(group.max()) + 1,), -1, dtype=torch.long, device=maps.device)
+            slot[cached] = torch.arange(len(cached), device=maps.device)
+            hit = slot[wanted]  # (U,) the cache row holding each map, or -1
+            missing = (hit < 0).nonzero().squeeze(1)
+            per_map = self.per_map.index_select(0, hit.clamp(min=0))
+            if len(missing):
+                per_map[missing] = stack(to_input(maps[missing])).to(per_map.dtype)
+        self.words, self.per_map, self.key = words, per_map, key
+        return per_map
+
+
+def _box_index(start: torch.Tensor, side: int, extent) -> torch.Tensor:
+    """(K, side^3) flat indices of the boxes of side `side` at `start` (K, 3) in a grid of `extent`."""
+    d = torch.arange(side, device=start.device)
+    x, y, z = (start[:, i, None] + d for i in range(3))  # (K, side) each
+    return ((x[:, :, None, None] * extent[1] + y[:, None, :, None]) * extent[2] + z[:, None, None, :]).flatten(1)
+
+
+def _window_values(stack, obs, to_input, sample, start, extra: int, r: int, size, out):
+    """The conv stack over the windows of side 2r - 1 + extra at `start` (W, 3) of the samples `sample` (W,):
+    their (W * (r + extra)^3, c2) output values and each value's key, sample * O^3 + output voxel."""
+    b, c = obs.shape[:2]
+    side = 2 * r - 1 + extra
+    voxels = size[0] * size[1] * size[2]
+    source = obs.transpose(0, 1).reshape(c, b * voxels)  # (C, B*V); a view for one channel
+    gather = sample[:, None] * voxels + _box_index(start, side, size)  # (W, side^3)
+    windows = source[:, gather.reshape(-1)].view(c, len(sample), side, side, side).transpose(0, 1)
+    window_out = stack(to_input(windows))  # (W, c2, r + extra, r + extra, r + extra)
+    values = window_out.flatten(2).transpose(1, 2).reshape(-1, window_out.shape[1])
+    keys = sample[:, None] * (out[0] * out[1] * out[2]) + _box_index(start, r + extra, out)
+    return values, keys.reshape(-1)
+
+
+def features(stack: nn.Sequential, linear: nn.Linear, after: nn.Module, obs: torch.Tensor, obs_mode: str,
+             kernel_size: int, to_input, cache: MapFeatureCache | None = None) -> torch.Tensor:
+    """The dense `after(linear(flatten(stack(to_input(obs)))))`, computed per map and in windows around the
+    particles (or densely, where that reads fewer input voxels).
+
+    stack: the conv layers with their ReLUs, (B, C, X, Y, Z) -> (B, c2, O, O, O) with O = X - r + 1.
+    linear, after: the Linear over the flattened output and what follows it. to_input: the dtype and
+    memory-format conversion. cache: reused across calls without gradients."""
+    b, c, *size = obs.shape
+    r = reach(kernel_size)
+    out = [s - r + 1 for s in size]  # valid output extents
+    total = out[0] * out[1] * out[2]
+    empty, occupied = split(obs, obs_mode)
+    words = map_words(empty)
+    first, inverse = distinct_rows(words)
+    cells = occupied.nonzero()  # (K, 4): sample, x, y, z of each voxel holding particles
+    merged, extra, window_voxels, low = plan(cells, b, out, kernel_size)
+    # With the cache a map's stack runs once per episode, so only the windows count against the dense stack.
+    reuse = cache is not None and not torch.is_grad_enabled()
+    if not pays(b, 0 if reuse else len(first), window_voxels, size):
+        return after(linear(stack(to_input(obs)).flatten(1)))
+    maps = empty.index_select(0, first)
+    per_map = cache.stack(stack, maps, words[first], to_input) if reuse else stack(to_input(maps))
+    per_map = per_map.flatten(2)  # (U, c2, O^3)
+    channels = per_map.shape[1]
+
+    # A window's start is clamped so that it stays inside the valid output: the output voxels a particle voxel
+    # v can change, [v - r + 1, v] per axis, lie inside it all the same (docs/performance.md).
+    upper = torch.tensor(out, device=obs.device)
+    alone = cells[~merged[cells[:, 0]]]  # voxels of the samples that keep one window per voxel
+    parts = [_window_values(stack, obs, to_input, alone[:, 0],
+                            (alone[:, 1:] - (r - 1)).clamp(min=0).minimum(upper - r), 0, r, size, out)]
+    if extra:
+        together = merged.nonzero().squeeze(1)
+        start = (low[together] - (r - 1)).clamp(min=0).minimum(upper - r - extra)
+        parts.append(_window_values(stack, obs, to_input, together, start, extra, r, size, out))
+    values, key = (torch.cat(t) for t in zip(*parts, strict=True))
+
+    # Each (sample, output voxel) once: overlapping windows of one sample hold the same values (to rounding),
+    # and counting a voxel twice would add its change twice.
+    key_sorted, order = torch.sort(key, stable=True)
+    keep = torch.ones_like(key_sorted, dtype=torch.bool)
+    keep[1:] = key_sorted[1:] != key_sorted[:-1]
+    values = values[order[keep]]  # (N, c2)
+    row, voxel = key_sorted[keep] // total, key_sorted[keep] % total  # (N,) sample and output voxel
+    # The Linear is linear: W (map output with the windows written in) = W (map output) + W (windows - map
+    # output there). The first product runs once per map; only the second is per sample, over a tensor that is
+    # zero outside the windows (the dense gather of every sample's map output, and its backward, are saved).
+    change = values - per_map[inverse[row], :, voxel].to(values.dtype)
+    delta = torch.zeros(b, channels, total, dtype=change.dtype, device=obs.device)
+    delta[row, :, voxel] = change
+    pre = linear(per_map.flatten(1))[inverse] + nn.functional.linear(delta.flatten(1), linear.weight)
+    return after(pre)

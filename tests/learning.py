@@ -1,0 +1,78 @@
+"""The learning regression tests' measurements, shared by the tests and `experiments/learning_margins.py`,
+which runs them over seeds and perturbed float rounding to set the tests' bounds (docs/reliability.md)."""
+
+import dataclasses
+import json
+from pathlib import Path
+
+import torch
+from hydra import compose, initialize_config_dir
+
+from swarm_ppo import checkpoint, controllers, evaluate
+from swarm_ppo.cli import CONFIG_DIR
+from swarm_ppo.config import validate
+from swarm_ppo.dataset import training_maps
+from swarm_ppo.env import SwarmEnv
+from swarm_ppo.replay import OpenLoopReplay, Recorder
+from swarm_ppo.train import train
+
+QUIET = ("logger.progress=false", "logger.tensorboard=false")
+NAV1 = ("experiment=nav1", "ppo.total_episodes=12000", *QUIET)
+NAV1_EVAL_MAPS = 300  # held-out maps per controller: the rates' standard error is <= 0.03
+EXP1 = ("experiment=exp1", "ppo.total_episodes=2000", *QUIET)
+
+
+def compose_config(*overrides):
+    with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
+        return compose("config", overrides=list(overrides))
+
+
+def read_metrics(run_dir):
+    return [json.loads(line) for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines()]
+
+
+def run_held_out(config, controller, count_maps):
+    maps = evaluate.held_out_maps(config, [config.env.num_particles])
+    env_cfg = dataclasses.replace(config.env, starts="dataset")
+    env_maps = evaluate.with_start_sets(maps, config.env.start_box, config.env.num_particles, config.eval.data_seed)
+    env = SwarmEnv(env_cfg, env_maps, count_maps, seed=config.seed)
+    return evaluate.summarize_episodes(evaluate.run_episodes(env, controller, count_maps))
+
+
+def nav1_outcome(run_dir, *overrides) -> dict:
+    """Trains nav1 for 12,000 episodes, then runs the greedy policy, its own action sequences replayed blind on
+    other maps, and `corner` on the same held-out maps: reached-all of the policy, collision-free of all three."""
+    overrides = (*NAV1, f"eval.num_maps={NAV1_EVAL_MAPS}", *overrides)
+    train(compose_config(*overrides), run_dir)
+    config = validate(compose_config(*overrides, f"eval.checkpoint={run_dir}"))
+    policy = controllers.PolicyController(checkpoint.load_policy(run_dir, dataclasses.asdict(config)), True)
+    n = NAV1_EVAL_MAPS
+    recorder = Recorder(policy, n, config.env.max_steps, torch.device("cpu"))
+    learned = run_held_out(config, recorder, n)
+    blind = run_held_out(config, OpenLoopReplay(recorder.actions), n)
+    corner = run_held_out(config, controllers.make_baseline("corner"), n)
+    outcome = {"reached": learned["reached_all_rate"]["mean"]}
+    for name, result in (("learned", learned), ("blind", blind), ("corner", corner)):
+        outcome[f"free_{name}"] = result["collision_free_rate"]["mean"]
+    return outcome
+
+
+def random_policy_reached_rate(config, episodes=400):
+    """Uniform random actions on the same maps: the bar a learned policy must clear."""
+    env = SwarmEnv(config.env, training_maps(config), num_envs=100, seed=123)
+    env.reset()
+    g = torch.Generator().manual_seed(0)
+    reached = finished = 0
+    while finished < episodes:
+        _, _, term, trunc, _ = env.step(torch.randint(0, env.num_actions, (100,), generator=g))
+        reached += int(term.sum())
+        finished += int((term | trunc).sum())
+    return reached / finished
+
+
+def exp1_outcome(run_dir, *overrides) -> dict:
+    """Trains exp1 for 2,000 episodes: reached-all over its last three logged windows, and random's rate."""
+    cfg = compose_config(*EXP1, *overrides)
+    train(cfg, run_dir)
+    learned = sum(m["reached_all_rate"] for m in read_metrics(run_dir)[-3:]) / 3
+    return {"reached": learned, "random": random_policy_reached_rate(validate(cfg))}
