@@ -2,6 +2,7 @@
 
     python experiments/learning_margins.py nav1 --seeds 0 1 2 3 4 --perturb none
     python experiments/learning_margins.py nav1 --seeds 0 1 2 --perturb mkldnn_off threads1 bf16
+    python experiments/learning_margins.py summary   # the table of docs/reliability.md
 
 Each run appends one JSON line {test, seed, perturb, outcome, seconds} to
 experiments/results/learning_margins/<test>.jsonl; docs/reliability.md tabulates them and derives the tests'
@@ -11,6 +12,7 @@ standing in for another CPU's kernels."""
 
 import argparse
 import json
+import statistics
 import sys
 import tempfile
 import time
@@ -19,22 +21,47 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from tests.learning import EXP1, NAV1, exp1_outcome, nav1_outcome  # noqa: E402
+from swarm_ppo.config import validate  # noqa: E402
+from tests.learning import EXP1, EXP2, NAV1, compose_config, exp1_outcome, exp2_outcome, nav1_outcome  # noqa: E402
 
-OUTCOMES = {"nav1": nav1_outcome, "exp1": exp1_outcome}
-DEFAULT_EPISODES = {name: int(next(o for o in overrides if o.startswith("ppo.total_episodes=")).split("=")[1])
-                    for name, overrides in (("nav1", NAV1), ("exp1", EXP1))}
-PERTURB = {"none": (), "mkldnn_off": (), "threads1": ("torch_threads=1",), "bf16": ("compute.precision=bf16",)}
+OUTCOMES = {"nav1": nav1_outcome, "exp1": exp1_outcome, "exp2": exp2_outcome}
+TEST_OVERRIDES = {"nav1": NAV1, "exp1": EXP1, "exp2": EXP2}
+PERTURB = {"none": (), "mkldnn_off": (), "threads1": ("torch_threads=1",), "bf16": ("compute.precision=bf16",),
+           "fast": ("compute=fast",)}  # fast: the test's other lever, itself another rounding
 OUT = Path(__file__).resolve().parent / "results" / "learning_margins"
+
+
+def summary() -> str:
+    """The Markdown table of docs/reliability.md: per test, episodes and perturbation, each outcome's minimum,
+    median and maximum over the seeds run."""
+    rows = ["| test | episodes | rounding | seeds | " + " | ".join(OUTCOME_NAMES) + " |",
+            "|---|---|---|---|" + "---|" * len(OUTCOME_NAMES)]
+    for file in sorted(OUT.glob("*.jsonl")):
+        runs = [json.loads(line) for line in file.read_text().splitlines()]
+        for key in dict.fromkeys((r["episodes"], r["perturb"]) for r in runs):
+            group = [r for r in runs if (r["episodes"], r["perturb"]) == key]
+            cells = []
+            for name in OUTCOME_NAMES:
+                values = sorted(r["outcome"][name] for r in group if name in r["outcome"])
+                cells.append(f"{values[0]:.3f} / {statistics.median(values):.3f} / {values[-1]:.3f}" if values
+                             else "")
+            rows.append(f"| {file.stem} | {key[0]:,} | {key[1]} | {len(group)} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
+
+
+OUTCOME_NAMES = ("reached", "free_learned", "free_blind", "free_corner", "random")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("test", choices=sorted(OUTCOMES))
+    parser.add_argument("test", choices=[*sorted(OUTCOMES), "summary"])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     parser.add_argument("--perturb", nargs="+", choices=sorted(PERTURB), default=["none"])
     parser.add_argument("--episodes", type=int, default=None, help="ppo.total_episodes (default: the test's)")
     args = parser.parse_args()
+    if args.test == "summary":
+        print(summary())
+        return
     OUT.mkdir(parents=True, exist_ok=True)
     for perturb in args.perturb:
         for seed in args.seeds:
@@ -43,7 +70,8 @@ def main() -> None:
             episodes = (f"ppo.total_episodes={args.episodes}",) if args.episodes else ()
             with tempfile.TemporaryDirectory() as run_dir:
                 outcome = OUTCOMES[args.test](Path(run_dir) / "run", f"seed={seed}", *PERTURB[perturb], *episodes)
-            line = {"test": args.test, "episodes": args.episodes or DEFAULT_EPISODES[args.test], "seed": seed,
+            default = validate(compose_config(*TEST_OVERRIDES[args.test])).ppo.total_episodes
+            line = {"test": args.test, "episodes": args.episodes or default, "seed": seed,
                     "perturb": perturb, "outcome": outcome,
                     "seconds": round(time.perf_counter() - start, 1), "cpu": cpu_model()}
             print(json.dumps(line), flush=True)

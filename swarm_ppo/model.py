@@ -79,7 +79,6 @@ class ActorCritic(nn.Module):
         self.particle_windows = (compute.particle_windows and not ego_view
                                  and windows.applies(map_size, cfg.kernel_size))
         self.obs_mode, self.kernel_size = obs_mode, cfg.kernel_size
-        self.map_cache = windows.MapFeatureCache()
         if ego_view:  # obs=ego: views of side ego_view around each particle
             self.features = EgoEncoder(cfg, ego_view)
             width = self.features.out_dim
@@ -122,9 +121,12 @@ class ActorCritic(nn.Module):
         return torch.cat(logits), torch.cat(values)
 
     def _features(self, obs: torch.Tensor) -> torch.Tensor:
-        if self.particle_windows:
+        # Windows pay in the update, whose minibatches hold each map many times. A rollout step holds each
+        # environment's map once, and caching its features per episode was slower at 64 environments than the
+        # dense stack (docs/performance.md): forwards without gradients run densely.
+        if self.particle_windows and torch.is_grad_enabled():
             return windows.features(self.features[:4], self.features[5], self.features[6:], obs, self.obs_mode,
-                                    self.kernel_size, self._input, self.map_cache)
+                                    self.kernel_size, self._input)
         return self.features(self._input(obs))
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:

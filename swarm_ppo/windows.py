@@ -58,10 +58,10 @@ def distinct_rows(words: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Indices (U,) of one row per distinct row of `words` (B, W), and each row's group (B,) as an index into
     them."""
     b = words.shape[0]
-    # Group by a random projection of the 32-bit halves of the words (one float64 product; each half is exact), then check that every row equals its
-    # group's first row: exact, and several times faster than torch.unique(dim=0), which copies row by row.
-    # The same draw every call (the group order, and so the rounding of summed gradients, depends on it) and
-    # never from the global generator, which training's sampling uses.
+    # Group by a random projection of the words' 32-bit halves (one float64 product; each half is exact), then
+    # check that every row equals its group's first row: exact, and several times faster than
+    # torch.unique(dim=0), which copies row by row. The same draw every call (the group order, and so the
+    # rounding of summed gradients, depends on it), never from the global generator that training samples from.
     weights = torch.rand(words.shape[1] * 2, generator=torch.Generator().manual_seed(0x5EED),
                          dtype=torch.float64).to(words.device)
     _, inverse = torch.unique(words.view(torch.int32).to(torch.float64) @ weights, return_inverse=True)
@@ -111,34 +111,6 @@ def pays(num_samples: int, num_maps: int, window_voxels: int, size) -> bool:
     return num_maps * voxels + window_voxels < num_samples * voxels
 
 
-class MapFeatureCache:
-    """Forwards without gradients (rollout steps, evaluation) see the same maps call after call: the conv stack
-    of the maps of the last call is kept and reused while the weights are unchanged (their in-place version
-    counters, which every optimiser step and load_state_dict advance), so a map costs once per episode."""
-
-    def __init__(self):
-        self.words = self.per_map = self.key = None
-
-    def stack(self, stack: nn.Sequential, maps: torch.Tensor, words: torch.Tensor, to_input) -> torch.Tensor:
-        """stack(to_input(maps)) for the (U, C, X, Y, Z) distinct maps with identities `words` (U, W)."""
-        key = (tuple((p._version, p.data_ptr()) for p in stack.parameters()), torch.is_autocast_enabled(),
-               tuple(maps.shape[1:]))
-        if self.key != key or self.words is None:
-            per_map = stack(to_input(maps))
-        else:
-            _, group = distinct_rows(torch.cat([self.words, words]))
-            cached, wanted = group[:len(self.words)], group[len(self.words):]
-            slot = torch.full((int(group.max()) + 1,), -1, dtype=torch.long, device=maps.device)
-            slot[cached] = torch.arange(len(cached), device=maps.device)
-            hit = slot[wanted]  # (U,) the cache row holding each map, or -1
-            missing = (hit < 0).nonzero().squeeze(1)
-            per_map = self.per_map.index_select(0, hit.clamp(min=0))
-            if len(missing):
-                per_map[missing] = stack(to_input(maps[missing])).to(per_map.dtype)
-        self.words, self.per_map, self.key = words, per_map, key
-        return per_map
-
-
 def _box_index(start: torch.Tensor, side: int, extent) -> torch.Tensor:
     """(K, side^3) flat indices of the boxes of side `side` at `start` (K, 3) in a grid of `extent`."""
     d = torch.arange(side, device=start.device)
@@ -162,13 +134,13 @@ def _window_values(stack, obs, to_input, sample, start, extra: int, r: int, size
 
 
 def features(stack: nn.Sequential, linear: nn.Linear, after: nn.Module, obs: torch.Tensor, obs_mode: str,
-             kernel_size: int, to_input, cache: MapFeatureCache | None = None) -> torch.Tensor:
+             kernel_size: int, to_input) -> torch.Tensor:
     """The dense `after(linear(flatten(stack(to_input(obs)))))`, computed per map and in windows around the
     particles (or densely, where that reads fewer input voxels).
 
     stack: the conv layers with their ReLUs, (B, C, X, Y, Z) -> (B, c2, O, O, O) with O = X - r + 1.
     linear, after: the Linear over the flattened output and what follows it. to_input: the dtype and
-    memory-format conversion. cache: reused across calls without gradients."""
+    memory-format conversion."""
     b, c, *size = obs.shape
     r = reach(kernel_size)
     out = [s - r + 1 for s in size]  # valid output extents
@@ -178,13 +150,9 @@ def features(stack: nn.Sequential, linear: nn.Linear, after: nn.Module, obs: tor
     first, inverse = distinct_rows(words)
     cells = occupied.nonzero()  # (K, 4): sample, x, y, z of each voxel holding particles
     merged, extra, window_voxels, low = plan(cells, b, out, kernel_size)
-    # With the cache a map's stack runs once per episode, so only the windows count against the dense stack.
-    reuse = cache is not None and not torch.is_grad_enabled()
-    if not pays(b, 0 if reuse else len(first), window_voxels, size):
+    if not pays(b, len(first), window_voxels, size):
         return after(linear(stack(to_input(obs)).flatten(1)))
-    maps = empty.index_select(0, first)
-    per_map = cache.stack(stack, maps, words[first], to_input) if reuse else stack(to_input(maps))
-    per_map = per_map.flatten(2)  # (U, c2, O^3)
+    per_map = stack(to_input(empty.index_select(0, first))).flatten(2)  # (U, c2, O^3)
     channels = per_map.shape[1]
 
     # A window's start is clamped so that it stays inside the valid output: the output voxels a particle voxel

@@ -17,9 +17,10 @@ from swarm_ppo.replay import OpenLoopReplay, Recorder
 from swarm_ppo.train import train
 
 QUIET = ("logger.progress=false", "logger.tensorboard=false")
-NAV1 = ("experiment=nav1", "ppo.total_episodes=12000", *QUIET)
+NAV1 = ("experiment=nav1", *QUIET)  # the experiment's own 30,000 episodes
 NAV1_EVAL_MAPS = 300  # held-out maps per controller: the rates' standard error is <= 0.03
 EXP1 = ("experiment=exp1", "ppo.total_episodes=2000", *QUIET)
+EXP2 = ("experiment=exp2", "compute=fast", "ppo.total_episodes=2000", *QUIET)
 
 
 def compose_config(*overrides):
@@ -72,7 +73,16 @@ def random_policy_reached_rate(config, episodes=400):
 
 def exp1_outcome(run_dir, *overrides) -> dict:
     """Trains exp1 for 2,000 episodes: reached-all over its last three logged windows, and random's rate."""
-    cfg = compose_config(*EXP1, *overrides)
+    return _reached_outcome(run_dir, *EXP1, *overrides)
+
+
+def exp2_outcome(run_dir, *overrides) -> dict:
+    """The same for exp2 under compute=fast (particle windows)."""
+    return _reached_outcome(run_dir, *EXP2, *overrides)
+
+
+def _reached_outcome(run_dir, *overrides) -> dict:
+    cfg = compose_config(*overrides)
     train(cfg, run_dir)
     learned = sum(m["reached_all_rate"] for m in read_metrics(run_dir)[-3:]) / 3
     return {"reached": learned, "random": random_policy_reached_rate(validate(cfg))}

@@ -114,10 +114,11 @@ def test_variants_are_the_compute_presets_overrides():
     preset's keys, and a variant of single keys spelling them out gives the same config."""
     fast = variants.compose("exp2", "compute=fast", [])
     spelled = variants.compose("exp2", "compute.precision=bf16 compute.inference_chunk=256 "
-                                       "compute.microbatch_size=256 compute.rollout_storage=state", [])
+                                       "compute.microbatch_size=0 compute.rollout_storage=state "
+                                       "compute.particle_windows=true", [])
     assert fast == spelled
-    assert (fast.compute.precision, fast.compute.microbatch_size, fast.compute.rollout_storage) == \
-        ("bf16", 256, "state")
+    assert (fast.compute.precision, fast.compute.microbatch_size, fast.compute.rollout_storage,
+            fast.compute.particle_windows) == ("bf16", 0, "state", True)
     paper = variants.compose("exp2", variants.BASELINE, [])
     assert dataclasses.replace(paper, compute=fast.compute) == fast  # nothing but compute.* differs
 

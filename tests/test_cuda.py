@@ -19,7 +19,8 @@ from swarm_ppo.dataset import training_maps
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.evaluate import evaluate
 from swarm_ppo.train import Rollout, Trainer, train
-from tests.test_train import SMOKE, compose_config, random_policy_reached_rate, read_metrics
+from tests.learning import compose_config, random_policy_reached_rate, read_metrics
+from tests.test_train import SMOKE
 
 pytestmark = [pytest.mark.cuda,
               pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU (torch sees none)")]

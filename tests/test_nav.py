@@ -11,14 +11,14 @@ import torch
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from swarm_ppo import checkpoint, controllers, evaluate, model, oracle
+from swarm_ppo import checkpoint, model, oracle
 from swarm_ppo.config import ConfigError, EnvConfig, ModelConfig, validate
 from swarm_ppo.cost_to_go import cost_to_go
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.moves import MOVES
-from swarm_ppo.replay import OpenLoopReplay, Recorder
 from swarm_ppo.train import train
 from tests.conftest import make_mapset
+from tests.learning import nav1_outcome
 from tests.test_train import compose_config
 
 
@@ -160,33 +160,19 @@ def test_paper_experiments_keep_the_paper_reward_and_observation():
         assert env.reward_potential == 0.0 and env.obs == "paper"
 
 
-def run_held_out(config, controller, count_maps):
-    maps = evaluate.held_out_maps(config, [config.env.num_particles])
-    env_cfg = dataclasses.replace(config.env, starts="dataset")
-    env_maps = evaluate.with_start_sets(maps, config.env.start_box, config.env.num_particles, config.eval.data_seed)
-    env = SwarmEnv(env_cfg, env_maps, count_maps, seed=config.seed)
-    return evaluate.summarize_episodes(evaluate.run_episodes(env, controller, count_maps))
-
-
 def test_short_nav1_run_reads_the_map(tmp_path):
-    """The learning regression test: 12,000 episodes of nav1 (fixed seed, about a minute on 2 cores).
+    """The learning regression test: nav1's full 30,000 episodes (fixed seed, about a minute on 2 cores), then
+    the greedy policy on 300 held-out maps beside `corner` and its own action sequences replayed blind.
 
     A state-independent policy cannot pass: greedy, it repeats one action and never reaches t; sampled or
-    open-loop, it does no better than its own action sequences replayed blind on other maps."""
-    overrides = ("experiment=nav1", "ppo.total_episodes=12000", "logger.progress=false", "logger.tensorboard=false",
-                 "eval.num_maps=100")
-    train(compose_config(*overrides), tmp_path)
-    config = validate(compose_config(*overrides, f"eval.checkpoint={tmp_path}"))
-    policy = controllers.PolicyController(checkpoint.load_policy(tmp_path, dataclasses.asdict(config)), True)
-    recorder = Recorder(policy, 100, 50, torch.device("cpu"))
-    learned = run_held_out(config, recorder, 100)
-    blind = run_held_out(config, OpenLoopReplay(recorder.actions), 100)
-    corner = run_held_out(config, controllers.make_baseline("corner"), 100)
-    free = {k: r["collision_free_rate"]["mean"] for k, r in (("learned", learned), ("blind", blind),
-                                                             ("corner", corner))}
-    assert learned["reached_all_rate"]["mean"] >= 0.95, learned
-    assert free["learned"] >= 0.95 and free["learned"] >= free["corner"] + 0.07, free
-    assert free["learned"] >= free["blind"] + 0.07, free
+    open-loop, it does no better than its own action sequences replayed blind on other maps (0.78-0.84
+    collision-free) or `corner` (0.84). The bounds come from runs over seeds and perturbed float rounding
+    (docs/reliability.md, "Learning tests on other machines"): the worst run measured is 0.98 collision-free,
+    so 0.95 leaves 0.03 of margin, and the policy beat both state-independent references by >= 0.14."""
+    outcome = nav1_outcome(tmp_path)
+    assert outcome["reached"] >= 0.98, outcome
+    assert outcome["free_learned"] >= 0.95, outcome
+    assert outcome["free_learned"] >= max(outcome["free_corner"], outcome["free_blind"]) + 0.08, outcome
 
 
 def test_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path):

@@ -2,34 +2,22 @@
 and bad configs fail with one line."""
 
 import dataclasses
-import json
 import re
 from pathlib import Path
 
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 from swarm_ppo import checkpoint
 from swarm_ppo.cli import CONFIG_DIR
 from swarm_ppo.config import ConfigError, validate
-from swarm_ppo.dataset import training_maps
-from swarm_ppo.env import SwarmEnv
 from swarm_ppo.train import Trainer, train
+from tests.learning import compose_config, exp1_outcome, exp2_outcome, read_metrics
 
 EXPERIMENTS = sorted(p.stem for p in Path(CONFIG_DIR, "experiment").glob("*.yaml"))
 # A few hundred env steps: short episodes so that 20^3 maps (slow convolutions on CPU) stay quick too.
 SMOKE = ["ppo.total_episodes=16", "ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.epochs=1", "ppo.minibatches=2",
          "env.max_steps=10", "data.num_maps=16", "logger.progress=false", "logger.log_every_episodes=8"]
-
-
-def compose_config(*overrides):
-    with initialize_config_dir(CONFIG_DIR, version_base="1.3"):
-        return compose("config", overrides=list(overrides))
-
-
-def read_metrics(run_dir):
-    return [json.loads(line) for line in (Path(run_dir) / "metrics.jsonl").read_text().splitlines()]
 
 
 @pytest.mark.parametrize("experiment", EXPERIMENTS)
@@ -56,34 +44,27 @@ def test_paper_settings_compose():
     assert (c3.env.num_particles, c3.env.start_box, c3.data.size) == (10, 3, [10] * 3)
 
 
-def random_policy_reached_rate(config, episodes=400):
-    """Uniform random actions on the same maps: the bar a learned policy must clear."""
-    env = SwarmEnv(config.env, training_maps(config), num_envs=100, seed=123)
-    env.reset()
-    g = torch.Generator().manual_seed(0)
-    reached = finished = 0
-    while finished < episodes:
-        _, _, term, trunc, _ = env.step(torch.randint(0, env.num_actions, (100,), generator=g))
-        reached += int(term.sum())
-        finished += int((term | trunc).sum())
-    return reached / finished
-
-
 # The fixed-seed learning regression test: the paper's fp32, the compute=fast preset, and each speed lever
 # alone (docs/performance.md). The single levers run under `make test-slow`; the fast suite checks each
-# against fp32 directly (test_model.py; microbatches and state storage below).
+# against fp32 directly (test_model.py; microbatches and state storage below). The bound's margin over seeds and
+# perturbed rounding is measured in docs/reliability.md ("Learning tests on other machines").
 @pytest.mark.parametrize("lever", ["compute.precision=fp32", "compute=fast",
                                    *(pytest.param(lever, marks=pytest.mark.slow) for lever in
                                      ("compute.precision=bf16", "compute.channels_last=true",
                                       "compute.microbatch_size=256"))])
 def test_short_exp1_run_learns(tmp_path, lever):
-    cfg = compose_config("experiment=exp1", "ppo.total_episodes=2000", "logger.progress=false",
-                         "logger.tensorboard=false", lever)
-    train(cfg, tmp_path)
-    learned = sum(m["reached_all_rate"] for m in read_metrics(tmp_path)[-3:]) / 3
-    random_rate = random_policy_reached_rate(validate(cfg))
-    assert random_rate < 0.1
-    assert learned >= 0.8 and learned > random_rate + 0.7, (learned, random_rate)
+    outcome = exp1_outcome(tmp_path, lever)
+    assert outcome["random"] < 0.1
+    assert outcome["reached"] >= 0.8 and outcome["reached"] > outcome["random"] + 0.7, outcome
+
+
+@pytest.mark.slow
+def test_short_exp2_run_learns_with_particle_windows(tmp_path):
+    """exp2 (20^3, 3 particles) under compute=fast, whose windows apply at 20^3 (10^3 runs densely): 2,000 of its
+    160,000 episodes (about 3 minutes) already reach t with every particle."""
+    outcome = exp2_outcome(tmp_path)
+    assert outcome["random"] < 0.1
+    assert outcome["reached"] >= 0.8 and outcome["reached"] > outcome["random"] + 0.7, outcome
 
 
 @pytest.mark.parametrize("obs_mode", ["paper", "channels"])
@@ -154,7 +135,7 @@ def test_resume_gives_the_same_metrics(tmp_path):
 
 # Every compute.* key and a value other than its default (ComputeConfig), and an algorithm key of each group.
 COMPUTE_CHANGES = ["compute.precision=bf16", "compute.channels_last=true", "compute.inference_chunk=4",
-                   "compute.microbatch_size=7", "compute.rollout_storage=state"]
+                   "compute.microbatch_size=7", "compute.rollout_storage=state", "compute.particle_windows=true"]
 ALGORITHM_CHANGES = ["ppo.learning_rate=0.001", "model.feature_dim=16", "env.reward_collision=-1.0",
                      "data.max_obstacles=5"]
 

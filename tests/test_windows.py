@@ -114,8 +114,7 @@ def test_windows_give_the_dense_network_in_bf16_and_channels_last(always_windows
         dense = ActorCritic(ModelConfig(), 1, size, 12, compute=ComputeConfig(**compute))
         windowed = ActorCritic(ModelConfig(), 1, size, 12, compute=ComputeConfig(**compute, particle_windows=True))
         windowed.load_state_dict(dense.state_dict())
-        with torch.no_grad():
-            (l0, v0), (l1, v1) = dense(obs), windowed(obs)
+        (l0, v0), (l1, v1) = dense(obs), windowed(obs)  # with gradients on: the windowed path
         # bf16: both round to 8 bits of mantissa, at the same points, so they agree far better than bf16 vs fp32
         tol = 2e-2 if compute.get("precision") == "bf16" else 1e-6
         torch.testing.assert_close(l1, l0, rtol=tol, atol=tol)
@@ -150,36 +149,15 @@ def test_clustered_particles_share_one_window():
     assert voxels == 11**3 + 3 * 9**3 and low[0].tolist() == [5, 5, 5]
 
 
-def test_the_map_cache_gives_the_dense_outputs_and_forgets_changed_weights():
-    """Rollout-like calls without gradients: maps repeat from call to call, some change (episodes reset), and an
-    optimiser step in between must not leave stale map features behind."""
-    size = (20, 20, 20)
-    g = torch.Generator().manual_seed(4)
-    dense, windowed = pair(size, 1, "paper")
-    maps = (torch.rand(12, *size, generator=g) < 0.1).long()
-    optimizer = torch.optim.SGD(windowed.parameters(), lr=0.5)
-    computed = []  # per call without gradients: how many whole maps the conv stack ran on
-    windowed.features[0].register_forward_hook(
-        lambda module, args, out: computed.__setitem__(-1, computed[-1] + len(args[0]))
-        if args[0].shape[2:] == size and not torch.is_grad_enabled() else None)
-    for call in range(5):
-        computed.append(0)
-        current = maps[torch.arange(8) + (call // 2) * 2]  # 8 environments, two of them on new maps every other call
-        positions = torch.stack([torch.randint(0, 20, (3,), generator=g).expand(3, 3) + torch.arange(3)[:, None]
-                                 for _ in range(8)]).clamp(max=19)
-        obs = paper_obs(current, positions, "paper")
-        with torch.no_grad():
-            (l0, v0), (l1, v1) = dense(obs), windowed(obs)
-        torch.testing.assert_close(l1, l0, rtol=1e-5, atol=1e-6)
-        torch.testing.assert_close(v1, v0, rtol=1e-5, atol=1e-6)
-        if call == 2:  # a training step on both: the cached features of the old weights are now wrong
-            for net in (dense, windowed):
-                logits, value = net(obs)
-                (logits.sum() + value.sum()).backward()
-            dense_opt = torch.optim.SGD(dense.parameters(), lr=0.5)
-            dense_opt.step(), optimizer.step()
-    # 8 new maps, none (the same 8), the 2 that changed, all 8 after the weights changed, the 2 new ones again
-    assert computed == [8, 0, 2, 8, 2]
+def test_forwards_without_gradients_run_densely():
+    """Rollout and evaluation forwards hold each map once: they take the dense stack (the same function)."""
+    dense, windowed = pair((20, 20, 20), 1, "paper")
+    seen = []
+    windowed.features[0].register_forward_hook(lambda module, args, out: seen.append(tuple(args[0].shape)))
+    obs = paper_obs((torch.rand(8, 20, 20, 20) < 0.1).long(), torch.randint(0, 20, (8, 3, 3)), "paper")
+    with torch.no_grad():
+        torch.testing.assert_close(windowed(obs), dense(obs), rtol=0, atol=0)
+    assert seen == [(8, 1, 20, 20, 20)]
 
 
 def test_maps_too_small_for_a_window_run_densely():

@@ -1,0 +1,29 @@
+#!/usr/bin/env bash
+# The paper's 20^3 experiments to their 160,000 episodes (issue 23), with the fastest preset, in the background:
+#   bash experiments/run_160k.sh EXPERIMENT SEED [NAME KEY=VALUE ...]
+#   bash experiments/run_160k.sh exp2 0                                   # exp2, seed 0
+#   bash experiments/run_160k.sh exp3_p10_20 0 once env.delivered_reward=once
+# starts the run, or resumes it exactly where it stopped. The run lives in outputs/NAME_160k/seedSEED (NAME is
+# the experiment unless given; checkpoints stay out of git); its config, metrics and log are copied to
+# experiments/results/NAME_160k_seedSEED every minute, so a stopped session loses nothing a report quotes.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+experiment=$1 seed=$2
+name=$experiment
+if [ $# -gt 2 ]; then name=${experiment}_$3; fi
+extra=("${@:4}")
+run=outputs/${name}_160k/seed$seed
+keep=experiments/results/${name}_160k_seed$seed
+mkdir -p "$keep"
+if [ -f "$run/checkpoints/latest.pt" ]; then
+  args=("resume=$run")
+else
+  args=("experiment=$experiment" compute=fast "seed=$seed" logger.progress=false "hydra.run.dir=$run" "${extra[@]}")
+fi
+( while sleep 60; do cp "$run/config.yaml" "$run/metrics.jsonl" "$keep/" 2>/dev/null || true; done ) &
+copier=$!
+trap 'kill $copier' EXIT
+echo "start $(date -u +%FT%TZ) ${args[*]}" >> "$keep/legs.txt"
+/usr/bin/time -v .venv/bin/python -m swarm_ppo.train "${args[@]}" 2>&1 | tee -a "$keep/train.log"
+echo "end $(date -u +%FT%TZ)" >> "$keep/legs.txt"
+cp "$run/config.yaml" "$run/metrics.jsonl" "$keep/"
