@@ -195,12 +195,16 @@ def main(argv: list[str] | None = None) -> None:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
     print(table, end="")
-    if args.out_md:
-        with atomic_write(args.out_md) as fh:
-            fh.write(table.encode())
-        print(f"wrote {args.out_md}")
-    if args.out_png:
-        print(f"wrote {plot_aggregate(args.run_dirs, args.out_png, title=args.title)}")
+    try:
+        if args.out_md:
+            with atomic_write(args.out_md) as fh:
+                fh.write(table.encode())
+            print(f"wrote {args.out_md}")
+        if args.out_png:
+            print(f"wrote {plot_aggregate(args.run_dirs, args.out_png, title=args.title)}")
+    except OSError as exc:  # an unwritable --out-md/--out-png: one line naming the file, not a traceback
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":

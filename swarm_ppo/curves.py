@@ -124,7 +124,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     try:
         print(plot_runs(args.run_dirs, args.out, args.title))
-    except (FileNotFoundError, ValueError) as exc:
+    except (OSError, ValueError) as exc:  # a missing run, an unwritable --out: one line naming the file
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
 

@@ -303,9 +303,13 @@ def main(argv: list[str] | None = None) -> None:
         print(f"error: {describe(exc)}", file=sys.stderr)
         sys.exit(2)
     label = controller_label(config)
-    print(plot_episode(episode, out, label))
-    if args.gif:
-        print(animate_episode(episode, out.with_suffix(".gif"), label, args.fps))
+    try:
+        print(plot_episode(episode, out, label))
+        if args.gif:
+            print(animate_episode(episode, out.with_suffix(".gif"), label, args.fps))
+    except OSError as exc:  # an unwritable --out: one line naming the file, not a traceback
+        print(f"error: --out {out}: {exc}", file=sys.stderr)
+        sys.exit(2)
 
 
 if __name__ == "__main__":

@@ -19,9 +19,11 @@ def test_readme_has_fast_commands():
 
 @pytest.mark.parametrize("command", COMMANDS)
 def test_readme_command_runs(command, tmp_path):
-    argv = shlex.split(command)
+    # The README writes its examples' files under /tmp/swarm_readme; here each test writes under its own
+    # directory, so that another user's earlier run (who owns /tmp/swarm_readme) cannot make it fail.
+    (tmp_path / "out").mkdir()
+    argv = shlex.split(command.replace("/tmp/swarm_readme", str(tmp_path / "out")))
     assert argv[:2] == ["python", "-m"], command
-    Path("/tmp/swarm_readme").mkdir(exist_ok=True)
     r = subprocess.run([sys.executable, *argv[1:], *([f"hydra.run.dir={tmp_path}/run"] if "=" in command else [])],
                        cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]

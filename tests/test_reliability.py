@@ -489,6 +489,11 @@ CLI_CASES = {
                                "eval.data_seed=5 is the seed the checkpoint's training maps came from"),
     "evaluate_repro": ("evaluate", [*EVAL_SMOKE, "eval.checkpoint={run}", "eval.data_seed=123",
                                     "eval.out={cwd}/eval.json", "hydra.run.dir={cwd}/h"], 0, None),
+    # issue 20: an output path that cannot be written (here under a file) is one line, not a traceback
+    "curves_unwritable_out": ("curves", ["{run}", "--out", "{maps}/curves.png"], 2, "{maps}"),
+    "aggregate_unwritable_out": ("aggregate", ["{run}", "--out-md", "{maps}/table.md"], 2, "{maps}"),
+    "plot_unwritable_out": ("plot", ["--controller", "corner", "--experiment", "exp1", "--out", "{maps}/e.png"], 2,
+                            "--out {maps}/e.png"),
     # issue 20: a view larger than any map can fill is one line, not minutes of building view tables
     "ego_radius_beyond_map": ("train", ["experiment=nav1", "env.ego_radius=50"], 2,
                               "env.ego_radius=50 exceeds what maps of size [10, 10, 10] can show: at most 9"),
