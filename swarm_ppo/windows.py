@@ -2,16 +2,18 @@
 
 A grid observation is its map plus a few particles. Two unpadded k^3 convolutions see a cube of r = 2k - 1
 voxels (5 for k = 3), so an output voxel farther than that from every particle equals what the map without
-particles gives there. The features of a batch are therefore computed exactly as
-  1. the conv stack once per distinct particle-free map in the batch (U maps, U << B in a PPO minibatch);
-  2. per voxel holding particles, the conv stack over the input window that feeds the r^3 output voxels it can
-     change (input (2r - 1)^3 -> output r^3, the window's start clamped to stay inside the map);
-  3. the map's output with the windows written over it (a voxel in several windows of one sample is written
-     once), then the network's own flatten -> Linear -> ReLU.
+particles gives there. The features of a minibatch are therefore computed exactly as
+  1. the conv stack once per distinct particle-free map (U maps, U << B in a PPO minibatch);
+  2. the stack again over windows around the particles: per voxel holding particles, the (2r - 1)^3 input that
+     feeds the r^3 output voxels it can change, or one larger window around all of a sample's particles where
+     they lie close together (`plan`), each window's start clamped to stay inside the map;
+  3. the Linear split by linearity: once over each map's output, plus once per sample over the difference the
+     windows make (a voxel in several windows of one sample counted once), then what follows the Linear.
 Every value comes from the same layers on the same inputs, so logits, values and all gradients equal the dense
 network's up to float rounding (autograd differentiates the gathers and the index_put; tests/test_windows.py).
-The particles are read off the observation itself (paper: value >= 2; channels: the count channel), so every
-caller — rollout, update, evaluation, gym — gets it unchanged.
+The particles are read off the observation itself (paper: value >= 2; channels: the count channel), so the
+trainer needs nothing new. Only forwards with gradients use it (model.ActorCritic): a rollout step holds each
+map once, and there the dense stack was faster (docs/performance.md).
 """
 
 from __future__ import annotations
@@ -57,7 +59,6 @@ def map_words(empty: torch.Tensor) -> torch.Tensor:
 def distinct_rows(words: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Indices (U,) of one row per distinct row of `words` (B, W), and each row's group (B,) as an index into
     them."""
-    b = words.shape[0]
     # Group by a random projection of the words' 32-bit halves (one float64 product; each half is exact), then
     # check that every row equals its group's first row: exact, and several times faster than
     # torch.unique(dim=0), which copies row by row. The same draw every call (the group order, and so the
@@ -65,17 +66,22 @@ def distinct_rows(words: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     weights = torch.rand(words.shape[1] * 2, generator=torch.Generator().manual_seed(0x5EED),
                          dtype=torch.float64).to(words.device)
     _, inverse = torch.unique(words.view(torch.int32).to(torch.float64) @ weights, return_inverse=True)
-    first = torch.full((int(inverse.max()) + 1,), b, dtype=torch.long, device=words.device)
-    first.scatter_reduce_(0, inverse, torch.arange(b, device=words.device), "amin")
+    first = _first_of_each_group(inverse)
     if torch.equal(words, words[first[inverse]]):
         return first, inverse
     _, inverse = torch.unique(words, dim=0, return_inverse=True)  # two maps met on the projection
-    first = torch.full((int(inverse.max()) + 1,), b, dtype=torch.long, device=words.device)
-    first.scatter_reduce_(0, inverse, torch.arange(b, device=words.device), "amin")
-    return first, inverse
+    return _first_of_each_group(inverse), inverse
 
 
-def plan(cells: torch.Tensor, num_samples: int, out, kernel_size: int) -> tuple[torch.Tensor, int, int]:
+def _first_of_each_group(inverse: torch.Tensor) -> torch.Tensor:
+    """(G,) the lowest row index of each group of `inverse` (B,)."""
+    rows = torch.arange(len(inverse), device=inverse.device)
+    first = torch.full((int(inverse.max()) + 1,), len(inverse), dtype=torch.long, device=inverse.device)
+    return first.scatter_reduce_(0, inverse, rows, "amin")
+
+
+def plan(cells: torch.Tensor, num_samples: int, out, kernel_size: int
+         ) -> tuple[torch.Tensor, int, int, torch.Tensor]:
     """Which samples get one window around all their particle voxels instead of one per voxel.
 
     cells: (K, 4) sample, x, y, z of the voxels holding particles. A swarm moved by one uniform input keeps
