@@ -26,6 +26,9 @@ LATEST = "latest.pt"
 # meaning of its inputs and outputs depend on them.
 POLICY_KEYS = ("data.size", "env.moves", "env.obs", "env.ego_radius", "model.kernel_size", "model.conv_channels",
                "model.feature_dim", "model.head_dim", "model.value_head")
+# An env.obs=ego network sees one fixed-size view per particle and pools over the particles, never the whole map:
+# it runs on maps of any size and shape (issue 21). The grid observations' Linear layer fixes the map size.
+EGO_MAY_CHANGE = ("data.size",)
 # The config group of how the network and the update compute, not what (ComputeConfig): a resume or an
 # evaluation may pick any of its keys afresh.
 COMPUTE = "compute."
@@ -135,25 +138,31 @@ def resume_config(state: dict, config: dict, path: str | os.PathLike, given: Col
     return merged
 
 
-def check_compatible(state: dict, config: dict, path: str | os.PathLike, keys: tuple[str, ...]) -> None:
-    """Refuse a checkpoint whose config differs in `keys`, listing every mismatch."""
+def check_compatible(state: dict, config: dict, path: str | os.PathLike, keys: tuple[str, ...], hint: str = "") -> None:
+    """Refuse a checkpoint whose config differs in `keys`, listing every mismatch (and `hint`, if given)."""
     saved = saved_config(state)
     mismatches = [f"{key}: checkpoint {_get(saved, key)} vs run {_get(config, key)}"
                   for key in keys if _get(saved, key) != _get(config, key)]
     if mismatches:
-        raise CheckpointError(f"checkpoint {path}: incompatible config ({'; '.join(mismatches)})")
+        raise CheckpointError(f"checkpoint {path}: incompatible config ({'; '.join(mismatches)}){hint}")
 
 
 def load_policy(path: str | os.PathLike, config: dict, device: str | torch.device = "cpu"):
     """The trained network of a checkpoint, checked against the run `config` (a plain dict) that will
-    feed it observations; the particle count may differ (the network never sees it directly)."""
+    feed it observations; the particle count may differ (the network never sees it directly), and so may the map
+    size of an env.obs=ego network (EGO_MAY_CHANGE)."""
     from swarm_ppo import model as network
     from swarm_ppo.config import ComputeConfig, EnvConfig, ModelConfig
     from swarm_ppo.moves import move_set
 
     state = load(path)
-    check_compatible(state, config, resolve(path), POLICY_KEYS)
     saved = saved_config(state)
+    if saved["env"]["obs"] == "ego":
+        check_compatible(state, config, resolve(path), tuple(k for k in POLICY_KEYS if k not in EGO_MAY_CHANGE))
+    else:
+        check_compatible(state, config, resolve(path), POLICY_KEYS,
+                         f"; a network of env.obs={saved['env']['obs']} reads the whole map and runs only on maps of "
+                         f"its data.size (env.obs=ego networks run on any size)")
     # How the network computes (compute.*) is the caller's choice; what it computes is saved. A key
     # missing from the caller's config (one from before the key existed) takes the dataclass default.
     compute = ComputeConfig(**config.get("compute", {}))

@@ -4,6 +4,7 @@ ego network's invariances, and the learning regression test: a short nav1 run mu
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,6 +16,7 @@ from swarm_ppo import checkpoint, model, oracle
 from swarm_ppo.config import ConfigError, EnvConfig, ModelConfig, validate
 from swarm_ppo.cost_to_go import cost_to_go
 from swarm_ppo.env import SwarmEnv
+from swarm_ppo.evaluate import evaluate
 from swarm_ppo.moves import MOVES
 from swarm_ppo.train import train
 from tests.conftest import make_mapset
@@ -203,3 +205,36 @@ def test_gymnasium_env_with_ego_views():
         gymnasium.make("SwarmNav-v0", render_mode="rgb_array", **kwargs)
     vector = gymnasium.make_vec("SwarmNav-v0", num_envs=3, **kwargs)
     assert vector.reset(seed=0)[0].shape == (3, 2, 5, 5, 5, 5)
+
+
+SHIPPED_NAV1 = Path(__file__).resolve().parents[1] / "experiments" / "models" / "nav1.pt"
+
+
+def _free_rate(tmp_path, *overrides) -> tuple[float, float]:
+    config = compose_config("experiment=nav1", "eval.num_maps=40", "logger.progress=false",
+                            f"eval.out={tmp_path}/eval.json", *overrides)
+    summary = evaluate(config, tmp_path)["rows"][0]["summary"]
+    return summary["reached_all_rate"]["mean"], summary["collision_free_rate"]["mean"]
+
+
+@pytest.mark.parametrize("size", ["[16,16,16]", "[12,9,15]"])
+def test_an_ego_policy_runs_on_maps_of_another_size(tmp_path, size):
+    """The shipped nav1 model was trained on 10^3 maps only. Its network sees one 5^3 view per particle and pools
+    over the particles, so it runs on any map (issue 21). Greedy on 100 held-out maps it delivered every swarm on
+    16^3 and on 12x9x15, collision-free on 1.00 and 0.97 of them, where `corner` is on 0.91 and 0.83: reading
+    the map carries over to sizes it never saw."""
+    reached, free = _free_rate(tmp_path, f"data.size={size}", f"eval.checkpoint={SHIPPED_NAV1}", "eval.greedy=true")
+    _, free_corner = _free_rate(tmp_path, f"data.size={size}", "eval.controller=corner")
+    assert reached >= 0.95 and free >= 0.9 and free >= free_corner, (reached, free, free_corner)
+
+
+def test_a_grid_policy_still_refuses_maps_of_another_size(tmp_path):
+    from tests.test_train import SMOKE
+
+    train(compose_config("experiment=exp1", *SMOKE, "logger.tensorboard=false"), tmp_path / "run")
+    config = dataclasses.asdict(validate(compose_config("experiment=exp1", "data.size=[12,12,12]")))
+    with pytest.raises(checkpoint.CheckpointError, match=r"data.size: checkpoint \[10, 10, 10\] vs run \[12, 12, 12\]"
+                                                         r".*env.obs=ego networks run on any size"):
+        checkpoint.load_policy(tmp_path / "run", config)
+    ego = dataclasses.asdict(validate(compose_config("experiment=nav1", "data.size=[12,12,12]")))
+    assert checkpoint.load_policy(SHIPPED_NAV1, ego).features is not None  # the same key passes for ego
