@@ -18,6 +18,7 @@ MOVE_SETS = ("paper12", "face6", "edge18", "moore26")
 OBSTACLE_MODES = ("pass", "block")
 OBS_MODES = ("paper", "channels", "ego")
 PLANNERS = ("astar", "dijkstra")
+MAP_GENERATORS = ("blobs", "rooms", "tunnels")
 START_MODES = ("random", "dataset")
 VALUE_HEADS = ("tanh", "linear")
 DELIVERED_REWARDS = ("every_step", "once")
@@ -46,6 +47,9 @@ class DataConfig:
     """Random voxel maps (paper §2)."""
 
     size: list[int] = field(default_factory=lambda: [10, 10, 10])  # (n, m, l)
+    # blobs: the paper's random obstacle objects (the max/min_obstacle keys below) | rooms: buildings of storeys,
+    # walls with doors, shafts and pipes | tunnels: a winding vessel with branches in solid (ours, structured.py)
+    generator: str = "blobs"
     max_obstacles: int = 8  # each map gets 1..max_obstacles obstacle objects
     min_obstacle_size: int = 1  # voxels per obstacle object (6-connected blob)
     max_obstacle_size: int = 3
@@ -293,6 +297,7 @@ def validate(cfg: Config | DictConfig) -> Config:
         raise ConfigError(f"data.min_obstacle_size={d.min_obstacle_size} must be <= "
                           f"data.max_obstacle_size={d.max_obstacle_size}")
     _positive("data.num_maps", d.num_maps)
+    _choice("data.generator", d.generator, MAP_GENERATORS)
     voxels = d.size[0] * d.size[1] * d.size[2] if len(d.size) == 3 else 0
     if d.max_obstacle_size > voxels - 2:
         raise ConfigError(f"data.max_obstacle_size={d.max_obstacle_size} does not fit data.size={list(d.size)}: "
@@ -305,6 +310,9 @@ def validate(cfg: Config | DictConfig) -> Config:
                           "beside (0,0,0) and t")
     if d.source and d.path:
         raise ConfigError(f"data.source={d.source!r} and data.path={d.path!r} both set; choose one map source")
+    if d.generator != "blobs" and (d.source or d.path):
+        raise ConfigError(f"data.generator={d.generator} generates maps, data.{'source' if d.source else 'path'} "
+                          "loads them; choose one map source")
     if d.crop is not None and (len(d.crop) != 6 or min(d.crop[:3]) < 0 or min(d.crop[3:]) < 1):
         raise ConfigError(f"data.crop={list(d.crop)} must be six integers x0 y0 z0 sx sy sz, origin >= 0, extent >= 1")
     _choice("data.planner", d.planner, PLANNERS)

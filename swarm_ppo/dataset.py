@@ -65,7 +65,8 @@ class MapSet:
 
 def generate(data: DataConfig, env: EnvConfig, seed: int | None = None, num_maps: int | None = None,
              progress: bool = False) -> MapSet:
-    """Random maps with a path (0,0,0) -> t and at least P free start cells; others are resampled."""
+    """Random maps (data.generator) with a path (0,0,0) -> t and at least P free start cells; others are
+    resampled."""
     seed = data.seed if seed is None else seed
     num_maps = data.num_maps if num_maps is None else num_maps
     rng = np.random.default_rng(seed)
@@ -75,8 +76,13 @@ def generate(data: DataConfig, env: EnvConfig, seed: int | None = None, num_maps
         if len(kept_paths) >= num_maps:
             break
         drawn = num_maps - len(kept_paths)
-        batch = random_obstacles(rng, drawn, tuple(data.size), data.max_obstacles,
-                                 data.min_obstacle_size, data.max_obstacle_size)
+        if data.generator == "blobs":
+            batch = random_obstacles(rng, drawn, tuple(data.size), data.max_obstacles,
+                                     data.min_obstacle_size, data.max_obstacle_size)
+        else:
+            from swarm_ppo.structured import structured_obstacles  # scipy loads only for these maps
+
+            batch = structured_obstacles(rng, drawn, tuple(data.size), data.generator)
         roomy = free_box_cells(batch, env.start_box).sum(1) >= env.num_particles
         batch = batch[roomy]
         for grid, path in zip(batch, plan_paths(batch, data, env), strict=True):
