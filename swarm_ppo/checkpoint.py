@@ -37,7 +37,7 @@ COMPUTE = "compute."
 RESUME_MAY_CHANGE = ("ppo.total_episodes", COMPUTE, "logger.", "device", "torch_threads", "resume", "experiment")
 # Keys training never reads (where `generate` writes, how to evaluate, the label of the run): they never
 # count as a mismatch, and a resume keeps the run's own values.
-NOT_READ_BY_TRAINING = ("data.out", "data.overwrite", "eval.", "experiment_name")
+NOT_READ_BY_TRAINING = ("data.out", "data.overwrite", "eval.", "imitate.", "experiment_name")
 
 
 class CheckpointError(ValueError):

@@ -157,6 +157,20 @@ class LoggerConfig:
     tensorboard: bool = True  # write tensorboard/ events and HParams
 
 
+@dataclass
+class ImitateConfig:
+    """Learning from the exact oracle (`python -m swarm_ppo.imitate`, ours, issue 21): behaviour cloning on the
+    oracle's plans, then DAgger rounds that label the policy's own states with the oracle's next action."""
+
+    episodes: int = 2000  # oracle-planned episodes on training maps before the first fit
+    dagger_rounds: int = 0  # 0: behaviour cloning only | N: N rounds of policy rollouts, oracle labels and a refit
+    dagger_episodes: int = 500  # policy episodes per DAgger round (sampled actions)
+    epochs: int = 10  # passes over all labels per fit
+    batch_size: int = 256
+    learning_rate: float = 1e-3
+    oracle_budget: int = 200_000  # labels the oracle expands per plan (eval.oracle_budget's meaning)
+
+
 CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "move_to_extremum",
                "static_shortest_path")
 
@@ -191,6 +205,7 @@ class Config:
     compute: ComputeConfig = field(default_factory=ComputeConfig)
     logger: LoggerConfig = field(default_factory=LoggerConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
+    imitate: ImitateConfig = field(default_factory=ImitateConfig)
     experiment_name: str = "default"
     seed: int = 0
     device: str = "cpu"
@@ -297,6 +312,11 @@ def validate(cfg: Config | DictConfig) -> Config:
         raise ConfigError(f"data.min_obstacle_size={d.min_obstacle_size} must be <= "
                           f"data.max_obstacle_size={d.max_obstacle_size}")
     _positive("data.num_maps", d.num_maps)
+    for key in ("episodes", "dagger_episodes", "epochs", "batch_size", "oracle_budget"):
+        _positive(f"imitate.{key}", getattr(cfg.imitate, key))
+    if cfg.imitate.dagger_rounds < 0 or cfg.imitate.learning_rate <= 0:
+        raise ConfigError(f"imitate.dagger_rounds={cfg.imitate.dagger_rounds} must be >= 0 and "
+                          f"imitate.learning_rate={cfg.imitate.learning_rate} > 0")
     _choice("data.generator", d.generator, MAP_GENERATORS)
     voxels = d.size[0] * d.size[1] * d.size[2] if len(d.size) == 3 else 0
     if d.max_obstacle_size > voxels - 2:

@@ -92,7 +92,22 @@ def test_bench_memory_and_eval(capsys, tmp_path):
         assert r["episodes"] == 6 and r["episodes_per_s"] > 0 and 1 <= r["mean_episode_steps"] <= 50
 
 
+def test_bench_decide_json(capsys):
+    main(["decide", "--checkpoint", "experiments/models/nav1.pt", "--experiment", "nav1", "--sizes", "10", "14",
+          "--generators", "blobs", "rooms", "--particles", "3", "--episodes", "2"])
+    result = json.loads(capsys.readouterr().out)
+    rows = result["results"]
+    assert [(r["generator"], r["size"]) for r in rows] == [("blobs", 10), ("blobs", 14), ("rooms", 10), ("rooms", 14)]
+    for r in rows:
+        assert r["episodes"] == 2 and r["max_steps"] == 3 * r["size"] + 20  # env.max_steps=null: n + m + l + 20
+        assert r["policy_ms_per_step"] > 0 and r["prepare_ms_per_map"] > 0 and r["oracle_s_per_episode"] > 0
+        assert 0 <= r["policy_delivered"] <= 2 and 1 <= r["policy_steps_median"] <= r["max_steps"]
+        # in pass mode the corner push always delivers, so the exact search always finds a plan
+        assert r["oracle_delivered"] == 2 and r["oracle_steps_median"] <= r["max_steps"]
+
+
 @pytest.mark.parametrize("argv, needle", [
+    (["decide", "--experiment", "exp1"], "needs an env.obs=ego policy"),
     (["train", "--variants", "compute.precision=bf16 compute.fast=true"], "unknown config key 'compute.fast'"),
     (["train", "--variants", "compute=fastest"], "choose one of fast, paper"),
     (["train", "--variants", "compute.precision=fp16"], "compute.precision='fp16' is not allowed; choose one of fp32"),

@@ -8,7 +8,7 @@ import sys
 
 import swarm_ppo.bench
 from swarm_ppo.atomic import atomic_write
-from swarm_ppo.bench import env, evaluation, memory, network, planner, train, variants, vs_sb3
+from swarm_ppo.bench import decide, env, evaluation, memory, network, planner, train, variants, vs_sb3
 from swarm_ppo.config import ConfigError
 
 BENCHMARKS = {  # name: (module, help)
@@ -18,6 +18,7 @@ BENCHMARKS = {  # name: (module, help)
     "memory": (memory, "peak RSS of real training runs, one process per variant"),
     "eval": (evaluation, "batched evaluation episodes/s of a trained checkpoint"),
     "planner": (planner, "A*/Dijkstra per scenario on a large voxel map, beside scipy's Dijkstra"),
+    "decide": (decide, "an ego policy's time per step and the oracle's per episode, as the map grows"),
     "vs-sb3": (vs_sb3, "our trainer vs Stable-Baselines3 PPO, same env, network and settings"),
 }
 

@@ -1,0 +1,170 @@
+"""`python -m swarm_ppo.imitate experiment=nav5 [imitate.dagger_rounds=3 ...]`: learn from the exact oracle (ours).
+
+PPO finds collision-free swarm motions slowly, and the oracle (`oracle.solve`) knows them: on the training maps it
+plans the fewest collisions, then the fewest steps, for each start set. So
+  1. behaviour cloning: the oracle's plans are played in the env, and the network is fitted to its actions at
+     the states they visit (cross-entropy on the actor's logits);
+  2. DAgger (Ross, Gordon and Bagnell 2011): the fitted policy then drives (sampled actions), the oracle labels
+     each state the policy visits with its own best next action from there (planned over the steps left), the
+     labels join the data set, and the network is fitted again. The policy learns to recover from its own
+     mistakes, which plain cloning never shows it.
+States are kept as particle positions and a map index and rendered per minibatch (`SwarmEnv.observe`), so the
+data set stays small for any observation. Only the actor is fitted; the critic keeps its initial weights.
+
+The run directory gets `policy.pt` after every fit (the `export_policy` format: evaluate, plot and replay read
+it; written atomically) and `metrics.jsonl`, one line per fit: labels, loss, accuracy on the labels, and the
+outcome of the round's own rollouts on training maps.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from swarm_ppo import checkpoint, dataset, model
+from swarm_ppo.cli import hydra_entry
+from swarm_ppo.config import Config, validate
+from swarm_ppo.controllers import OracleController, PolicyController
+from swarm_ppo.env import SwarmEnv
+from swarm_ppo.oracle import solve
+
+log = logging.getLogger(__name__)
+
+
+@dataclasses.dataclass
+class Labels:
+    """Labelled states: positions (N, P, 3), map_index (N,), steps taken before the state (N,), action (N,)."""
+
+    positions: torch.Tensor
+    map_index: torch.Tensor
+    steps: torch.Tensor
+    action: torch.Tensor
+
+    def __len__(self) -> int:
+        return len(self.action)
+
+    def join(self, other: Labels) -> Labels:
+        return Labels(*(torch.cat([a, b]) for a, b in zip(dataclasses.astuple(self), dataclasses.astuple(other),
+                                                           strict=True)))
+
+
+def drive(env: SwarmEnv, controller, num_episodes: int, label, progress: bool, desc: str
+          ) -> tuple[Labels, dict]:
+    """Run `controller` on `env` until `num_episodes` episodes have finished, labelling the visited states.
+
+    label(env) -> (B,) actions, -1 where a state gets no label. Returns the labels and the finished episodes'
+    reached-all and collision-free rates."""
+    obs = env.reset()
+    kept, reached, free = [], [], []
+    collisions = torch.zeros(env.num_envs, dtype=torch.long)
+    bar = tqdm(total=num_episodes, desc=desc, unit="episode", disable=not progress)
+    while len(reached) < num_episodes:
+        action = controller(env, obs)
+        target = label(env, action)
+        use = target >= 0
+        kept.append(Labels(env.positions[use].clone(), env.map_index[use].clone(), env.steps[use].clone(), target[use]))
+        obs, _, terminated, truncated, info = env.step(action)
+        collisions += info.collisions.long()
+        for b in info.done_index.tolist():
+            reached.append(bool(terminated[b]))
+            free.append(int(collisions[b]) == 0)
+            collisions[b] = 0
+            bar.update(1)
+    bar.close()
+    labels = kept[0]
+    for more in kept[1:]:
+        labels = labels.join(more)
+    return labels, {"reached_all_rate": float(np.mean(reached)), "collision_free_rate": float(np.mean(free))}
+
+
+def oracle_labels_along_its_plans(oracle: OracleController):
+    """Label each state with the oracle's own action while it follows a plan it found (not its fallback)."""
+    def label(env: SwarmEnv, action: torch.Tensor) -> torch.Tensor:
+        planned = torch.tensor([r is not None and r.delivered for r in oracle.results])
+        return torch.where(planned & (env.steps < oracle.lengths), action, -1)
+    return label
+
+
+def oracle_labels_from_here(budget: int):
+    """Label each state with the first action of the oracle's best plan from it, over the steps left."""
+    def label(env: SwarmEnv, action: torch.Tensor) -> torch.Tensor:
+        moves = env.moves.numpy()
+        out = torch.full_like(action, -1)
+        for b in range(env.num_envs):
+            left = env.max_steps - int(env.steps[b])
+            result = solve(env.maps.obstacles[int(env.map_index[b])], env.positions[b].numpy(), moves,
+                           env.cfg.obstacles, left, budget)
+            if result.delivered and len(result.actions):
+                out[b] = int(result.actions[0])
+        return out
+    return label
+
+
+def fit(net: torch.nn.Module, labels: Labels, env: SwarmEnv, config: Config, generator: torch.Generator) -> dict:
+    """Cross-entropy of the actor's logits against the labels, `imitate.epochs` passes in shuffled minibatches.
+    Returns the last pass's mean loss and the accuracy of the fitted network's argmax on all labels."""
+    im = config.imitate
+    optimizer = torch.optim.Adam(net.parameters(), lr=im.learning_rate)
+    net.train()
+    for _ in range(im.epochs):
+        total, count = 0.0, 0
+        for batch in torch.randperm(len(labels), generator=generator).split(im.batch_size):
+            logits, _ = net(env.observe(labels.positions[batch], labels.map_index[batch]))
+            loss = torch.nn.functional.cross_entropy(logits, labels.action[batch])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            total, count = total + loss.item() * len(batch), count + len(batch)
+    net.eval()
+    with torch.no_grad():
+        hits = sum(int((net(env.observe(labels.positions[b], labels.map_index[b]))[0].argmax(1)
+                        == labels.action[b]).sum()) for b in torch.arange(len(labels)).split(4096))
+    return {"loss": total / count, "accuracy": hits / len(labels)}
+
+
+def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
+    config = validate(cfg)
+    if run_dir is None:
+        from hydra.core.hydra_config import HydraConfig
+
+        run_dir = HydraConfig.get().runtime.output_dir
+    run_dir = Path(run_dir)
+    im, progress = config.imitate, config.logger.progress
+    torch.manual_seed(config.seed)
+    maps = dataset.training_maps(config)
+    fingerprint = {**dataset.fingerprint(maps), "source": dataset.map_source(config)}
+    env = SwarmEnv(config.env, maps, config.ppo.num_envs, seed=config.seed)
+    net = model.build(config.model, config.env, maps.size, env.num_actions, config.compute)
+    generator = torch.Generator().manual_seed(config.seed)
+
+    oracle = OracleController(im.oracle_budget)
+    labels, outcome = drive(env, oracle, im.episodes, oracle_labels_along_its_plans(oracle), progress, "oracle")
+    rows = []
+    for round_ in range(im.dagger_rounds + 1):
+        if round_:
+            more, outcome = drive(env, PolicyController(net, greedy=False), im.dagger_episodes,
+                                  oracle_labels_from_here(im.oracle_budget), progress, f"dagger {round_}")
+            labels = labels.join(more)
+        row = {"round": round_, "labels": len(labels), **{f"rollout_{k}": v for k, v in outcome.items()},
+               **fit(net, labels, env, config, generator)}
+        rows.append(row)
+        log.info("round %d: %s", round_, row)
+        policy = {"config": dataclasses.asdict(config), "model": net.state_dict(), "data_fingerprint": fingerprint,
+                  "policy_only": True}
+        checkpoint.save(policy, run_dir / "policy.pt")
+        with open(run_dir / "metrics.jsonl", "a") as fh:
+            fh.write(json.dumps(row) + "\n")
+    return {"rounds": rows, "policy": str(run_dir / "policy.pt")}
+
+
+main = hydra_entry(imitate)
+
+if __name__ == "__main__":
+    main()
