@@ -173,11 +173,17 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
     return model.to(device).eval()
 
 
+def save_policy(config: dict, model_state: dict, data_fingerprint: dict | None, out: str | os.PathLike) -> None:
+    """Write a policy file: a network's weights, the config it needs and its training maps' fingerprint (the
+    held-out check), atomically. `load_policy` reads it like a checkpoint; it cannot be resumed from."""
+    fingerprint = {} if data_fingerprint is None else {"data_fingerprint": data_fingerprint}
+    save({"config": config, "model": model_state, **fingerprint, "policy_only": True}, out)
+
+
 def export_policy(source: str | os.PathLike, out: str | os.PathLike) -> Path:
     """Write the network of a run (or checkpoint) with the config it needs and its training-data fingerprint, and
     nothing else (no optimiser, env or RNG state): a small file for evaluation and figures that `load_policy`
     reads like a checkpoint. It cannot be resumed from."""
     state = load(source)
-    kept = {k: state[k] for k in ("config", "model", "data_fingerprint") if k in state}  # the held-out check
-    save({**kept, "policy_only": True}, out)
+    save_policy(state["config"], state["model"], state.get("data_fingerprint"), out)
     return Path(out)

@@ -312,11 +312,10 @@ def validate(cfg: Config | DictConfig) -> Config:
         raise ConfigError(f"data.min_obstacle_size={d.min_obstacle_size} must be <= "
                           f"data.max_obstacle_size={d.max_obstacle_size}")
     _positive("data.num_maps", d.num_maps)
-    for key in ("episodes", "dagger_episodes", "epochs", "batch_size", "oracle_budget"):
+    for key in ("episodes", "dagger_episodes", "epochs", "batch_size", "oracle_budget", "learning_rate"):
         _positive(f"imitate.{key}", getattr(cfg.imitate, key))
-    if cfg.imitate.dagger_rounds < 0 or cfg.imitate.learning_rate <= 0:
-        raise ConfigError(f"imitate.dagger_rounds={cfg.imitate.dagger_rounds} must be >= 0 and "
-                          f"imitate.learning_rate={cfg.imitate.learning_rate} > 0")
+    if cfg.imitate.dagger_rounds < 0:
+        raise ConfigError(f"imitate.dagger_rounds={cfg.imitate.dagger_rounds} must be >= 0")
     _choice("data.generator", d.generator, MAP_GENERATORS)
     voxels = d.size[0] * d.size[1] * d.size[2] if len(d.size) == 3 else 0
     if d.max_obstacle_size > voxels - 2:

@@ -302,6 +302,12 @@ def training_maps(config: Config) -> MapSet:
     return generate(config.data, config.env, progress=config.logger.progress)
 
 
+def training_fingerprint(maps: MapSet, config: Config) -> dict:
+    """What a run records of its training maps: their content hashes and where they came from. A resume
+    refuses other maps with it, an evaluation refuses these as held-out maps."""
+    return {**fingerprint(maps), "source": map_source(config)}
+
+
 def map_source(config: Config) -> dict:
     """Where the training maps come from, as recorded beside their fingerprint."""
     if config.data.source:

@@ -59,8 +59,8 @@ def drive(env: SwarmEnv, controller, num_episodes: int, label, progress: bool, d
           ) -> tuple[Labels, dict]:
     """Run `controller` on `env` until `num_episodes` episodes have finished, labelling the visited states.
 
-    label(env) -> (B,) actions, -1 where a state gets no label. Returns the labels and the finished episodes'
-    reached-all and collision-free rates."""
+    label(env, action) -> (B,) actions, -1 where a state gets no label. Returns the labels and the finished
+    episodes' reached-all and collision-free rates."""
     obs = env.reset()
     kept, reached, free = [], [], []
     collisions = torch.zeros(env.num_envs, dtype=torch.long)
@@ -72,15 +72,13 @@ def drive(env: SwarmEnv, controller, num_episodes: int, label, progress: bool, d
         kept.append(Labels(env.positions[use].clone(), env.map_index[use].clone(), env.steps[use].clone(), target[use]))
         obs, _, terminated, truncated, info = env.step(action)
         collisions += info.collisions.long()
-        for b in info.done_index.tolist():
-            reached.append(bool(terminated[b]))
-            free.append(int(collisions[b]) == 0)
-            collisions[b] = 0
-            bar.update(1)
+        done = info.done_index
+        reached += terminated[done].tolist()
+        free += (collisions[done] == 0).tolist()
+        collisions[done] = 0
+        bar.update(len(done))
     bar.close()
-    labels = kept[0]
-    for more in kept[1:]:
-        labels = labels.join(more)
+    labels = Labels(*(torch.cat(parts) for parts in zip(*map(dataclasses.astuple, kept), strict=True)))
     return labels, {"reached_all_rate": float(np.mean(reached)), "collision_free_rate": float(np.mean(free))}
 
 
@@ -139,7 +137,7 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
     im, progress = config.imitate, config.logger.progress
     torch.manual_seed(config.seed)
     maps = dataset.training_maps(config)
-    fingerprint = {**dataset.fingerprint(maps), "source": dataset.map_source(config)}
+    fingerprint = dataset.training_fingerprint(maps, config)
     env = SwarmEnv(config.env, maps, config.ppo.num_envs, seed=config.seed)
     net = model.build(config.model, config.env, maps.size, env.num_actions, config.compute)
     generator = torch.Generator().manual_seed(config.seed)
@@ -156,9 +154,7 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
                **fit(net, labels, env, config, generator)}
         rows.append(row)
         log.info("round %d: %s", round_, row)
-        policy = {"config": dataclasses.asdict(config), "model": net.state_dict(), "data_fingerprint": fingerprint,
-                  "policy_only": True}
-        checkpoint.save(policy, run_dir / "policy.pt")
+        checkpoint.save_policy(dataclasses.asdict(config), net.state_dict(), fingerprint, run_dir / "policy.pt")
         with open(run_dir / "metrics.jsonl", "a") as fh:
             fh.write(json.dumps(row) + "\n")
     return {"rounds": rows, "policy": str(run_dir / "policy.pt")}

@@ -35,26 +35,19 @@ def _finish(grid: np.ndarray) -> np.ndarray | None:
 def _split_rooms(rng: np.random.Generator, grid: np.ndarray, x0: int, x1: int, y0: int, y1: int, z0: int, z1: int
                  ) -> None:
     """Walls across the storey box [x0, x1) x [y0, y1) x [z0, z1), recursively, each with one door."""
-    spans = {0: x1 - x0, 1: y1 - y0}
-    axis = max(spans, key=spans.get)
-    if spans[axis] < 2 * MIN_ROOM + 1 or rng.random() < 0.15:  # small enough, or an open hall
+    axis = 0 if x1 - x0 >= y1 - y0 else 1  # split the longer side
+    (low, high), (other_low, other_high) = ((x0, x1), (y0, y1)) if axis == 0 else ((y0, y1), (x0, x1))
+    if high - low < 2 * MIN_ROOM + 1 or rng.random() < 0.15:  # small enough, or an open hall
         return
-    low, high = (x0, x1) if axis == 0 else (y0, y1)
     at = int(rng.integers(low + MIN_ROOM, high - MIN_ROOM))  # both sides keep MIN_ROOM free voxels
-    other_low, other_high = (y0, y1) if axis == 0 else (x0, x1)
     width = int(rng.integers(1, 3))
     door = int(rng.integers(other_low, other_high - width + 1))
     height = min(z1 - z0, int(rng.integers(2, 4)))
-    if axis == 0:
-        grid[at, y0:y1, z0:z1] = True
-        grid[at, door:door + width, z0:z0 + height] = False
-        _split_rooms(rng, grid, x0, at, y0, y1, z0, z1)
-        _split_rooms(rng, grid, at + 1, x1, y0, y1, z0, z1)
-    else:
-        grid[x0:x1, at, z0:z1] = True
-        grid[door:door + width, at, z0:z0 + height] = False
-        _split_rooms(rng, grid, x0, x1, y0, at, z0, z1)
-        _split_rooms(rng, grid, x0, x1, at + 1, y1, z0, z1)
+    plane = grid.transpose(1, 0, 2) if axis else grid  # a view with the split axis first: writes go to grid
+    plane[at, other_low:other_high, z0:z1] = True
+    plane[at, door:door + width, z0:z0 + height] = False
+    for a, b in ((low, at), (at + 1, high)):
+        _split_rooms(rng, grid, *((a, b, y0, y1) if axis == 0 else (x0, x1, a, b)), z0, z1)
 
 
 def rooms(rng: np.random.Generator, shape: tuple[int, int, int]) -> np.ndarray | None:

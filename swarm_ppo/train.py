@@ -117,8 +117,7 @@ class Trainer:
         torch.manual_seed(config.seed)
         p = config.ppo
         self.maps = dataset.training_maps(config)
-        # Content hashes of the maps: a resume refuses other maps, an evaluation refuses these as held-out maps.
-        self.data_fingerprint = {**dataset.fingerprint(self.maps), "source": dataset.map_source(config)}
+        self.data_fingerprint = dataset.training_fingerprint(self.maps, config)
         self.sections = Sections(device=self.device)  # enabled by `bench train` (the time split)
         self.env = SwarmEnv(config.env, self.maps, p.num_envs, self.device, seed=config.seed, sections=self.sections)
         self.model = model.build(config.model, config.env, self.maps.size, self.env.num_actions, config.compute)

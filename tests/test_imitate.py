@@ -73,7 +73,8 @@ def test_imitation_writes_a_policy_that_evaluate_reads(tmp_path):
 
 
 def test_fitting_learns_the_labels(tmp_path):
-    """A network fitted long enough reproduces most of the oracle's actions on the states it was fitted to."""
+    """A network fitted long enough reproduces most of the oracle's actions on the states it was fitted to.
+    Measured over seeds 0-4: 0.946-0.994 (seed 0: 0.982 also with one thread and with bf16), so 0.9 leaves 0.046."""
     config = compose_config(*TINY, "imitate.episodes=24", "imitate.epochs=40")
     rows = imitate(config, tmp_path)["rounds"]
     assert rows[0]["accuracy"] >= 0.9, rows
