@@ -163,10 +163,17 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
         check_compatible(state, config, resolve(path), POLICY_KEYS,
                          f"; a network of env.obs={saved['env']['obs']} reads the whole map and runs only on maps of "
                          f"its data.size (env.obs=ego networks run on any size)")
+    trained_target = saved["env"].get("target", "corner")
+    run_target = config.get("env", {}).get("target", "corner")
+    if saved["env"]["obs"] != "ego" and (trained_target == "corner") != (run_target == "corner"):
+        raise CheckpointError(f"checkpoint {resolve(path)}: incompatible config (env.target: checkpoint "
+                              f"{trained_target} vs run {run_target}); a network of env.obs={saved['env']['obs']} "
+                              "reads a target channel exactly when its target is not the corner")
     # How the network computes (compute.*) is the caller's choice; what it computes is saved. A key
     # missing from the caller's config (one from before the key existed) takes the dataclass default.
     compute = ComputeConfig(**config.get("compute", {}))
-    env_cfg = EnvConfig(obs=saved["env"]["obs"], ego_radius=saved["env"].get("ego_radius", EnvConfig.ego_radius))
+    env_cfg = EnvConfig(obs=saved["env"]["obs"], ego_radius=saved["env"].get("ego_radius", EnvConfig.ego_radius),
+                        target=trained_target)
     model = network.build(ModelConfig(**saved["model"]), env_cfg, tuple(saved["data"]["size"]),
                           len(move_set(saved["env"]["moves"])), compute)
     model.load_state_dict(state["model"])

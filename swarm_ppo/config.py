@@ -22,6 +22,7 @@ MAP_GENERATORS = ("blobs", "rooms", "tunnels")
 START_MODES = ("random", "dataset")
 VALUE_HEADS = ("tanh", "linear")
 DELIVERED_REWARDS = ("every_step", "once")
+TARGETS = ("corner", "random", "point")
 ROLLOUT_STORAGE = ("obs", "state")
 PRECISIONS = ("fp32", "bf16")
 MAX_PARTICLES = 127  # observations are uint8: 1 (obstacle) + 2 per particle must fit in 255
@@ -87,6 +88,10 @@ class EnvConfig:
     # every_step: delivered particles keep earning a(s) and b(s) each step, as eq. 8 reads (the paper).
     # once: they earn them on arrival only, so holding the last particle back no longer pays (ours).
     delivered_reward: str = "every_step"
+    # corner: t = (n-1, m-1, l-1) (the paper) | random: a free voxel outside the start box per episode, reachable
+    # from every start cell | point: env.target_point on every map (ours, issue 22; docs/targets.md)
+    target: str = "corner"
+    target_point: list[int] | None = None  # target=point: the voxel [x, y, z]
     # Our navigation recipe (docs/paper.md, experiments/nav.md); the defaults are the paper's setup.
     # Potential-based shaping F = w * (gamma * Phi(s') - Phi(s)), Phi(s) = -sum over particles of the cost-to-go
     # D (steps + potential_collision_cost * collisions to t, one particle alone); 0: off (the paper)
@@ -173,6 +178,7 @@ class ImitateConfig:
 
 CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "move_to_extremum",
                "static_shortest_path")
+CORNER_CONTROLLERS = ("corner", "follow_path", "move_to_extremum", "static_shortest_path")  # plan toward t only
 
 
 @dataclass
@@ -274,6 +280,14 @@ def validate_env(e: EnvConfig, size: list[int] | tuple[int, ...]) -> None:
     _choice("env.obs", e.obs, OBS_MODES)
     _choice("env.starts", e.starts, START_MODES)
     _choice("env.delivered_reward", e.delivered_reward, DELIVERED_REWARDS)
+    _choice("env.target", e.target, TARGETS)
+    if (e.target == "point") != (e.target_point is not None):
+        raise ConfigError(f"env.target_point={e.target_point} goes with env.target=point and only with it "
+                          f"(env.target={e.target})")
+    if e.target_point is not None and (len(e.target_point) != 3 or
+                                       not all(0 <= c < s for c, s in zip(e.target_point, size, strict=False))):
+        raise ConfigError(f"env.target_point={list(e.target_point)} must be a voxel [x, y, z] of maps of size "
+                          f"{list(size)}")
     _positive("env.num_particles", e.num_particles)
     if e.num_particles > MAX_PARTICLES:
         raise ConfigError(f"env.num_particles={e.num_particles} must be <= {MAX_PARTICLES}")
@@ -362,6 +376,12 @@ def validate(cfg: Config | DictConfig) -> Config:
     if c.particle_windows and e.obs == "ego":
         raise ConfigError("compute.particle_windows=true needs env.obs=paper or channels; env.obs=ego's network "
                           "already reads only the views around the particles")
+    if e.target != "corner" and c.particle_windows:
+        raise ConfigError(f"compute.particle_windows=true needs env.target=corner (got {e.target}): the windows "
+                          "reuse each map's features, and a per-episode target is part of the observation")
+    if e.target != "corner" and c.rollout_storage == "state":
+        raise ConfigError(f"compute.rollout_storage=state needs env.target=corner (got {e.target}): a state of "
+                          "another target renders from fields computed per episode; use compute.rollout_storage=obs")
     for key in ("total_episodes", "num_envs", "rollout_steps", "epochs", "minibatches", "learning_rate"):
         _positive(f"ppo.{key}", getattr(p, key))
     if (p.num_envs * p.rollout_steps) % p.minibatches:
@@ -388,6 +408,9 @@ def validate(cfg: Config | DictConfig) -> Config:
     if ev.controller in ("move_to_extremum", "static_shortest_path") and e.obstacles != "block":
         raise ConfigError(f"eval.controller={ev.controller} gathers against obstacles and needs env.obstacles=block "
                           f"(got {e.obstacles!r})")
+    if e.target != "corner" and ev.controller in CORNER_CONTROLLERS:
+        raise ConfigError(f"eval.controller={ev.controller} steers toward the paper's corner t; with env.target="
+                          f"{e.target} choose one of checkpoint, random, oracle")
     for key in ("num_maps", "num_envs", "oracle_budget"):
         _positive(f"eval.{key}", getattr(ev, key))
     most = min(MAX_PARTICLES, start_cells(e))
@@ -406,8 +429,10 @@ EGO_CHANNELS = 5  # obs=ego, per voxel of a particle's view: obstacle, outside, 
 
 
 def obs_channels(env: EnvConfig) -> int:
-    """Observation channels: 1 for the paper's single grid, 3 for obstacle/count/path, 5 per view for ego."""
-    return {"paper": 1, "channels": 3, "ego": EGO_CHANNELS}[env.obs]
+    """Observation channels: 1 for the paper's single grid, 3 for obstacle/count/path, 5 per view for ego; the
+    grids get one more, the target voxel, when the target is not the paper's fixed corner."""
+    marked = env.target != "corner" and env.obs != "ego"
+    return {"paper": 1, "channels": 3, "ego": EGO_CHANNELS}[env.obs] + marked
 
 
 def max_steps(env: EnvConfig, size: list[int] | tuple[int, ...]) -> int:

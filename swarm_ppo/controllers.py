@@ -177,8 +177,10 @@ class OracleController(PlanReplay):
         maps = env.map_index[idx].tolist()
         positions = env.positions[idx].cpu().numpy()
         plans = []
-        for b, m, pos in zip(idx.tolist(), maps, positions, strict=True):
-            result = solve(env.maps.obstacles[m], pos, self.moves, env.cfg.obstacles, env.max_steps, self.budget)
+        targets = env.target[idx].cpu().numpy()
+        for b, m, pos, target in zip(idx.tolist(), maps, positions, targets, strict=True):
+            result = solve(env.maps.obstacles[m], pos, self.moves, env.cfg.obstacles, env.max_steps, self.budget,
+                           target)
             self.results[b] = result
             plans.append(result.actions)
         lengths = torch.tensor([len(p) for p in plans], dtype=torch.long, device=env.device)

@@ -25,6 +25,7 @@ from swarm_ppo.maps import random_obstacles
 from swarm_ppo.moves import move_set
 from swarm_ppo.pathfinding import shortest_path, walkable_mask
 from swarm_ppo.starts import draw_start_sets, free_box_cells
+from swarm_ppo.targets import start_reach, usable_maps
 
 FORMAT = "swarm_ppo.mapset"
 VERSION = 1
@@ -83,8 +84,8 @@ def generate(data: DataConfig, env: EnvConfig, seed: int | None = None, num_maps
             from swarm_ppo.structured import structured_obstacles  # scipy loads only for these maps
 
             batch = structured_obstacles(rng, drawn, tuple(data.size), data.generator)
-        roomy = free_box_cells(batch, env.start_box).sum(1) >= env.num_particles
-        batch = batch[roomy]
+        roomy = free_box_cells(batch, env.start_box, start_reach(batch, env)).sum(1) >= env.num_particles
+        batch = batch[roomy & usable_maps(batch, env)]
         for grid, path in zip(batch, plan_paths(batch, data, env), strict=True):
             if path is not None:
                 kept_obstacles.append(grid)
@@ -135,7 +136,8 @@ def assemble(obstacles: np.ndarray, paths: list[np.ndarray], data: DataConfig, e
     padded = np.full((len(paths), int(lengths.max()), 3), -1, dtype=np.int16)
     for i, p in enumerate(paths):
         padded[i, : len(p)] = p
-    starts = draw_start_sets(obstacles, env.start_box, env.num_particles, seed)  # (N, P, 3)
+    starts = draw_start_sets(obstacles, env.start_box, env.num_particles, seed,
+                             start_reach(obstacles, env))  # (N, P, 3)
     info = {"seed": seed, "data": asdict(data), "moves": env.moves, "start_box": env.start_box,
             "num_particles": env.num_particles, **meta}
     for key in ("out", "path"):  # where the file goes or came from is not a property of the maps

@@ -1,11 +1,15 @@
 """The batched swarm environment (paper §3.2): B maps stepped at once, batch dimension first.
 
-State:  positions (B, P, 3) int64, delivered (B, P) bool, map_index (B,), steps (B,).
+State:  positions (B, P, 3) int64, delivered (B, P) bool, map_index (B,), steps (B,), target (B, 3) int64.
 One action per environment moves every particle not yet delivered by the same unit vector, clamped
 to the map per axis (the uniform control input). There is no Python loop over environments or
 particles in `step`; finished environments reset onto the next map of the data set in place, and their final
 state comes back in `StepInfo`. The movement rule itself lives in `moves.move_particles`, shared with the
 planners; `state_dict` / `load_state_dict` hold everything `step` changes, for exact resume.
+
+The target is the paper's corner t, one voxel for all maps (env.target=point), or drawn per episode
+(env.target=random, `targets.py`). What depends on it, the path term's voxels and the cost-to-go field, lives in
+tables with one row per map, built once, or with one row per environment, rebuilt when its episode starts.
 """
 
 from __future__ import annotations
@@ -16,11 +20,12 @@ import numpy as np
 import torch
 
 from swarm_ppo.config import EGO_CHANNELS, ConfigError, EnvConfig, max_steps, obs_channels, validate_env
-from swarm_ppo.cost_to_go import cost_to_go
+from swarm_ppo.cost_to_go import cost_to_go, distances
 from swarm_ppo.dataset import MapSet
 from swarm_ppo.moves import move_particles, move_set
 from swarm_ppo.sections import Sections
 from swarm_ppo.starts import box_cells, free_box_cells, sample_start_sets
+from swarm_ppo.targets import allowed_targets, check_point, draw_targets, shortest_path_voxels, start_reach
 
 
 @dataclass
@@ -62,34 +67,47 @@ class SwarmEnv:
         self.voxels = int(np.prod(self.size))
         self.obstacles = torch.from_numpy(maps.obstacles).to(dev)  # (N, X, Y, Z) bool
         self.obstacles_flat = self.obstacles.reshape(-1)
-        on_path = torch.from_numpy(maps.path_mask()).to(dev)  # (N, X, Y, Z) bool
-        self.path_flat = on_path.reshape(-1)
         self.obstacle_u8 = self.obstacles.to(torch.uint8)
-        self.path_u8 = on_path.to(torch.uint8)
         self.moves = torch.from_numpy(move_set(cfg.moves)).to(dev)  # (A, 3)
         self.num_actions = len(self.moves)
-        self.upper = torch.tensor(self.size, device=dev) - 1  # (3,) the target t = (n-1, m-1, l-1)
+        self.upper = torch.tensor(self.size, device=dev) - 1  # (3,) the largest coordinate, the paper's t
         self.cells = box_cells(cfg.start_box, dev)  # (C, 3)
-        self.box_free = torch.from_numpy(free_box_cells(maps.obstacles, cfg.start_box)).to(dev)  # (N, C)
+        reach = start_reach(maps.obstacles, cfg)  # None, or the voxels from which any target is reachable
+        self.box_free = torch.from_numpy(free_box_cells(maps.obstacles, cfg.start_box, reach)).to(dev)  # (N, C)
         if int(self.box_free.sum(1).min()) < self.num_particles:
             raise ValueError(f"env.num_particles={self.num_particles} exceeds the free start cells of some map")
         self.dataset_starts = torch.from_numpy(maps.starts.astype(np.int64)).to(dev)  # (N, P', 3)
+        if cfg.starts == "dataset" and reach is not None:
+            starts = maps.starts[:, : self.num_particles].astype(np.int64)
+            cut = (~reach[np.arange(self.num_maps)[:, None], starts[..., 0], starts[..., 1], starts[..., 2]]).any(1)
+            if cut.any():
+                raise ConfigError(f"env.starts=dataset: the start set of map {int(np.flatnonzero(cut)[0])} holds a "
+                                  f"cell cut off from (0,0,0), from which env.target={cfg.target} cannot be reached "
+                                  "(env.obstacles=block); generate the maps with this env config")
         self.generator = torch.Generator(dev).manual_seed(seed)
+        self.seed = seed
+        self.needs_cost = cfg.obs == "ego" or bool(cfg.reward_potential)
+        self._place_target(cfg, maps, num_envs)
         self._ones = torch.ones(self.num_particles, dtype=torch.uint8, device=dev)
         self._twos = 2 * self._ones
         self.obs_channels = obs_channels(cfg)
         self.obs_shape = (self.obs_channels, *self.size)
         self.obs_dtype = torch.uint8
-        if cfg.obs == "ego" or cfg.reward_potential:
+        if self.needs_cost and not self.per_episode:
             # (N*X*Y*Z,) single-particle cost-to-go, the shaping potential and what the ego views show
-            self.cost_flat = cost_to_go(self.obstacles, self.moves, cfg.obstacles,
-                                        cfg.potential_collision_cost).reshape(-1)
+            fixed = None if cfg.target == "corner" else self.fixed_target_flat.expand(self.num_maps)
+            self.cost_flat = cost_to_go(self.obstacles, self.moves, cfg.obstacles, cfg.potential_collision_cost,
+                                        fixed).reshape(-1)
         if cfg.obs == "ego":
             k = 2 * cfg.ego_radius + 1
             self.obs_shape = (self.num_particles, self.obs_channels, k, k, k)
             self.obs_dtype = torch.float32
-            self.view_table, self.view_centre, self.view_offsets = self._view_table(cfg.ego_radius)
-            self.view_voxels = len(self.view_table) // self.num_maps  # rows per padded map
+            self.view_centre, self.view_offsets = self._view_index(cfg.ego_radius)
+            # one row per map, or per env (filled at the episode's start)
+            rows = torch.zeros(num_envs, dtype=torch.long, device=dev) if self.per_episode else \
+                torch.arange(self.num_maps, device=dev)
+            self.view_table = self._view_table(self.obstacles[rows], self.cost_flat.view(len(rows), -1))
+            self.view_voxels = len(self.view_table) // len(rows)  # table entries per padded map
 
         b, p = num_envs, self.num_particles
         self.positions = torch.zeros(b, p, 3, dtype=torch.long, device=dev)
@@ -99,6 +117,44 @@ class SwarmEnv:
         self.episode_id = torch.zeros(b, dtype=torch.long, device=dev)  # running number of each env's episode
         self.episodes_started = 0
         self.next_map = 0  # data-set cursor: finished environments take the next maps in order
+
+    def _place_target(self, cfg: EnvConfig, maps: MapSet, num_envs: int) -> None:
+        """The target (B, 3) of each env and the tables that depend on it. corner: the data set's optimal paths
+        (the paper); point: shortest-path voxels per map; random: per-env rows, filled when an episode starts."""
+        dev = self.device
+        self.per_episode = cfg.target == "random"
+        fixed = self.upper if cfg.target != "point" else torch.tensor(cfg.target_point, device=dev)
+        self.target = fixed.expand(num_envs, 3).clone()  # (B, 3)
+        self.fixed_target_flat = (fixed * self.strides).sum()
+        if cfg.target == "corner":
+            self.on_path = torch.from_numpy(maps.path_mask()).to(dev)  # (N, X, Y, Z) bool
+        else:
+            # fewest moves from each voxel to (0,0,0) through free voxels: one end of every path b(s) counts on
+            self.origin_distance = distances(self.obstacles, self.moves, "block", 0.0,
+                                             torch.zeros(self.num_maps, dtype=torch.long, device=dev))
+        if cfg.target == "point":
+            check_point(self.obstacles, cfg)
+            self.on_path = shortest_path_voxels(self.obstacles, self.moves, self.origin_distance,
+                                                self.fixed_target_flat.expand(self.num_maps)).view(self.obstacles.shape)
+        if self.per_episode:
+            self.allowed_targets = allowed_targets(self.obstacles, cfg, self.cells)  # (N, V)
+            self.on_path = torch.zeros(num_envs, *self.size, dtype=torch.bool, device=dev)
+            if self.needs_cost:
+                self.cost_flat = torch.zeros(num_envs * self.voxels, device=dev)
+        self.path_flat = self.on_path.reshape(-1)
+
+    def table_rows(self, map_index: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+        """(B,) rows of the target's tables for states on the maps `map_index` (B,): the maps themselves, or with
+        a per-episode target the environments `rows` whose episodes the states belong to (default: all, in
+        order)."""
+        if not self.per_episode:
+            return map_index
+        if rows is None:
+            if len(map_index) != self.num_envs:
+                raise ValueError(f"with env.target=random a state belongs to an episode's target: pass rows= for "
+                                 f"{len(map_index)} states of {self.num_envs} envs")
+            rows = torch.arange(self.num_envs, device=self.device)
+        return rows
 
     # ---------------------------------------------------------------- state <-> observation
     def _lookup(self, table: torch.Tensor, positions: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
@@ -115,68 +171,83 @@ class SwarmEnv:
         return move_particles(positions, shift, self.upper,
                               lambda q: self._lookup(self.obstacles_flat, q, map_index), self.cfg.obstacles)
 
-    def observe(self, positions: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
-        """(B, C, X, Y, Z) uint8 observation of the given state.
+    def observe(self, positions: torch.Tensor, map_index: torch.Tensor,
+                rows: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, C, X, Y, Z) uint8 observation of the given state; with env.target=random, `rows` (B,) names the
+        environments whose episodes (and targets) the states belong to (default: all envs, in order).
 
         paper: one channel, obstacle voxels 1 plus 2 per particle in the voxel (§3.2).
         channels: obstacles, particle counts, optimal-path voxels as separate channels.
+        A target other than the paper's corner adds a channel: 1 on the target voxel.
         ego: (B, P, 5, k, k, k) float32 views, see `_ego_views`.
         """
         with self.sections("render"):
-            return self._render(positions, map_index)
+            return self._render(positions, map_index, self.table_rows(map_index, rows))
 
-    def _render(self, positions: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
+    def _render(self, positions: torch.Tensor, map_index: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
         if self.cfg.obs == "ego":
-            return self._ego_views(positions, map_index)
+            return self._ego_views(positions, rows)
         b, p = positions.shape[:2]
         cell = (positions * self.strides).sum(-1)  # (B, P) voxel index within the map
         # index_select copies whole maps; it is many times faster than advanced indexing here.
         obstacles = self.obstacle_u8.index_select(0, map_index)  # (B, X, Y, Z), a fresh copy
         if self.cfg.obs == "paper":
             obstacles.view(b, -1).scatter_add_(1, cell, self._twos.expand(b, p))
-            return obstacles.unsqueeze(1)
-        counts = torch.zeros_like(obstacles)
-        counts.view(b, -1).scatter_add_(1, cell, self._ones.expand(b, p))
-        return torch.stack([obstacles, counts, self.path_u8.index_select(0, map_index)], dim=1)
+            grids = [obstacles]
+        else:
+            counts = torch.zeros_like(obstacles)
+            counts.view(b, -1).scatter_add_(1, cell, self._ones.expand(b, p))
+            grids = [obstacles, counts, self.on_path.index_select(0, rows).to(torch.uint8)]
+        if self.cfg.target != "corner":
+            marked = torch.zeros_like(obstacles)
+            target = self.target[rows] if self.per_episode else self.target[:1].expand(b, 3)
+            marked.view(b, -1).scatter_(1, (target * self.strides).sum(-1, keepdim=True), 1)
+            grids.append(marked)
+        return torch.stack(grids, dim=1)
 
-    def _ego_views(self, positions: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
+    def _ego_views(self, positions: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
         """(B, P, 5, k, k, k) float32: each particle's view of the box of radius r around it (ours).
 
         Channels: obstacle; outside the map (a move there is clamped); the cost-to-go step D(q) - D(p) from the
         particle's voxel p, clipped to [-3, 3] (0 outside); active (not yet delivered), constant over the view;
         the particle's own D(p) / max_steps, constant over the view. Delivered particles sit on t with D = 0.
-        env.ego_field=false zeroes the two cost-to-go channels."""
+        env.ego_field=false zeroes the two cost-to-go channels. rows (B,): the view table's rows (`table_rows`)."""
         b, p = positions.shape[:2]
         k = 2 * self.cfg.ego_radius + 1
-        centre = map_index[:, None] * self.view_voxels + (positions * self.view_centre).sum(-1)  # (B, P)
+        centre = rows[:, None] * self.view_voxels + (positions * self.view_centre).sum(-1)  # (B, P)
         seen = self.view_table[centre[..., None] + self.view_offsets]  # (B, P, k^3, 3): obstacle, outside, D
         obstacle, outside, cost = seen.unbind(-1)
         own = cost[..., k**3 // 2]  # (B, P) D(p), the view's centre
         step = torch.where(outside > 0, 0.0, (cost - own[..., None]).clamp(-3.0, 3.0))
         if not self.cfg.ego_field:  # the ablation: obstacles and the map border only
             own, step = torch.zeros_like(own), torch.zeros_like(step)
-        active = ~positions.eq(self.upper).all(-1)  # (B, P)
+        target = self.target[rows] if self.per_episode else self.target[:1].expand(b, 3)
+        active = ~positions.eq(target[:, None]).all(-1)  # (B, P)
         views = torch.stack([obstacle, outside, step, active[..., None].float().expand_as(step),
                              (own / self.max_steps)[..., None].expand_as(step)], dim=2)  # (B, P, 5, k^3)
         return views.view(b, p, EGO_CHANNELS, k, k, k)
 
-    def _view_table(self, radius: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """What the ego views read, built once: every map padded by `radius` on each side, flattened to an
-        (N * X'Y'Z', 3) table of (obstacle, outside, D), so one gather renders every view without clamping.
-        Returns the table, the strides that take a position to its padded flat index (offset by the padding),
-        and the (k^3,) flat offsets of a view's voxels in flat view order."""
-        n, dev = self.num_maps, self.device
-        padded = [s + 2 * radius for s in self.size]
-        table = torch.zeros(n, *padded, 3, device=dev)
+    def _view_table(self, obstacles: torch.Tensor, cost: torch.Tensor) -> torch.Tensor:
+        """What the ego views read: each map `obstacles` (R, X, Y, Z) with its cost-to-go `cost` (R, V), padded by
+        the view radius on each side and flattened to an (R * X'Y'Z', 3) table of (obstacle, outside, D), so one
+        gather renders every view without clamping. Built once per map, or per episode for a random target."""
+        r = self.cfg.ego_radius
+        table = torch.zeros(len(obstacles), *[s + 2 * r for s in self.size], 3, device=self.device)
         table[..., 1] = 1.0  # the padding lies outside the map
-        inner = table[:, radius:radius + self.size[0], radius:radius + self.size[1], radius:radius + self.size[2]]
-        inner[..., 0] = self.obstacles.float()
+        inner = table[:, r:r + self.size[0], r:r + self.size[1], r:r + self.size[2]]
+        inner[..., 0] = obstacles.float()
         inner[..., 1] = 0.0
-        inner[..., 2] = self.cost_flat.view(n, *self.size)
-        strides = torch.tensor([padded[1] * padded[2], padded[2], 1], device=dev)
-        offsets = ((box_cells(2 * radius, dev) - radius) * strides).sum(-1)  # (k^3,)
+        inner[..., 2] = cost.view(len(obstacles), *self.size)
+        return table.view(-1, 3)
+
+    def _view_index(self, radius: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """The strides that take a position to its flat index in a padded map of the view table (offset by the
+        padding), and the (k^3,) flat offsets of a view's voxels in flat view order."""
+        padded = [s + 2 * radius for s in self.size]
+        strides = torch.tensor([padded[1] * padded[2], padded[2], 1], device=self.device)
+        offsets = ((box_cells(2 * radius, self.device) - radius) * strides).sum(-1)  # (k^3,)
         # a position's padded flat index is (position + radius) . strides = position . strides + radius * sum
-        return table.view(-1, 3), strides, offsets + radius * int(strides.sum())
+        return strides, offsets + radius * int(strides.sum())
 
     # ---------------------------------------------------------------- reset
     def _start_sets(self, map_index: torch.Tensor) -> torch.Tensor:
@@ -194,12 +265,32 @@ class SwarmEnv:
         self.episodes_started += len(idx)
         self.map_index[idx] = new_map
         self.positions[idx] = self._start_sets(new_map)
-        self.delivered[idx] = self.positions[idx].eq(self.upper).all(-1)
+        if self.per_episode:
+            flat = draw_targets(self.allowed_targets[new_map], self.seed, self.episode_id[idx])
+            self.target[idx] = torch.stack([flat // self.strides[0], flat // self.size[2] % self.size[1],
+                                            flat % self.size[2]], -1)
+            self._episode_tables(idx, new_map, flat)
+        self.delivered[idx] = self.positions[idx].eq(self.target[idx, None]).all(-1)
         self.steps[idx] = 0
 
-    def reset(self) -> torch.Tensor:
-        """Start every environment on the next map; returns the first observation (B, C, X, Y, Z)."""
-        self.next_map = self.episodes_started = 0
+    def _episode_tables(self, idx: torch.Tensor, maps: torch.Tensor, flat_targets: torch.Tensor) -> None:
+        """Refill the rows `idx` (D,) of the per-episode tables for targets `flat_targets` (D,) on `maps` (D,)."""
+        obstacles = self.obstacles[maps]
+        self.on_path[idx] = shortest_path_voxels(obstacles, self.moves, self.origin_distance[maps],
+                                                 flat_targets).view(obstacles.shape)
+        if self.needs_cost:
+            cost = cost_to_go(obstacles, self.moves, self.cfg.obstacles, self.cfg.potential_collision_cost,
+                              flat_targets)  # (D, V)
+            self.cost_flat.view(self.num_envs, -1)[idx] = cost
+            if self.cfg.obs == "ego":
+                self.view_table.view(self.num_envs, self.view_voxels, 3)[idx] = \
+                    self._view_table(obstacles, cost).view(len(idx), self.view_voxels, 3)
+
+    def reset(self, first_episode: int = 0) -> torch.Tensor:
+        """Start every environment on the maps 0..B-1; returns the first observation (B, C, X, Y, Z). Episodes are
+        numbered from `first_episode` (random targets are drawn by that number: the episode on map i of a first
+        pass over the maps is number i)."""
+        self.next_map, self.episodes_started = 0, first_episode
         self.start_episodes(torch.arange(self.num_envs, device=self.device))
         return self.observe(self.positions, self.map_index)
 
@@ -208,12 +299,13 @@ class SwarmEnv:
         """actions: (B,) int64 in [0, A). Returns obs, reward (B,), terminated (B,), truncated (B,), info."""
         move = self.moves[actions][:, None, :]  # (B, 1, 3)
         before = self.positions
+        rows = self.table_rows(self.map_index)  # (B,) rows of the target's tables
         active = ~self.delivered  # (B, P) delivered particles are static
         moved, hit = self.successors(self.positions, self.map_index, move)
         new_positions = torch.where(active[..., None], moved, self.positions)
         collided = active & hit
         self.positions = new_positions
-        on_target = new_positions.eq(self.upper).all(-1)  # (B, P)
+        on_target = new_positions.eq(self.target[:, None]).all(-1)  # (B, P)
         # Reward (eq. 8-12), summed over particles. every_step (the paper as written): delivered particles
         # keep collecting a(s) and b(s). once: they earn a(s) and b(s) on arrival, then nothing.
         counted = active if self.cfg.delivered_reward == "once" else torch.ones_like(active)  # (B, P)
@@ -221,16 +313,16 @@ class SwarmEnv:
         self.steps = self.steps + 1
 
         target = (on_target & counted).sum(1).float()
-        on_path = (self._lookup(self.path_flat, new_positions, self.map_index) & counted).sum(1).float()
+        on_path = (self._lookup(self.path_flat, new_positions, rows) & counted).sum(1).float()
         collisions = collided.sum(1).float()
-        distance = torch.linalg.vector_norm((new_positions - self.upper).float(), dim=-1).sum(1)
+        distance = torch.linalg.vector_norm((new_positions - self.target[:, None]).float(), dim=-1).sum(1)
         c = self.cfg
         reward = (c.reward_target * target + c.reward_path * on_path + c.reward_collision * collisions
                   + c.reward_distance * distance)
         if c.reward_potential:
             # F = w (gamma Phi(s') - Phi(s)), Phi = -sum_p D(p): policy-invariant shaping (Ng et al. 1999)
-            phi_before = -self._lookup(self.cost_flat, before, self.map_index).sum(1)
-            phi_after = -self._lookup(self.cost_flat, new_positions, self.map_index).sum(1)
+            phi_before = -self._lookup(self.cost_flat, before, rows).sum(1)
+            phi_after = -self._lookup(self.cost_flat, new_positions, rows).sum(1)
             reward = reward + c.reward_potential * (c.potential_gamma * phi_after - phi_before)
 
         terminated = self.delivered.all(1)
@@ -244,16 +336,17 @@ class SwarmEnv:
         final_positions, final_delivered = new_positions[done_index], self.delivered[done_index]
         if len(done_index):
             self.start_episodes(done_index)
-            obs[done_index] = self.observe(self.positions[done_index], self.map_index[done_index])
+            obs[done_index] = self.observe(self.positions[done_index], self.map_index[done_index], done_index)
         info = StepInfo(target, on_path, collisions, distance, delivered, done_index, final_obs, final_positions,
                         final_delivered)
         return obs, reward, terminated, truncated, info
 
     # ---------------------------------------------------------------- state for exact resume
     def state_dict(self) -> dict:
-        """Everything `step` and `reset` change: the particles, the episode counters, the data-set cursor and
-        the start-set generator. Maps and config are not included; they come with the constructor."""
-        return {"positions": self.positions.clone(), "delivered": self.delivered.clone(),
+        """Everything `step` and `reset` change: the particles, the targets, the episode counters, the data-set
+        cursor and the start-set generator. Maps and config are not included; they come with the constructor, and
+        per-episode tables are rebuilt from the targets."""
+        return {"positions": self.positions.clone(), "delivered": self.delivered.clone(), "target": self.target.clone(),
                 "map_index": self.map_index.clone(), "steps": self.steps.clone(), "episode_id": self.episode_id.clone(),
                 "next_map": self.next_map, "episodes_started": self.episodes_started,
                 "generator": self.generator.get_state()}
@@ -268,3 +361,10 @@ class SwarmEnv:
         self.episode_id = state["episode_id"].to(dev)
         self.next_map, self.episodes_started = int(state["next_map"]), int(state["episodes_started"])
         self.generator.set_state(state["generator"])
+        if "target" in state:  # states saved before env.target existed hold the paper's corner
+            self.target = state["target"].to(dev)
+        elif self.cfg.target != "corner":
+            raise ValueError(f"env state without targets does not fit env.target={self.cfg.target}")
+        if self.per_episode:
+            every = torch.arange(self.num_envs, device=dev)
+            self._episode_tables(every, self.map_index, (self.target * self.strides).sum(-1))

@@ -25,12 +25,13 @@ from omegaconf import DictConfig
 from swarm_ppo import checkpoint, dataset
 from swarm_ppo.atomic import atomic_write, strict_json
 from swarm_ppo.cli import hydra_entry
-from swarm_ppo.config import Config, ConfigError, validate
+from swarm_ppo.config import Config, ConfigError, EnvConfig, validate
 from swarm_ppo.controllers import make_controller
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.moves import move_set
 from swarm_ppo.starts import draw_start_sets
 from swarm_ppo.stats import mean_normal_ci, wilson_interval
+from swarm_ppo.targets import start_reach
 from swarm_ppo.timing import machine, time_pathfinding
 
 
@@ -118,9 +119,11 @@ def held_out_line(record: dict, num_maps: int) -> str | None:
     return f"held out: {record['maps_in_training']} of {num_maps} evaluation maps occur in the training data"
 
 
-def with_start_sets(maps: dataset.MapSet, start_box: int, num_particles: int, seed: int) -> dataset.MapSet:
-    """The same maps with one start set of `num_particles` per map (eq. 13), seeded per count."""
-    starts = draw_start_sets(maps.obstacles, start_box, num_particles, seed + num_particles)
+def with_start_sets(maps: dataset.MapSet, env: EnvConfig, num_particles: int, seed: int) -> dataset.MapSet:
+    """The same maps with one start set of `num_particles` per map (eq. 13) in env.start_box, seeded per count,
+    from the cells a target can be reached from (`targets.start_reach`)."""
+    starts = draw_start_sets(maps.obstacles, env.start_box, num_particles, seed + num_particles,
+                             start_reach(maps.obstacles, env))
     return dataclasses.replace(maps, starts=starts)
 
 
@@ -222,7 +225,7 @@ def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dic
         torch.manual_seed(config.seed)
         controller = make_controller(config)
         env_cfg = dataclasses.replace(config.env, num_particles=count, starts="dataset")
-        env_maps = with_start_sets(maps, config.env.start_box, count, config.eval.data_seed)
+        env_maps = with_start_sets(maps, config.env, count, config.eval.data_seed)
         env = SwarmEnv(env_cfg, env_maps, min(config.eval.num_envs, maps.num_maps), device, seed=config.seed)
         records, seconds = timed(run_episodes, env, controller, maps.num_maps)
         row = {"setting": setting_name(config, maps), "num_particles": count, "summary": summarize_episodes(records),

@@ -9,8 +9,9 @@ sets and the order in which maps are visited are that code, not a copy:
 
 Keyword arguments: every field of `DataConfig` (except `out`) and `EnvConfig`, by its name or with
 its group prefix (`size` or `data_size`, `path` or `data_path`, `moves` or `env_moves`), checked by
-OmegaConf's typed merge and `config.validate`; plus `maps` (a MapSet to use instead of generating or
-loading one), `device` and `render_mode`.
+OmegaConf's typed merge and `config.validate` (`target="random"` moves the target, docs/targets.md); plus
+`maps` (a MapSet to use instead of generating or loading one), `device` and `render_mode`. Every info holds
+`target_voxel`, the episode's target.
 
 SwarmEnv resets a finished environment in place during `step`. The single env returns the episode's
 last observation from that step and hands out the next episode's first one on `reset()`; stepping on
@@ -85,12 +86,17 @@ def _observation_space(swarm: SwarmEnv) -> spaces.Box:
     (P, 5, k, k, k) views with each channel's bounds."""
     if swarm.cfg.obs == "ego":
         low = np.array([0, 0, -3, 0, 0], dtype=np.float32)[None, :, None, None, None]
-        own = float(swarm.cost_flat.max()) / swarm.max_steps  # the largest D(p) / max_steps on these maps
+        # the largest D(p) / max_steps on these maps; for random targets a bound over all targets: a cheapest
+        # plan visits each voxel at most once, at 1 + w per move (unreachable voxels get at most that too)
+        most = swarm.voxels * (1 + swarm.cfg.potential_collision_cost) if swarm.per_episode else \
+            float(swarm.cost_flat.max())
+        own = most / swarm.max_steps
         high = np.array([1, 1, 3, 1, own], dtype=np.float32)[None, :, None, None, None]
         return spaces.Box(np.broadcast_to(low, swarm.obs_shape), np.broadcast_to(high, swarm.obs_shape),
                           dtype=np.float32)
     p = swarm.num_particles
-    high = np.array([1 + 2 * p] if swarm.cfg.obs == "paper" else [1, p, 1], dtype=np.uint8)  # per channel
+    high = [1 + 2 * p] if swarm.cfg.obs == "paper" else [1, p, 1]
+    high = np.array(high + [1] * (swarm.obs_channels - len(high)), dtype=np.uint8)  # per channel; 1: the target
     high = np.broadcast_to(high[:, None, None, None], swarm.obs_shape)
     return spaces.Box(0, high, dtype=np.uint8)
 
@@ -108,8 +114,10 @@ def _check_options(options: dict | None) -> None:
 
 def _seed_swarm(swarm: SwarmEnv, seed: int | None, np_random: np.random.Generator) -> None:
     # gymnasium seeds np_random; the start sets come from SwarmEnv's torch generator, which takes the
-    # same seed so that reset(seed=s) replays SwarmEnv(..., seed=s). No seed: draw one from np_random.
-    swarm.generator.manual_seed(int(np_random.integers(2**63)) if seed is None else seed)
+    # same seed so that reset(seed=s) replays SwarmEnv(..., seed=s), random targets included. No seed: draw one
+    # from np_random.
+    swarm.seed = int(np_random.integers(2**63)) if seed is None else seed
+    swarm.generator.manual_seed(swarm.seed)
 
 
 class SwarmNavEnv(gymnasium.Env):
@@ -151,28 +159,28 @@ class SwarmNavEnv(gymnasium.Env):
             obs = swarm.observe(swarm.positions, swarm.map_index)[0]
         self._next_obs = None
         map_index = int(swarm.map_index[0])
-        return self._emit(obs, map_index), {"map_index": map_index}
+        return self._emit(obs, map_index), {"map_index": map_index, "target_voxel": swarm.target[0].tolist()}
 
     def step(self, action):
         if not self._started:
             raise gymnasium.error.ResetNeeded("call reset() before step()")
         if not self.action_space.contains(action):
             raise ValueError(f"action {action!r} is not in {self.action_space}")
-        map_index = int(self.swarm.map_index[0])
+        map_index, target = int(self.swarm.map_index[0]), self.swarm.target[0].tolist()
         obs, reward, terminated, truncated, info = self.swarm.step(
             torch.tensor([int(action)], dtype=torch.long, device=self.swarm.device))
         done = len(info.done_index) > 0
         self._next_obs = obs[0] if done else None
         out = self._emit(info.final_obs[0] if done else obs[0], map_index)
         step_info = {name: getattr(info, name)[0].item() for name in TERMS}
-        step_info.update(delivered=int(info.delivered[0]), map_index=map_index)
+        step_info.update(delivered=int(info.delivered[0]), map_index=map_index, target_voxel=target)
         return out, reward[0].item(), bool(terminated[0]), bool(truncated[0]), step_info
 
     def render(self):
         if not _can_render(self):
             return None
         obs, map_index = self._shown
-        return render_frame(obs, self.maps, map_index, self.config.env.obs)
+        return render_frame(obs, self.maps, map_index, self.config.env)
 
 
 def _can_render(env) -> bool:
@@ -212,6 +220,9 @@ class SwarmNavVectorEnv(VectorEnv):
         # a copy: on the CPU .numpy() shares memory with map_index, which SwarmEnv updates in place on resets
         return self.swarm.map_index.cpu().numpy().copy()
 
+    def _targets(self) -> np.ndarray:
+        return self.swarm.target.cpu().numpy().copy()  # (B, 3) each episode's target voxel
+
     def _emit(self, obs: torch.Tensor) -> np.ndarray:
         out = obs.cpu().numpy().copy()
         self._shown = (out.copy(), self._maps())
@@ -225,7 +236,7 @@ class SwarmNavVectorEnv(VectorEnv):
             _seed_swarm(self.swarm, seed, self.np_random)
             self._started = True
         obs = self.swarm.reset()
-        return self._emit(obs), {"map_index": self._maps()}
+        return self._emit(obs), {"map_index": self._maps(), "target_voxel": self._targets()}
 
     def step(self, actions):
         if not self._started:
@@ -235,12 +246,12 @@ class SwarmNavVectorEnv(VectorEnv):
                 or not self.action_space.contains(actions.astype(np.int64))):
             raise ValueError(f"actions must be {self.num_envs} integers in [0, {self.single_action_space.n}), "
                              f"got {actions!r}")
-        finished_maps = self._maps()
+        finished_maps, finished_targets = self._maps(), self._targets()
         obs, reward, terminated, truncated, info = self.swarm.step(
             torch.as_tensor(actions, dtype=torch.long, device=self.swarm.device))
         # Every environment's reward terms of this step, also for those that finished and were reset.
         infos: dict[str, Any] = {name: getattr(info, name).cpu().numpy() for name in (*TERMS, "delivered")}
-        infos["map_index"] = self._maps()
+        infos["map_index"], infos["target_voxel"] = self._maps(), self._targets()
         done = info.done_index.cpu().numpy()
         if len(done):
             mask = np.zeros(self.num_envs, dtype=bool)
@@ -250,6 +261,7 @@ class SwarmNavVectorEnv(VectorEnv):
                 final_obs[i] = o
             final_info = {key: np.where(mask, infos[key], 0) for key in (*TERMS, "delivered")}
             final_info["map_index"] = np.where(mask, finished_maps, 0)
+            final_info["target_voxel"] = np.where(mask[:, None], finished_targets, 0)
             final_info.update({f"_{key}": mask.copy() for key in list(final_info)})
             infos.update(final_obs=final_obs, _final_obs=mask, final_info=final_info, _final_info=mask.copy())
         return (self._emit(obs), reward.cpu().numpy(), terminated.cpu().numpy(), truncated.cpu().numpy(), infos)
@@ -259,28 +271,32 @@ class SwarmNavVectorEnv(VectorEnv):
         if not _can_render(self):
             return None
         obs, maps = self._shown
-        return tuple(render_frame(o, self.maps, int(m), self.config.env.obs) for o, m in zip(obs, maps, strict=True))
+        return tuple(render_frame(o, self.maps, int(m), self.config.env) for o, m in zip(obs, maps, strict=True))
 
 
-def render_frame(obs: np.ndarray, maps: MapSet, map_index: int, obs_mode: str) -> np.ndarray:
-    """(H, W, 3) uint8 3D view of one observation: the scene of `plot.draw_map` (obstacles, the optimal path,
-    t) and the particles, each voxel's dot sized by how many stand in it."""
+def render_frame(obs: np.ndarray, maps: MapSet, map_index: int, env: EnvConfig) -> np.ndarray:
+    """(H, W, 3) uint8 3D view of one observation: the scene of `plot.draw_map` (obstacles, the optimal path
+    and t, or the target the observation marks) and the particles, each voxel's dot sized by how many stand in
+    it."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
     from swarm_ppo.plot import draw_map
 
     obstacles = maps.obstacles[map_index]
-    counts = obs[1] if obs_mode == "channels" else obs[0] // 2  # paper encoding: obstacle 1 + 2 per particle
+    counts = obs[1] if env.obs == "channels" else obs[0] // 2  # paper encoding: obstacle 1 + 2 per particle
     occupied = np.argwhere(counts)
-    target = np.array(obstacles.shape) - 1
+    if env.target == "corner":
+        target, path = np.array(obstacles.shape) - 1, maps.paths[map_index, : maps.path_lengths[map_index]]
+    else:  # the last channel marks it; b(s) of another target is a set of voxels, not one path to draw
+        target, path = np.argwhere(obs[-1])[0], np.zeros((0, 3), dtype=np.int64)
     fig = Figure(figsize=(4.8, 4.8), dpi=100)
     canvas = FigureCanvasAgg(fig)
     ax = fig.add_subplot(projection="3d")
-    draw_map(ax, obstacles, maps.paths[map_index, : maps.path_lengths[map_index]])
+    draw_map(ax, obstacles, path, target)
     ax.scatter(*occupied.T, s=60 * counts[tuple(occupied.T)], color="tab:green", edgecolors="darkgreen",
                depthshade=False)
-    ax.set_title(f"map {map_index}: {int(counts[tuple(target)])}/{int(counts.sum())} particles on t")
+    ax.set_title(f"map {map_index}: {int(counts[tuple(target)])}/{int(counts.sum())} particles on the target")
     canvas.draw()
     return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 

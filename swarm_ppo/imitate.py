@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from swarm_ppo import checkpoint, dataset, model
 from swarm_ppo.cli import hydra_entry
-from swarm_ppo.config import Config, validate
+from swarm_ppo.config import Config, ConfigError, validate
 from swarm_ppo.controllers import OracleController, PolicyController
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.oracle import solve
@@ -129,6 +129,9 @@ def fit(net: torch.nn.Module, labels: Labels, env: SwarmEnv, config: Config, gen
 
 def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
     config = validate(cfg)
+    if config.env.target != "corner":
+        raise ConfigError(f"imitate needs env.target=corner (got {config.env.target}): its labelled states do not "
+                          "record their episode's target yet")
     if run_dir is None:
         from hydra.core.hydra_config import HydraConfig
 

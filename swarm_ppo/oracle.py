@@ -45,15 +45,18 @@ class OracleResult:
     expanded: int  # labels expanded
 
 
-def transitions(obstacles: np.ndarray, moves: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray]:
+def transitions(obstacles: np.ndarray, moves: np.ndarray, mode: str,
+                target: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """One particle under each action, as `SwarmEnv.step` moves it (`cost_to_go.transitions` on one map).
 
     Returns next (V, A) int32 flat voxel and hit (V, A) int8 collisions (flat index x*Y*Z + y*Z + z).
-    The target t (flat index V-1) is absorbing and free of collisions, as delivered particles are static.
+    The target (flat index `target`; None: t, V-1) is absorbing and free of collisions, as delivered particles
+    are static.
     """
     if mode not in OBSTACLE_MODES:
         raise ValueError(f"env.obstacles={mode!r} is not allowed; choose one of {', '.join(OBSTACLE_MODES)}")
-    nxt, hit = cost_to_go.transitions(torch.from_numpy(obstacles)[None], torch.from_numpy(moves), mode)
+    goal = None if target is None else torch.tensor([target])
+    nxt, hit = cost_to_go.transitions(torch.from_numpy(obstacles)[None], torch.from_numpy(moves), mode, goal)
     return nxt[0].numpy().astype(np.int32), hit[0].numpy().astype(np.int8)
 
 
@@ -272,12 +275,13 @@ def _search(nxt, hit, min_steps, min_collisions, start, horizon, budget):
 
 
 def solve(obstacles: np.ndarray, starts: np.ndarray, moves: np.ndarray, mode: str, horizon: int,
-          budget: int = 200_000) -> OracleResult:
+          budget: int = 200_000, target=None) -> OracleResult:
     """Fewest collisions, then fewest steps, to deliver every particle within `horizon` actions.
 
     obstacles: (X, Y, Z) bool map; starts: (P, 3) particle voxels; moves: (A, 3) the env's move set;
     mode: the env's obstacle mode; horizon: the env's max_steps; budget: labels expanded before giving up
-    (then delivered=False and optimal=False: no plan was found, none was ruled out).
+    (then delivered=False and optimal=False: no plan was found, none was ruled out); target: the voxel
+    (x, y, z) to deliver to, default t.
     """
     obstacles = np.asarray(obstacles, dtype=bool)
     starts = np.asarray(starts, dtype=np.int64).reshape(-1, 3)
@@ -290,9 +294,21 @@ def solve(obstacles: np.ndarray, starts: np.ndarray, moves: np.ndarray, mode: st
     p = len(starts)
     if (2 * p * horizon + 1) * (horizon + 1) >= 1 << _F_BITS:
         raise ValueError(f"{p} particles with horizon={horizon} overflow the heap key; shorten the horizon")
-    nxt, hit = transitions(obstacles, np.asarray(moves, dtype=np.int64), mode)
-    min_steps, min_collisions = distance_fields(nxt, hit)
+    voxels = obstacles.size
+    goal = voxels - 1
+    if target is not None:
+        target = np.asarray(target, dtype=np.int64).reshape(3)
+        if (target < 0).any() or (target >= np.array(obstacles.shape)).any():
+            raise ValueError(f"target must lie inside the map {obstacles.shape}, got {target.tolist()}")
+        goal = int(np.ravel_multi_index(tuple(target), obstacles.shape))
+    nxt, hit = transitions(obstacles, np.asarray(moves, dtype=np.int64), mode, goal)
     start = np.ravel_multi_index(tuple(starts.T), obstacles.shape).astype(np.int32)
+    # The search keeps the target at the largest voxel id (delivered particles sort last): swap the ids of the
+    # target and t. The swap is its own inverse, so new id i is old voxel label[i] and label[old] its new id.
+    label = np.arange(voxels, dtype=np.int32)
+    label[[goal, voxels - 1]] = label[[voxels - 1, goal]]
+    nxt, hit, start = label[nxt[label]], hit[label], label[start]
+    min_steps, min_collisions = distance_fields(nxt, hit)
     found, optimal, collisions, steps, actions, expanded = _search(nxt, hit, min_steps, min_collisions, start,
                                                                    horizon, budget)
     return OracleResult(bool(found), bool(optimal), collisions, steps, actions, int(expanded))

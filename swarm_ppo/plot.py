@@ -36,12 +36,13 @@ class Episode:
 
     map_index: int
     obstacles: np.ndarray  # (X, Y, Z) bool
-    path: np.ndarray  # (L, 3) optimal single-particle path (0,0,0) -> t
+    path: np.ndarray  # (L, 3) optimal single-particle path (0,0,0) -> t; empty for other targets
     positions: np.ndarray  # (T+1, P, 3) voxels at the start and after each of the T steps
     actions: np.ndarray  # (T,)
     collisions: np.ndarray  # (T,) c(s) summed over the particles, per step
     rewards: np.ndarray  # (T,)
     reached_all: bool  # terminated: every particle was delivered to t
+    target: np.ndarray  # (3,) the target voxel, t unless env.target says otherwise
 
     @property
     def steps(self) -> int:
@@ -49,12 +50,13 @@ class Episode:
 
 
 def rollout_trajectory(source: SwarmEnv | MapSet, controller, map_index: int = 0,
-                       env_cfg: EnvConfig | None = None) -> Episode:
+                       env_cfg: EnvConfig | None = None, seed: int = 0) -> Episode:
     """Run one episode on map `map_index` from its data-set start set, until the first done.
 
     `source` is a MapSet (then `env_cfg` is required) or a SwarmEnv whose maps, config and device are
     reused. `controller(env, obs) -> actions (1,)` sees a one-map environment (`env.maps` holds just
-    this map), so controllers that plan on `env.maps` work unchanged.
+    this map), so controllers that plan on `env.maps` work unchanged. With env.target=random the target is
+    the one `evaluate` meets on that map with the env seed `seed` (its episode number is the map's index).
     """
     if isinstance(source, SwarmEnv):
         maps, env_cfg, device = source.maps, env_cfg or source.cfg, source.device
@@ -69,8 +71,9 @@ def rollout_trajectory(source: SwarmEnv | MapSet, controller, map_index: int = 0
         raise ValueError(f"the maps' start sets hold {maps.starts.shape[1]} particles but env.num_particles="
                          f"{env_cfg.num_particles}; see evaluate.with_start_sets")
     one_map = maps.subset(slice(map_index, map_index + 1))
-    env = SwarmEnv(dataclasses.replace(env_cfg, starts="dataset"), one_map, 1, device)
-    obs = env.reset()
+    env = SwarmEnv(dataclasses.replace(env_cfg, starts="dataset"), one_map, 1, device, seed=seed)
+    obs = env.reset(first_episode=map_index)
+    target = env.target[0].cpu().numpy().copy()
     positions, actions, collisions, rewards = [env.positions[0].clone()], [], [], []
     while True:
         action = controller(env, obs)
@@ -82,10 +85,11 @@ def rollout_trajectory(source: SwarmEnv | MapSet, controller, map_index: int = 0
             positions.append(info.final_positions[0])  # `step` has already reset the env in place
             break
         positions.append(env.positions[0].clone())
-    return Episode(map_index, one_map.obstacles[0], one_map.paths[0, : one_map.path_lengths[0]].astype(np.int64),
-                   torch.stack(positions).cpu().numpy(), torch.stack(actions).cpu().numpy(),
-                   torch.stack(collisions).cpu().numpy(), torch.stack(rewards).cpu().numpy(),
-                   bool(terminated[0]))
+    path = one_map.paths[0, : one_map.path_lengths[0]].astype(np.int64) if env_cfg.target == "corner" else \
+        np.zeros((0, 3), dtype=np.int64)  # b(s) of another target is a set of voxels, not one path
+    return Episode(map_index, one_map.obstacles[0], path, torch.stack(positions).cpu().numpy(),
+                   torch.stack(actions).cpu().numpy(), torch.stack(collisions).cpu().numpy(),
+                   torch.stack(rewards).cpu().numpy(), bool(terminated[0]), target)
 
 
 # ---------------------------------------------------------------------------------------------- drawing
@@ -105,14 +109,15 @@ def _summary(episode: Episode, upto: int | None = None) -> str:
         return f"{head}: step {t} of {episode.steps}, {counted} so far"
     if episode.reached_all:
         return f"{head}: all delivered in {t} steps, {counted}"
-    delivered = int((episode.positions[-1] == np.array(episode.obstacles.shape) - 1).all(-1).sum())
+    delivered = int((episode.positions[-1] == episode.target).all(-1).sum())
     return f"{head}: {delivered} delivered at the time limit ({t} steps), {counted}"
 
 
-def draw_map(ax, obstacles: np.ndarray, path: np.ndarray) -> None:
+def draw_map(ax, obstacles: np.ndarray, path: np.ndarray, target: np.ndarray | None = None) -> None:
     """The scene under every figure (episodes here, `gym` render frames): obstacle voxels (X, Y, Z), the
-    optimal single-particle path (L, 3) in red and the target t, on equal-aspect axes. Voxel (i, j, k) is
-    drawn around the point (i, j, k), so particles and paths are plotted at their integer coordinates."""
+    optimal single-particle path (L, 3) in red and the target (3,) (default t), on equal-aspect axes. Voxel
+    (i, j, k) is drawn around the point (i, j, k), so particles and paths are plotted at their integer
+    coordinates."""
     from matplotlib.ticker import MaxNLocator
 
     size = np.array(obstacles.shape)
@@ -123,7 +128,7 @@ def draw_map(ax, obstacles: np.ndarray, path: np.ndarray) -> None:
     ax.voxels(*corners, obstacles, facecolors=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, linewidth=0.4)
     # wider than the trajectories, so that a particle on the optimal path leaves it visible as an outline
     ax.plot(*path.T, color="red", lw=4.5, alpha=0.85, marker="o", ms=3)
-    ax.scatter(*(size - 1), s=260, color="red", edgecolors="darkred", depthshade=False)
+    ax.scatter(*(size - 1 if target is None else target), s=260, color="red", edgecolors="darkred", depthshade=False)
     ax.set(xlim=(-0.5, size[0] - 0.5), ylim=(-0.5, size[1] - 0.5), zlim=(-0.5, size[2] - 0.5),
            xlabel="x", ylabel="y", zlabel="z")
     ax.set_box_aspect(tuple(size))  # equal aspect: one voxel is a cube
@@ -138,7 +143,7 @@ def draw_episode(ax, episode: Episode, upto: int | None = None, legend: bool = T
     from matplotlib.patches import Patch
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-    draw_map(ax, episode.obstacles, episode.path)
+    draw_map(ax, episode.obstacles, episode.path, episode.target)
     shown = episode.positions[: (episode.steps if upto is None else upto) + 1]  # (t+1, P, 3)
     colors = _particle_colors(shown.shape[1])
     ax.add_collection3d(Line3DCollection(shown.transpose(1, 0, 2), colors=colors, linewidths=2))
@@ -151,7 +156,7 @@ def draw_episode(ax, episode: Episode, upto: int | None = None, legend: bool = T
     if legend:
         handles = [Patch(facecolor=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, label="obstacle"),
                    Line2D([], [], color="red", lw=4, alpha=0.85, label="optimal path"),
-                   Line2D([], [], ls="", marker="o", ms=11, color="red", label="target t"),
+                   Line2D([], [], ls="", marker="o", ms=11, color="red", label="target"),
                    Line2D([], [], color=colors[-1], lw=2, label="particle trajectories"),
                    Line2D([], [], ls="", marker="o", ms=9, color=colors[0], mec="darkgreen", label="start"),
                    Line2D([], [], ls="", marker="o", ms=6, mfc="white", mec="darkgreen", label="last position"),
@@ -249,7 +254,7 @@ def episode_maps(config: Config, which: str = "heldout") -> MapSet:
         maps, seed = training_maps(config), config.data.seed
     else:
         raise ValueError(f"maps={which!r} is not allowed; choose heldout or train")
-    return with_start_sets(maps, config.env.start_box, count, seed)
+    return with_start_sets(maps, config.env, count, seed)
 
 
 def controller_label(config: Config) -> str:
@@ -298,7 +303,7 @@ def main(argv: list[str] | None = None) -> None:
         controller = make_controller(config)
         maps = episode_maps(config, args.maps)
         torch.manual_seed(config.seed if args.seed is None else args.seed)
-        episode = rollout_trajectory(maps, controller, args.map_index, config.env)
+        episode = rollout_trajectory(maps, controller, args.map_index, config.env, config.seed)
     except (ValueError, HydraException, OmegaConfBaseException) as exc:  # config, checkpoint, data set, map index
         print(f"error: {describe(exc)}", file=sys.stderr)
         sys.exit(2)

@@ -1,8 +1,8 @@
 """Plain references, written for clarity, not speed, and independent of the code they check.
 
-- `ReferenceSwarmEnv`: one environment of paper §3.2 in NumPy and Python loops. Tests compare the
-  batched `SwarmEnv` against it step by step; `swarm_ppo.bench env` times it as the per-environment
-  loop a user would otherwise write.
+- `ReferenceSwarmEnv`: one environment of paper §3.2 in NumPy and Python loops (target t, or any voxel).
+  Tests compare the batched `SwarmEnv` against it step by step; `swarm_ppo.bench env` times it as the
+  per-environment loop a user would otherwise write.
 - `grid_graph`: the voxel grid as a scipy sparse graph, for scipy's own Dijkstra.
 """
 
@@ -16,7 +16,8 @@ from scipy.sparse import coo_matrix, csr_matrix
 
 class ReferenceSwarmEnv:
     def __init__(self, obstacles: np.ndarray, path_voxels: np.ndarray, moves: np.ndarray, max_steps: int,
-                 obstacle_mode: str = "pass", weights=(100.0, 20.0, -5.0, -5.0), delivered_reward="every_step"):
+                 obstacle_mode: str = "pass", weights=(100.0, 20.0, -5.0, -5.0), delivered_reward="every_step",
+                 target: tuple[int, int, int] | None = None):
         self.obstacles = obstacles  # (X, Y, Z) bool
         self.path = {tuple(int(c) for c in v) for v in path_voxels}
         self.moves = moves
@@ -24,7 +25,7 @@ class ReferenceSwarmEnv:
         self.mode = obstacle_mode
         self.weights = weights
         self.delivered_reward = delivered_reward
-        self.target = tuple(s - 1 for s in obstacles.shape)
+        self.target = tuple(s - 1 for s in obstacles.shape) if target is None else tuple(int(c) for c in target)
 
     def reset(self, starts: np.ndarray) -> np.ndarray:
         self.positions = [tuple(int(c) for c in p) for p in starts]

@@ -79,6 +79,9 @@ def replay(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
     config = validate(cfg)
     if config.eval.controller != "checkpoint" or not config.eval.checkpoint:
         raise ConfigError("replay measures a trained policy: give eval.checkpoint=RUN_DIR_OR_FILE")
+    if config.env.target != "corner":
+        raise ConfigError(f"replay needs env.target=corner (got {config.env.target}): it shows recorded states on "
+                          "another map, and a target of one map need not be free on another")
     if run_dir is None:
         from hydra.core.hydra_config import HydraConfig
 
@@ -89,7 +92,7 @@ def replay(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
     maps = held_out_maps(config, [count])
     held_out = check_held_out(config, maps, training_fingerprint(config))  # refuses the training maps
     env_cfg = dataclasses.replace(config.env, num_particles=count, starts="dataset")
-    env_maps = with_start_sets(maps, config.env.start_box, count, config.eval.data_seed)
+    env_maps = with_start_sets(maps, config.env, count, config.eval.data_seed)
     result = {"checkpoint": config.eval.checkpoint, "maps": maps_record(config, maps), "held_out": held_out}
     for mode in ("greedy", "sampled"):
         torch.manual_seed(config.seed)

@@ -25,15 +25,17 @@ def sample_start_sets(box_free: torch.Tensor, num_particles: int, generator: tor
     return scores.topk(num_particles, dim=1).indices
 
 
-def free_box_cells(obstacles: np.ndarray, k: int) -> np.ndarray:
+def free_box_cells(obstacles: np.ndarray, k: int, reach: np.ndarray | None = None) -> np.ndarray:
     """(N, C) bool: which cells of the start box {0..k}^3 (in `box_cells` order) are obstacle-free,
-    for (N, X, Y, Z) obstacle grids."""
+    for (N, X, Y, Z) obstacle grids, and lie in `reach` (N, X, Y, Z) bool where given (`targets.start_reach`)."""
     cells = box_cells(k).numpy()
-    return ~obstacles[:, cells[:, 0], cells[:, 1], cells[:, 2]]
+    free = ~obstacles[:, cells[:, 0], cells[:, 1], cells[:, 2]]
+    return free if reach is None else free & reach[:, cells[:, 0], cells[:, 1], cells[:, 2]]
 
 
-def draw_start_sets(obstacles: np.ndarray, k: int, num_particles: int, seed: int) -> np.ndarray:
-    """(N, P, 3) int16: one seeded start set of eq. 13 per grid (N, X, Y, Z)."""
-    chosen = sample_start_sets(torch.from_numpy(free_box_cells(obstacles, k)), num_particles,
+def draw_start_sets(obstacles: np.ndarray, k: int, num_particles: int, seed: int,
+                    reach: np.ndarray | None = None) -> np.ndarray:
+    """(N, P, 3) int16: one seeded start set of eq. 13 per grid (N, X, Y, Z), from the cells in `reach`."""
+    chosen = sample_start_sets(torch.from_numpy(free_box_cells(obstacles, k, reach)), num_particles,
                                torch.Generator().manual_seed(seed))
     return box_cells(k).numpy()[chosen.numpy()].astype(np.int16)

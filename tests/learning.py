@@ -35,7 +35,7 @@ def read_metrics(run_dir):
 def run_held_out(config, controller, count_maps):
     maps = evaluate.held_out_maps(config, [config.env.num_particles])
     env_cfg = dataclasses.replace(config.env, starts="dataset")
-    env_maps = evaluate.with_start_sets(maps, config.env.start_box, config.env.num_particles, config.eval.data_seed)
+    env_maps = evaluate.with_start_sets(maps, config.env, config.env.num_particles, config.eval.data_seed)
     env = SwarmEnv(env_cfg, env_maps, count_maps, seed=config.seed)
     return evaluate.summarize_episodes(evaluate.run_episodes(env, controller, count_maps))
 

@@ -30,7 +30,7 @@ def test_held_out_maps_differ_from_training_maps():
 
 def test_one_episode_per_map_against_the_reference_env():
     config = Config(data=DataConfig(num_maps=10), eval=EvalConfig(num_maps=37))
-    maps = with_start_sets(held_out_maps(config, [3]), 2, 3, seed=5)
+    maps = with_start_sets(held_out_maps(config, [3]), config.env, 3, seed=5)
     env_cfg = dataclasses.replace(config.env, num_particles=3, starts="dataset")
     env = SwarmEnv(env_cfg, maps, num_envs=8)
     # A fixed action cycle, replayed on the reference env map by map as an independent check.

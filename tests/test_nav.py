@@ -24,10 +24,12 @@ from tests.learning import nav1_outcome
 from tests.test_train import compose_config
 
 
-def reference_cost_to_go(obstacles: np.ndarray, moves: np.ndarray, mode: str, w: float) -> np.ndarray:
-    """scipy's Dijkstra from t on the reversed single-particle graph of `oracle.transitions` (the host copy
-    of the movement rule), each edge costing 1 + w * collision, parallel edges reduced to their cheapest."""
-    nxt, hit = oracle.transitions(obstacles, moves, mode)
+def reference_cost_to_go(obstacles: np.ndarray, moves: np.ndarray, mode: str, w: float,
+                         target: int | None = None) -> np.ndarray:
+    """scipy's Dijkstra from the target (flat index; None: t) on the reversed single-particle graph of
+    `oracle.transitions` (the host copy of the movement rule), each edge costing 1 + w * collision, parallel
+    edges reduced to their cheapest."""
+    nxt, hit = oracle.transitions(obstacles, moves, mode, target)
     voxels = len(nxt)
     cost = np.full((voxels, voxels), np.inf)
     src = np.repeat(np.arange(voxels), nxt.shape[1])
@@ -35,7 +37,7 @@ def reference_cost_to_go(obstacles: np.ndarray, moves: np.ndarray, mode: str, w:
     np.fill_diagonal(cost, np.inf)  # staying put never shortens a path
     rows, cols = np.nonzero(np.isfinite(cost))
     graph = csr_matrix((cost[rows, cols], (cols, rows)), shape=(voxels, voxels))  # reversed: t -> v
-    return dijkstra(graph, indices=voxels - 1)
+    return dijkstra(graph, indices=voxels - 1 if target is None else target)
 
 
 @pytest.mark.parametrize("mode", ["pass", "block"])

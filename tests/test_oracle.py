@@ -5,6 +5,7 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.sparse.csgraph import connected_components
 
 from swarm_ppo.config import DataConfig, EnvConfig
 from swarm_ppo.controllers import CornerController, FollowPathController, OracleController
@@ -12,15 +13,18 @@ from swarm_ppo.dataset import generate
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.moves import MOVES
 from swarm_ppo.oracle import solve, transitions
+from swarm_ppo.reference import grid_graph
 from tests.conftest import make_mapset
 
 FACE6 = {"+x": 0, "-x": 1, "+y": 2, "-y": 3}
 
 
-def brute_force(obstacles, starts, moves, mode, horizon):
+def brute_force(obstacles, starts, moves, mode, horizon, target=None):
     """Lexicographically smallest (collisions, steps) over every action sequence of at most `horizon` actions
-    that delivers all particles, or None. Plain enumeration: one row per live sequence prefix."""
-    t = np.array(obstacles.shape) - 1
+    that delivers all particles to `target` (default t), or None. Plain enumeration: one row per live sequence
+    prefix."""
+    upper = np.array(obstacles.shape) - 1
+    t = upper if target is None else np.asarray(target)
     pos = np.asarray(starts, dtype=np.int64)[None]  # (M, P, 3)
     delivered = (pos == t).all(-1)
     if delivered.all():
@@ -29,7 +33,7 @@ def brute_force(obstacles, starts, moves, mode, horizon):
     best = None
     for depth in range(1, horizon + 1):
         m, p = pos.shape[:2]
-        dest = np.clip(pos[:, None] + moves[None, :, None, :], 0, t)  # (M, A, P, 3)
+        dest = np.clip(pos[:, None] + moves[None, :, None, :], 0, upper)  # (M, A, P, 3)
         active = ~delivered[:, None, :]
         blocked = obstacles[dest[..., 0], dest[..., 1], dest[..., 2]]
         if mode == "pass":
@@ -52,34 +56,58 @@ CASES = [((3, 3, 3), "paper12", 5), ((4, 4, 3), "paper12", 5), ((3, 3, 3), "face
          ((2, 3, 4), "edge18", 4)]
 
 
-def test_matches_brute_force_on_tiny_maps():
-    rng = np.random.default_rng(0)
+def check_against_brute_force(outcomes, obstacles, starts, moves_name, mode, horizon, target=None):
+    """The oracle's answer equals plain enumeration's, and its plan delivers in SwarmEnv; `outcomes` counts the
+    kind of answer."""
+    result = solve(obstacles, starts, MOVES[moves_name], mode, horizon, target=target)
+    expected = brute_force(obstacles, starts, MOVES[moves_name], mode, horizon, target)
+    assert result.optimal
+    if expected is None:
+        assert not result.delivered and len(result.actions) == 0
+        outcomes["no plan"] += 1
+        return
+    assert result.delivered and (result.collisions, result.steps) == expected
+    if result.steps:  # (a start on the target needs no action, and may hold more particles than free cells)
+        assert (result.collisions, result.steps) == replay(obstacles, starts, moves_name, mode, result.actions,
+                                                           target)
+    outcomes["collisions" if expected[0] else "collision-free"] += 1
+
+
+@pytest.mark.parametrize("any_target", [False, True])
+def test_matches_brute_force_on_tiny_maps(any_target):
+    """any_target (env.target): the search relabels the target as its largest voxel; the answers must still be
+    those of plain enumeration, and the plans must deliver in the env with that target."""
+    rng = np.random.default_rng(int(any_target))
     outcomes = {"no plan": 0, "collision-free": 0, "collisions": 0}
-    for _ in range(12):
+    for _ in range(10 if any_target else 12):
         for shape, moves_name, horizon in CASES:
             for mode in ("pass", "block"):
-                obstacles = rng.random(shape) < rng.choice([0.3, 0.5])
-                obstacles[0, 0, 0] = obstacles[-1, -1, -1] = False
+                obstacles = rng.random(shape) < rng.choice([0.3, 0.6] if any_target else [0.3, 0.5])
+                obstacles[0, 0, 0] = False
+                target = None
+                if any_target:
+                    horizon = int(rng.integers(1, horizon + 1))  # short ones leave no plan
+                    free = np.argwhere(~obstacles)
+                    if mode == "block":  # the env's rule there: starts and target connected to (0,0,0)
+                        _, label = connected_components(grid_graph(~obstacles, MOVES[moves_name]), directed=False)
+                        free = free[label[np.ravel_multi_index(tuple(free.T), shape)] == label[0]]
+                    target = free[rng.integers(len(free))]
+                else:
+                    obstacles[-1, -1, -1] = False
                 starts = rng.integers(0, shape, size=(int(rng.integers(1, 3)), 3))
-                moves = MOVES[moves_name]
-                result = solve(obstacles, starts, moves, mode, horizon)
-                expected = brute_force(obstacles, starts, moves, mode, horizon)
-                assert result.optimal
-                if expected is None:
-                    assert not result.delivered and len(result.actions) == 0
-                    outcomes["no plan"] += 1
-                    continue
-                assert result.delivered and (result.collisions, result.steps) == expected
-                assert (result.collisions, result.steps) == replay(obstacles, starts, moves_name, mode, result.actions)
-                outcomes["collisions" if expected[0] else "collision-free"] += 1
+                if any_target and mode == "block":  # a particle never enters an obstacle there
+                    starts = free[rng.integers(len(free), size=len(starts))]
+                check_against_brute_force(outcomes, obstacles, starts, moves_name, mode, horizon, target)
     assert min(outcomes.values()) >= 3, outcomes  # every kind of answer was checked
 
 
-def replay(obstacles, starts, moves_name, mode, actions):
-    """(collisions, steps) of `actions` in SwarmEnv, which must terminate exactly at the last action."""
+def replay(obstacles, starts, moves_name, mode, actions, target=None):
+    """(collisions, steps) of `actions` in SwarmEnv (its target=point at `target`, if given), which must
+    terminate exactly at the last action."""
     ms = make_mapset(obstacles[None], [[(0, 0, 0)]], np.asarray(starts)[None])
+    point = {} if target is None else {"target": "point", "target_point": [int(c) for c in target]}
     cfg = EnvConfig(num_particles=len(starts), start_box=min(obstacles.shape) - 1, starts="dataset", obstacles=mode,
-                    moves=moves_name, max_steps=len(actions) + 1)
+                    moves=moves_name, max_steps=len(actions) + 1, **point)
     env = SwarmEnv(cfg, ms, num_envs=1)
     env.reset()
     collisions = 0

@@ -57,7 +57,7 @@ def bench(args) -> dict:
 
 def _row(config, generator: str, side: int, args) -> dict:
     count = config.env.num_particles
-    maps = evaluate.with_start_sets(evaluate.held_out_maps(config, [count]), config.env.start_box, count,
+    maps = evaluate.with_start_sets(evaluate.held_out_maps(config, [count]), config.env, count,
                                     config.eval.data_seed)
     env_cfg = dataclasses.replace(config.env, starts="dataset")
     policy = PolicyController(load_policy(config.eval.checkpoint, dataclasses.asdict(config)), greedy=True)

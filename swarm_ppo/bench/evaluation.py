@@ -29,7 +29,7 @@ def bench(args) -> dict:
     extra = [f"device={args.device}", f"eval.checkpoint={args.checkpoint}", f"eval.num_maps={args.episodes}"]
     base = variants.compose(args.experiment, variants.BASELINE, extra)
     count = base.env.num_particles
-    maps = evaluate.with_start_sets(evaluate.held_out_maps(base, [count]), base.env.start_box, count,
+    maps = evaluate.with_start_sets(evaluate.held_out_maps(base, [count]), base.env, count,
                                     base.eval.data_seed)
     env_cfg = dataclasses.replace(base.env, starts="dataset")
     results = []
