@@ -177,8 +177,8 @@ class ImitateConfig:
 
 
 CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "move_to_extremum",
-               "static_shortest_path")
-CORNER_CONTROLLERS = ("corner", "follow_path", "move_to_extremum", "static_shortest_path")  # plan toward t only
+               "static_shortest_path", "compaction", "collect_pairs")
+CORNER_CONTROLLERS = ("corner", "follow_path")  # they steer toward t only
 
 
 @dataclass
@@ -405,12 +405,13 @@ def validate(cfg: Config | DictConfig) -> Config:
                           "(ppo.normalize_advantages=true)")
     ev = cfg.eval
     _choice("eval.controller", ev.controller, CONTROLLERS)
-    if ev.controller in ("move_to_extremum", "static_shortest_path") and e.obstacles != "block":
-        raise ConfigError(f"eval.controller={ev.controller} gathers against obstacles and needs env.obstacles=block "
-                          f"(got {e.obstacles!r})")
+    if ev.controller == "compaction" and e.obstacles != "pass":
+        raise ConfigError("eval.controller=compaction stacks the swarm in a corner, which obstacles can prevent; it "
+                          f"needs env.obstacles=pass (got {e.obstacles!r})")
     if e.target != "corner" and ev.controller in CORNER_CONTROLLERS:
+        others = ", ".join(c for c in CONTROLLERS if c not in CORNER_CONTROLLERS)
         raise ConfigError(f"eval.controller={ev.controller} steers toward the paper's corner t; with env.target="
-                          f"{e.target} choose one of checkpoint, random, oracle")
+                          f"{e.target} choose one of {others}")
     for key in ("num_maps", "num_envs", "oracle_budget"):
         _positive(f"eval.{key}", getattr(ev, key))
     most = min(MAX_PARTICLES, start_cells(e))

@@ -12,54 +12,15 @@ builds whichever controller `eval.controller` names.
 from __future__ import annotations
 
 import dataclasses
-import functools
-import itertools
 
 import numpy as np
 import torch
 
 from swarm_ppo import checkpoint
 from swarm_ppo.config import Config, ConfigError
-from swarm_ppo.oracle import UNREACHABLE, OracleResult, distance_fields, solve, transitions
-
-
-def corner_sequence(moves: np.ndarray, size) -> np.ndarray:
-    """(L,) int64 shortest action sequence that clamps every start into t = size - 1.
-
-    After a sequence of moves, coordinate k of the particle that started at the origin (always in the
-    start set) is at most the number of moves with a positive k component, so a sequence that works needs
-    at least n_k - 1 of those per axis. Replacing each move by its positive part (itself a move in every
-    set of `swarm_ppo.moves`) keeps a sequence working, and with non-negative moves that bound suffices:
-    the clamp holds every particle at t_k once it has had n_k - 1 pushes. So the shortest sequence is a
-    smallest multiset of non-negative moves covering (n-1, m-1, l-1), found by dynamic programming.
-    """
-    moves = tuple(tuple(int(c) for c in m) for m in moves)
-    return np.array(_cover(moves, tuple(int(n) - 1 for n in size)), dtype=np.int64)
-
-
-@functools.lru_cache(maxsize=16)
-def _cover(moves: tuple, need: tuple) -> tuple:
-    pushes = [(a, m) for a, m in enumerate(moves) if min(m) >= 0]
-
-    def rest(r, m):
-        return tuple(max(x - y, 0) for x, y in zip(r, m, strict=True))
-
-    def progress(r, m):  # the move pushes an axis that is still short of t
-        return any(x and y for x, y in zip(r, m, strict=True))
-
-    # fewest[r]: fewest non-negative moves covering the residual requirement r. Lexicographic order
-    # visits rest(r, m) before r.
-    fewest = {}
-    for r in itertools.product(*(range(k + 1) for k in need)):
-        fewest[r] = 1 + min(fewest[rest(r, m)] for _, m in pushes if progress(r, m)) if any(r) else 0
-    sequence, r = [], need
-    while any(r):
-        best = [(a, m) for a, m in pushes if progress(r, m) and fewest[rest(r, m)] == fewest[r] - 1]
-        # among optimal moves, push the axes with the most left to go: the swarm travels near the diagonal
-        a, m = max(best, key=lambda am: (sum(x * y for x, y in zip(r, am[1], strict=True)), -am[0]))
-        sequence.append(a)
-        r = rest(r, m)
-    return tuple(sequence)
+from swarm_ppo.cost_to_go import distances
+from swarm_ppo.gathering import collect_pairs_plan, compaction_plan, corner_sequence
+from swarm_ppo.oracle import OracleResult, solve
 
 
 def _corner(env) -> torch.Tensor:
@@ -191,45 +152,47 @@ class OracleController(PlanReplay):
 
 
 class _Gathering:
-    """Closed-loop block-mode gathering with t as the gathering point (docs/baselines.md).
+    """Closed-loop gathering with the episode's target as the gathering point (docs/baselines.md).
 
-    Both algorithms track one particle at a time and move it along a shortest path to t, read from a
-    per-map field of single-particle steps-to-t under block-mode moves (computed once per map, when an
-    environment first starts on it). A particle that cannot reach t is ignored. `tracked` is -1 while no
-    particle is tracked.
+    Both algorithms track one particle at a time and move it along a shortest path to the target, read from a
+    field of single-particle cost-to-go (`cost_to_go.distances`: steps in `block` mode, where a refused move
+    never helps; steps + env.potential_collision_cost per collision in `pass` mode), computed per map and target
+    when an environment starts an episode there, and cached. A particle that cannot reach the target is ignored.
+    `tracked` is -1 while no particle is tracked.
     """
 
     def __init__(self):
         self.env = None
 
     def _bind(self, env) -> None:
-        if env.cfg.obstacles != "block":
-            raise ValueError(f"{type(self).__name__} needs env.obstacles='block', got {env.cfg.obstacles!r}")
         self.env = env
-        self.moves = env.moves.cpu().numpy()
-        self.field = torch.full((env.num_maps, env.voxels), UNREACHABLE, dtype=torch.int32, device=env.device)
-        self.have_field = np.zeros(env.num_maps, dtype=bool)
+        self.field = torch.zeros(env.num_envs, env.voxels, device=env.device)  # (B, V) each episode's field
+        self.cache: dict[tuple[int, int], torch.Tensor] = {}  # (map, flat target) -> (V,)
         self.tracked = torch.full((env.num_envs,), -1, dtype=torch.long, device=env.device)
 
-    def _fields_for(self, env, maps: torch.Tensor) -> None:
-        for m in np.unique(maps.cpu().numpy()):
-            if not self.have_field[m]:
-                steps, _ = distance_fields(*transitions(env.maps.obstacles[m], self.moves, "block"))
-                self.field[m] = torch.from_numpy(steps).to(env.device)
-                self.have_field[m] = True
+    def _fields_for(self, env, idx: torch.Tensor) -> None:
+        maps, goals = env.map_index[idx], (env.target[idx] * env.strides).sum(-1)
+        keys = list(zip(maps.tolist(), goals.tolist(), strict=True))
+        missing = sorted(set(keys) - set(self.cache))
+        if missing:
+            m, g = (torch.tensor(c, device=env.device) for c in zip(*missing, strict=True))
+            fields = distances(env.obstacles[m], env.moves, env.cfg.obstacles, env.cfg.potential_collision_cost, g)
+            self.cache.update(zip(missing, fields, strict=True))
+        self.field[idx] = torch.stack([self.cache[k] for k in keys])
 
     def __call__(self, env, obs) -> torch.Tensor:
         if self.env is not env:
             self._bind(env)
         starting = env.steps == 0
         if bool(starting.any()):  # a host sync on CUDA
-            self._fields_for(env, env.map_index[starting])
+            self._fields_for(env, starting.nonzero().squeeze(1))
         flat = (env.positions * env.strides).sum(-1)  # (B, P)
-        dist = self.field[env.map_index[:, None], flat]  # (B, P) steps to t
-        active = ~env.delivered & (dist < UNREACHABLE)
+        dist = self.field.gather(1, flat)  # (B, P) cost to the target
+        active = ~env.delivered & torch.isfinite(dist)
         tracked_done = ~active.gather(1, self.tracked.clamp(min=0)[:, None]).squeeze(1)
         self.tracked = torch.where(starting | ((self.tracked >= 0) & tracked_done), -1, self.tracked)
-        succ = self.field[env.map_index[:, None, None], _successors(env, env.positions)]  # (B, P, A) steps to t
+        b, p = flat.shape
+        succ = self.field.gather(1, _successors(env, env.positions).view(b, -1)).view(b, p, -1)  # (B, P, A)
         return self.act(env, dist, active, succ)
 
     def act(self, env, dist, active, succ) -> torch.Tensor:
@@ -237,15 +200,15 @@ class _Gathering:
 
     def _follow(self, succ: torch.Tensor) -> torch.Tensor:
         """(B,) the first move of the tracked particle's shortest path: the lowest-index action that brings
-        it one step closer to t. A fixed tie-break makes the path from where it was picked a static one."""
+        it one step closer to the target. A fixed tie-break makes the path from where it was picked a static one."""
         b, _, a = succ.shape
         return succ.gather(1, self.tracked.clamp(min=0)[:, None, None].expand(b, 1, a)).squeeze(1).argmin(1)
 
 
 class StaticShortestPathController(_Gathering):
-    """StaticShortestPath (Becker, Fekete et al., ICRA 2020; Mahadev et al., CASE 2016), t as the goal: track
-    the undelivered particle farthest from t in steps, move it along its shortest path until it is
-    delivered, repeat. Delivers every particle that can reach t within P * max distance steps."""
+    """StaticShortestPath (Becker, Fekete et al., ICRA 2020; Mahadev et al., CASE 2016): one particle at a time.
+    Track the undelivered particle farthest from the target, move it along its shortest path until it is
+    delivered, repeat. Delivers every particle that can reach the target within P * max distance steps."""
 
     def act(self, env, dist, active, succ):
         pick = torch.where(active, dist, -1).argmax(1)  # farthest; ties: lowest particle index
@@ -254,14 +217,14 @@ class StaticShortestPathController(_Gathering):
 
 
 class MoveToExtremumController(_Gathering):
-    """MoveToExtremum (Mahadev et al., CASE 2016; Becker, Fekete et al., ICRA 2020) in 3D, with the extremum
-    at t, the free voxel farthest along (1, 1, 1).
+    """MoveToExtremum (Mahadev et al., CASE 2016; Becker, Fekete et al., ICRA 2020) in 3D, gathering at the
+    target (for the paper's t, the free voxel farthest along (1, 1, 1): the extremum).
 
-    Between tracked particles, while some action lowers the sum over undelivered particles of steps to t,
-    take the action that lowers it most (greedy=True; this gathers the swarm against walls and towards t
-    with every particle moving). Then track the undelivered particle most opposite the extremum (largest
-    L1 gap to t) and move it along its shortest path until it is delivered. Delivers every particle that
-    can reach t within (initial sum) + P * max distance steps.
+    Between tracked particles, while some action lowers the sum over undelivered particles of the cost to the
+    target, take the action that lowers it most (greedy=True; this gathers the swarm against walls and towards
+    the target with every particle moving). Then track the undelivered particle with the largest L1 gap to the
+    target and move it along its shortest path until it is delivered. Delivers every particle that can reach the
+    target within (initial sum) + P * max distance steps.
     """
 
     def __init__(self, greedy: bool = True):
@@ -274,10 +237,44 @@ class MoveToExtremumController(_Gathering):
         after = torch.where(active[..., None], succ, 0).sum(1)  # (B, A) the sum after each action
         best = after.argmin(1)  # ties: lowest action index
         descend = idle & (after.gather(1, best[:, None]).squeeze(1) < total) & self.greedy
-        gap = (env.upper - env.positions).sum(-1)  # (B, P) L1 gap to the extremum
+        gap = (env.target[:, None] - env.positions).abs().sum(-1)  # (B, P) L1 gap to the target
         pick = torch.where(active, gap, -1).argmax(1)
         self.tracked = torch.where(idle & ~descend, pick, self.tracked)
         return torch.where(descend, best, self._follow(succ))
+
+
+class CompactionController(PlanReplay):
+    """`pass` mode: push the swarm into the corner of the map that makes the cheapest whole plan, where the clamp
+    stacks it on one voxel, then move the stack to the target as one (`gathering.compaction_plan`)."""
+
+    def _bind(self, env) -> None:
+        if env.cfg.obstacles != "pass":
+            raise ValueError(f"CompactionController needs env.obstacles='pass', got {env.cfg.obstacles!r}")
+        super()._bind(env)
+
+    def plan(self, env, idx):
+        return _plans(env, idx, lambda grid, starts, target: compaction_plan(
+            grid, starts, target, env.moves.cpu().numpy(), env.max_steps))
+
+
+class CollectPairsController(PlanReplay):
+    """Collect pairs, then move (Mahadev et al., CASE 2016; `gathering.collect_pairs_plan`), both modes."""
+
+    def plan(self, env, idx):
+        return _plans(env, idx, lambda grid, starts, target: collect_pairs_plan(
+            grid, starts, target, env.moves.cpu().numpy(), env.cfg.obstacles, env.max_steps))
+
+
+def _plans(env, idx: torch.Tensor, planner) -> tuple[torch.Tensor, torch.Tensor]:
+    """(D, L) padded plans and (D,) lengths of `planner(grid, starts, target)` for the environments `idx`."""
+    plans = [planner(env.maps.obstacles[m], pos, target) for m, pos, target in
+             zip(env.map_index[idx].tolist(), env.positions[idx].cpu().numpy(), env.target[idx].cpu().numpy(),
+                 strict=True)]
+    lengths = torch.tensor([len(p) for p in plans], dtype=torch.long, device=env.device)
+    padded = np.zeros((len(plans), max(1, int(lengths.max()))), dtype=np.int64)
+    for row, p in zip(padded, plans, strict=True):
+        row[: len(p)] = p
+    return torch.from_numpy(padded).to(env.device), lengths
 
 
 class PolicyController:
@@ -300,6 +297,8 @@ BASELINES = {
     "oracle": OracleController,
     "move_to_extremum": MoveToExtremumController,
     "static_shortest_path": StaticShortestPathController,
+    "compaction": CompactionController,
+    "collect_pairs": CollectPairsController,
 }
 
 

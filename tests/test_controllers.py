@@ -12,12 +12,12 @@ from swarm_ppo.controllers import (
     BASELINES,
     OracleController,
     RandomController,
-    corner_sequence,
     make_baseline,
     make_controller,
 )
 from swarm_ppo.dataset import generate
 from swarm_ppo.env import SwarmEnv
+from swarm_ppo.gathering import corner_sequence
 from swarm_ppo.moves import MOVES
 from swarm_ppo.reference import grid_graph
 from tests.conftest import make_mapset
@@ -229,12 +229,11 @@ def test_gathering_delivers_everything_on_connected_maps(name, moves_name):
     assert ((finished >= 1) & (finished <= bound)).all()
 
 
-@pytest.mark.parametrize("name", ["static_shortest_path", "move_to_extremum"])
-def test_gathering_needs_block_mode(name):
+def test_compaction_needs_pass_mode():
     ms = make_mapset(np.zeros((1, 3, 3, 3)), [[(0, 0, 0)]], [[(0, 0, 0)]])
-    env = SwarmEnv(EnvConfig(num_particles=1, start_box=0, starts="dataset", obstacles="pass"), ms, num_envs=1)
-    with pytest.raises(ValueError, match="env.obstacles='block'"):
-        make_baseline(name)(env, env.reset())
+    env = SwarmEnv(EnvConfig(num_particles=1, start_box=0, starts="dataset", obstacles="block"), ms, num_envs=1)
+    with pytest.raises(ValueError, match="env.obstacles='pass'"):
+        make_baseline("compaction")(env, env.reset())
 
 
 def test_random_controller_is_seeded_and_leaves_the_env_stream_alone():

@@ -388,3 +388,58 @@ def test_training_with_random_targets_resumes_exactly_and_checkpoints_know_their
     assert checkpoint.load_policy(tmp_path / "grid", point) is not None  # any target but the corner
     with pytest.raises(checkpoint.CheckpointError, match=r"env\.target: checkpoint random vs run corner"):
         checkpoint.load_policy(tmp_path / "grid", dataclasses.asdict(validate(compose_config("experiment=exp1"))))
+
+
+def baseline_episodes(cfg: EnvConfig, ms, controller) -> dict:
+    from swarm_ppo.evaluate import run_episodes
+
+    env = SwarmEnv(cfg, ms, num_envs=ms.num_maps, seed=21)
+    return run_episodes(env, controller, ms.num_maps)
+
+
+@pytest.mark.parametrize("mode", ["pass", "block"])
+def test_baselines_for_any_target_deliver_and_never_beat_the_oracle(mode):
+    """On small maps with random targets: one particle at a time (static_shortest_path) and collect-pairs deliver
+    every swarm given time, compaction too (pass mode), move_to_extremum mostly; none has fewer (collisions, steps)
+    than the exact oracle, lexicographically, on a map where the oracle finished."""
+    from swarm_ppo.controllers import make_baseline
+
+    n = 24
+    grids = random_maps(9, n, shape=(4, 4, 4), density=0.2)
+    grids[:, :2, :2, :2] = False
+    starts = np.array([[(0, 0, 0), (1, 0, 1), (0, 1, 1)]] * n)
+    ms = make_mapset(grids, [[(0, 0, 0)]] * n, starts)
+    cfg = EnvConfig(num_particles=3, start_box=1, starts="dataset", target="random", obstacles=mode, max_steps=60)
+    oracle = make_baseline("oracle", budget=500_000)
+    best = baseline_episodes(cfg, ms, oracle)
+    assert best["reached_all"].all()
+    names = ["static_shortest_path", "collect_pairs", "move_to_extremum"] + (["compaction"] if mode == "pass" else [])
+    for name in names:
+        got = baseline_episodes(cfg, ms, make_baseline(name))
+        if name != "move_to_extremum":
+            assert got["reached_all"].all(), name
+        else:
+            assert got["reached_all"].mean() >= 0.5
+        order = np.argsort(got["map_index"])
+        mine = np.stack([got["collisions"], got["steps"]], 1)[order]
+        theirs = np.stack([best["collisions"], best["steps"]], 1)[np.argsort(best["map_index"])]
+        for (c, s), (oc, os_), done in zip(mine, theirs, got["reached_all"][order], strict=True):
+            if done:
+                assert (c, s) >= (oc, os_), name
+
+
+def test_collect_pairs_merges_on_the_border_and_compaction_stacks_in_a_corner():
+    """Hand-checked: on an empty 4^3 map, particles at (0,0,0) and (0,1,0) merge after one -y push; the compaction
+    plan toward target (2,2,2) pushes into (0,0,0) (one diagonal (-1,-1,0)) and then walks (0,0,0) -> (2,2,2),
+    three moves with the same-sign diagonals; collect-pairs merges the same two with that diagonal, then walks."""
+    from swarm_ppo.gathering import _merge_search, collect_pairs_plan, compaction_plan
+    from swarm_ppo.oracle import transitions
+
+    grid = np.zeros((4, 4, 4), dtype=bool)
+    nxt, _ = transitions(grid, MOVES["paper12"], "pass", flat_index((2, 2, 2), grid.shape))
+    assert _merge_search(nxt.astype(np.int64), 0, flat_index((0, 1, 0), grid.shape)).tolist() == [3]  # -y
+    starts = np.array([(0, 0, 0), (1, 1, 0)])
+    plan = compaction_plan(grid, starts, (2, 2, 2), MOVES["paper12"], 20)
+    assert plan[0] == 7 and len(plan) == 1 + 3  # (-1,-1,0), then (0,0,0) -> (2,2,2) in 3 same-sign moves
+    pairs = collect_pairs_plan(grid, starts, np.array((2, 2, 2)), MOVES["paper12"], "pass", 20)
+    assert pairs[0] == 7 and len(pairs) == 4

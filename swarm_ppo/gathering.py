@@ -1,0 +1,186 @@
+"""Classical plans that gather a swarm with one uniform input (docs/baselines.md).
+
+- `corner_sequence`: the shortest push that clamps every start into the paper's corner t.
+
+The plans for any target (issue 22) each work on one map and one start set, on the single-particle tables of
+`oracle.transitions` (the env's own movement rule, the target absorbing), and return an action sequence cut at
+the horizon:
+
+- `compaction_plan` (`pass` mode): push the swarm into a corner of the map, where the clamp stacks every
+  particle on one voxel, then move the stack along one particle's best route to the target. Of the eight corners it
+  takes the one whose whole plan has the fewest collisions, then steps.
+- `collect_pairs_plan` (Mahadev, Krupke, Reinhardt, Fekete, Becker, CASE 2016): while the undelivered particles
+  stand on more than one voxel, take the closest pair (L1) and apply the shortest action sequence that brings those
+  two onto one voxel (a breadth-first search over pairs of voxels; the border, `block` obstacles and the absorbing
+  target are what can merge them); a pair that cannot merge has its farther particle delivered alone. Then the
+  stack moves to the target as one.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+
+import numba
+import numpy as np
+
+from swarm_ppo.oracle import solve, transitions
+
+
+def corner_sequence(moves: np.ndarray, size) -> np.ndarray:
+    """(L,) int64 shortest action sequence that clamps every start into t = size - 1.
+
+    After a sequence of moves, coordinate k of the particle that started at the origin (always in the
+    start set) is at most the number of moves with a positive k component, so a sequence that works needs
+    at least n_k - 1 of those per axis. Replacing each move by its positive part (itself a move in every
+    set of `swarm_ppo.moves`) keeps a sequence working, and with non-negative moves that bound suffices:
+    the clamp holds every particle at t_k once it has had n_k - 1 pushes. So the shortest sequence is a
+    smallest multiset of non-negative moves covering (n-1, m-1, l-1), found by dynamic programming.
+    """
+    return push_sequence(moves, tuple(int(n) - 1 for n in size))
+
+
+def push_sequence(moves: np.ndarray, need) -> np.ndarray:
+    """(L,) int64 fewest actions whose moves, counting only those with no negative component, push axis k at least
+    need[k] times (`corner_sequence`'s argument, for any corner: flip the moves' signs toward it first)."""
+    moves = tuple(tuple(int(c) for c in m) for m in moves)
+    return np.array(_cover(moves, tuple(int(n) for n in need)), dtype=np.int64)
+
+
+@functools.lru_cache(maxsize=256)
+def _cover(moves: tuple, need: tuple) -> tuple:
+    pushes = [(a, m) for a, m in enumerate(moves) if min(m) >= 0]
+
+    def rest(r, m):
+        return tuple(max(x - y, 0) for x, y in zip(r, m, strict=True))
+
+    def progress(r, m):  # the move pushes an axis that is still short of its need
+        return any(x and y for x, y in zip(r, m, strict=True))
+
+    # fewest[r]: fewest non-negative moves covering the residual requirement r. Lexicographic order
+    # visits rest(r, m) before r.
+    fewest = {}
+    for r in itertools.product(*(range(k + 1) for k in need)):
+        fewest[r] = 1 + min(fewest[rest(r, m)] for _, m in pushes if progress(r, m)) if any(r) else 0
+    sequence, r = [], need
+    while any(r):
+        best = [(a, m) for a, m in pushes if progress(r, m) and fewest[rest(r, m)] == fewest[r] - 1]
+        # among optimal moves, push the axes with the most left to go: the swarm travels near the diagonal
+        a, m = max(best, key=lambda am: (sum(x * y for x, y in zip(r, am[1], strict=True)), -am[0]))
+        sequence.append(a)
+        r = rest(r, m)
+    return tuple(sequence)
+
+
+def _flat(voxels: np.ndarray, shape) -> np.ndarray:
+    return np.ravel_multi_index(tuple(np.asarray(voxels, dtype=np.int64).reshape(-1, 3).T), shape)
+
+
+def _apply(nxt: np.ndarray, hit: np.ndarray, at: np.ndarray, actions, goal: int) -> tuple[np.ndarray, int]:
+    """Particles at flat voxels `at` (P,) after `actions`: where they end, and the collisions on the way (delivered
+    particles are static and collide no more)."""
+    at, collisions = at.copy(), 0
+    for a in actions:
+        moving = at != goal
+        collisions += int(hit[at[moving], a].sum())
+        at = np.where(moving, nxt[at, a], at)
+    return at, collisions
+
+
+def _route(obstacles, start: np.ndarray, target, moves, mode, horizon) -> np.ndarray | None:
+    """One particle's fewest-collision, then fewest-step actions from `start` (3,) to the target, or None."""
+    result = solve(obstacles, start[None], moves, mode, max(horizon, 0), target=target)
+    return result.actions if result.delivered else None
+
+
+def compaction_plan(obstacles: np.ndarray, starts: np.ndarray, target, moves: np.ndarray, horizon: int) -> np.ndarray:
+    """`pass` mode: the best corner compaction followed by one route to the target (module doc), at most
+    `horizon` actions."""
+    shape, upper = obstacles.shape, np.array(obstacles.shape) - 1
+    nxt, hit = transitions(obstacles, moves, "pass", int(_flat(target, shape)[0]))
+    goal, at = int(_flat(target, shape)[0]), _flat(starts, shape)
+    best = None
+    for corner in itertools.product(*[(0, u) for u in upper]):
+        signs = np.where(np.array(corner) > 0, 1, -1)
+        need = tuple(int(n) for n in np.abs(np.array(corner) - starts).max(0))
+        push = list(push_sequence(moves * signs, need))
+        stacked, hits = _apply(nxt, hit, at, push, goal)
+        left = stacked[stacked != goal]
+        route = [] if len(left) == 0 else _route(obstacles, np.array(corner), target, moves, "pass",
+                                                 horizon - len(push))
+        if route is None:
+            continue
+        _, route_hits = _apply(nxt, hit, stacked, route, goal)
+        cost = (hits + route_hits, len(push) + len(route))
+        if best is None or cost < best[0]:
+            best = cost, push + list(route)
+    return np.array([] if best is None else best[1][:horizon], dtype=np.int64)
+
+
+@numba.njit(cache=True)
+def _merge_search(nxt, p, q):
+    """Fewest actions that bring particles at voxels p and q onto one voxel, by breadth-first search over
+    unordered pairs (a, b), a < b; empty when none exists."""
+    num_voxels, num_actions = nxt.shape
+    parent = np.full(num_voxels * num_voxels, -1, np.int64)
+    via = np.zeros(num_voxels * num_voxels, np.int8)
+    start = min(p, q) * num_voxels + max(p, q)
+    parent[start] = start
+    queue = np.empty(num_voxels * num_voxels, np.int64)
+    head, tail = 0, 1
+    queue[0] = start
+    while head < tail:
+        state = queue[head]
+        head += 1
+        a, b = state // num_voxels, state % num_voxels
+        for act in range(num_actions):
+            a2, b2 = nxt[a, act], nxt[b, act]
+            if a2 == b2:  # merged: walk back to the start
+                length, walk = 1, state
+                while walk != start:
+                    length += 1
+                    walk = parent[walk]
+                out = np.empty(length, np.int64)
+                out[length - 1] = act
+                for i in range(length - 2, -1, -1):
+                    out[i] = via[state]
+                    state = parent[state]
+                return out
+            key = min(a2, b2) * num_voxels + max(a2, b2)
+            if parent[key] < 0:
+                parent[key] = state
+                via[key] = act
+                queue[tail] = key
+                tail += 1
+    return np.zeros(0, np.int64)
+
+
+def collect_pairs_plan(obstacles: np.ndarray, starts: np.ndarray, target, moves: np.ndarray, mode: str,
+                       horizon: int) -> np.ndarray:
+    """Collect pairs, then move (module doc), at most `horizon` actions."""
+    shape = obstacles.shape
+    goal = int(_flat(target, shape)[0])
+    nxt, hit = transitions(obstacles, moves, mode, goal)
+    at, plan = _flat(starts, shape), []
+    while len(plan) < horizon:
+        left = np.unique(at[at != goal])
+        if len(left) == 0:
+            break
+        if len(left) == 1:
+            route = _route(obstacles, np.array(np.unravel_index(left[0], shape)), target, moves, mode,
+                           horizon - len(plan))
+            plan += [] if route is None else list(route)
+            break
+        coords = np.stack(np.unravel_index(left, shape), -1)  # (K, 3)
+        gaps = np.abs(coords[:, None] - coords[None]).sum(-1) + np.eye(len(left), dtype=np.int64) * (1 << 40)
+        i, j = np.unravel_index(gaps.argmin(), gaps.shape)
+        step = list(_merge_search(nxt.astype(np.int64), int(left[i]), int(left[j])))
+        if not step:  # this pair never meets: deliver the farther of the two alone (the target absorbs it)
+            far = max((i, j), key=lambda k: np.abs(coords[k] - np.asarray(target)).sum())
+            step = _route(obstacles, coords[far], target, moves, mode, horizon - len(plan))
+            if step is None:
+                break
+            step = list(step)
+        plan += step
+        at, _ = _apply(nxt, hit, at, step, goal)
+    return np.array(plan[:horizon], dtype=np.int64)
