@@ -1,16 +1,18 @@
 #!/usr/bin/env bash
-# Train and evaluate navigation-recipe runs one after another (experiments/nav.md); safe to rerun: a run
-# whose eval files exist is skipped, a run interrupted mid-training resumes from its last checkpoint.
-#   bash experiments/nav_runs.sh NAME EXPERIMENT SEED [override ...]
-# Training goes to outputs/nav/NAME; its metrics, config and held-out evaluations (200 maps from
-# eval.data_seed, sampled and greedy actions) are copied to experiments/results/nav/NAME.
+# Train and evaluate navigation-recipe runs one after another (experiments/nav.md; with GROUP=targets the target
+# experiments of experiments/targets.md); safe to rerun: a run whose eval files exist is skipped, a run interrupted
+# mid-training resumes from its last checkpoint.
+#   [GROUP=targets] bash experiments/nav_runs.sh NAME EXPERIMENT SEED [override ...]
+# Training goes to outputs/GROUP/NAME (GROUP: nav unless set); its metrics, config and held-out evaluations (200
+# maps from eval.data_seed, sampled and greedy actions) are copied to experiments/results/GROUP/NAME.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 name=$1 experiment=$2 seed=$3
 shift 3
-run=outputs/nav/$name
-out=experiments/results/nav/$name
+GROUP=${GROUP:-nav}
+run=outputs/$GROUP/$name
+out=experiments/results/$GROUP/$name
 mkdir -p "$out"
 if [[ -f $out/eval_greedy.json ]]; then echo "$name: done"; exit 0; fi
 start=$(date +%s)
@@ -24,5 +26,5 @@ cp "$run/metrics.jsonl" "$run/config.yaml" "$out/"
 for mode in sampled greedy; do
   greedy=false; [[ $mode == greedy ]] && greedy=true
   $PY -m swarm_ppo.evaluate experiment="$experiment" seed="$seed" "$@" eval.checkpoint="$run" eval.num_maps=200 \
-    eval.greedy=$greedy eval.out="$PWD/$out/eval_$mode.json" hydra.run.dir="outputs/nav/eval/$name/$mode" | tail -n +3
+    eval.greedy=$greedy eval.out="$PWD/$out/eval_$mode.json" hydra.run.dir="outputs/$GROUP/eval/$name/$mode" | tail -n +3
 done

@@ -154,8 +154,8 @@ def draw_episode(ax, episode: Episode, upto: int | None = None, legend: bool = T
     ax.scatter(*shown[0].T, s=110, color=colors, edgecolors="darkgreen", depthshade=False)
     ax.plot(*shown[-1].T, ls="", marker="o", ms=6, mfc="white", mec="darkgreen", mew=1.5)
     if legend:
-        handles = [Patch(facecolor=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, label="obstacle"),
-                   Line2D([], [], color="red", lw=4, alpha=0.85, label="optimal path"),
+        path = [Line2D([], [], color="red", lw=4, alpha=0.85, label="optimal path")] if len(episode.path) else []
+        handles = [Patch(facecolor=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, label="obstacle"), *path,
                    Line2D([], [], ls="", marker="o", ms=11, color="red", label="target"),
                    Line2D([], [], color=colors[-1], lw=2, label="particle trajectories"),
                    Line2D([], [], ls="", marker="o", ms=9, color=colors[0], mec="darkgreen", label="start"),

@@ -1,0 +1,29 @@
+# @package _global_
+# Targets anywhere (issue 22, docs/targets.md): nav1's navigation recipe with a random target per episode, a free
+# voxel outside the start box, on experiment 1's maps, 2 particles from {0..2}^3, obstacles=pass. Evaluated on
+# held-out maps, whose targets are held out with them.
+defaults:
+  - override /data: room10
+experiment_name: target1
+env:
+  num_particles: 2
+  start_box: 2
+  max_steps: 50
+  obstacles: pass
+  target: random
+  obs: ego
+  reward_potential: 1.0
+  reward_distance: 0.0
+  reward_path: 0.0
+  reward_collision: -10.0
+  reward_target: 10.0
+  delivered_reward: once
+model:
+  conv_channels: [16, 32]
+  feature_dim: 64
+  head_dim: 64
+  value_head: linear
+ppo:
+  total_episodes: 30000
+  learning_rate: 3e-4
+  entropy_coef: 0.01

@@ -1,0 +1,131 @@
+"""Tables of experiments/targets.md, computed from the JSON files under experiments/results/targets/ (nothing typed
+by hand): `python experiments/targets_report.py` prints them, `--write` puts them into targets.md between its
+markers.
+
+Per setting (target1, target1_block, target5, target5_block): each training seed's held-out result, sampled and
+greedy, beside every baseline on the same maps, start sets and targets; steps against the oracle's minimum per map
+(where both delivered); and the issue's targets, met or missed, by how much."""
+
+from __future__ import annotations
+
+import io
+import re
+import statistics
+import sys
+from pathlib import Path
+
+from nav_report import load, per_count, rate, seed_label, spread
+
+RESULTS = Path(__file__).resolve().parent / "results" / "targets"
+REPORT = Path(__file__).resolve().parent / "targets.md"
+SETTINGS = ("target1", "target1_block", "target5", "target5_block")
+BASELINES = ("compaction", "collect_pairs", "static_shortest_path", "move_to_extremum", "random")
+CLASSICAL = BASELINES[:-1]  # the planning baselines; random is the floor
+# Levers, each a seed-0 run named SETTING_LEVER_seed0 beside the setting's own seed 0 (experiments/targets.md)
+LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000"}}
+MARKERS = ("<!-- tables:start -->", "<!-- tables:end -->")  # nav_report.py's convention
+
+
+def episodes(result: dict) -> dict:
+    return next(iter(per_count(result).values()))["episodes"]
+
+
+def steps_ratio(ep: dict, oracle: dict) -> float:
+    """Mean over maps where both delivered of steps / the oracle's steps (maps in the same order)."""
+    ratios = [s / o for s, o, r, ro in zip(ep["steps"], oracle["steps"], ep["reached_all"], oracle["reached_all"],
+                                          strict=True) if r and ro and o > 0]
+    return statistics.mean(ratios) if ratios else float("nan")
+
+
+def median_steps(ep: dict) -> float:
+    done = [s for s, r in zip(ep["steps"], ep["reached_all"], strict=True) if r]
+    return statistics.median(done) if done else float("nan")
+
+
+def row(label: str, result: dict, oracle: dict | None) -> str:
+    r = next(iter(per_count(result).values()))
+    ep = r["episodes"]
+    ratio = steps_ratio(ep, episodes(oracle)) if oracle else float("nan")
+    return (f"| {label} | {rate(r, 'reached_all_rate')} | {rate(r, 'collision_free_rate')} | "
+            f"{r['summary']['collisions_per_episode']['mean']:.3f} | {median_steps(ep):.1f} | {ratio:.3f} |")
+
+
+def setting_tables(setting: str, out) -> None:
+    seeds = sorted((s for s in RESULTS.glob(f"{setting}_seed*") if (s / "eval_greedy.json").is_file()),
+                   key=seed_label)
+    oracle = load(RESULTS / "baselines" / f"{setting}_oracle.json")
+    if not seeds and oracle is None:
+        return
+    print(f"\n#### {setting}\n", file=out)
+    print("| controller | all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps "
+          "(delivered) | steps / oracle's (per map, both delivered) |", file=out)
+    print("|---|---|---|---|---|---|", file=out)
+    for seed in seeds:
+        for mode in ("sampled", "greedy"):
+            print(row(f"policy {seed_label(seed)}, {mode}", load(seed / f"eval_{mode}.json"), oracle), file=out)
+    for name in (*BASELINES, "oracle"):
+        base = load(RESULTS / "baselines" / f"{setting}_{name}.json")
+        if base is not None:
+            print(row(f"`{name}`", base, oracle), file=out)
+    if not seeds:
+        return
+    print("\nAcross seeds, against the issue's targets:\n", file=out)
+    print("| actions | all delivered (≥ 0.98) | steps / oracle's (≤ 1.2) | median steps, policy vs best classical "
+          "baseline | collision-free vs best baseline |", file=out)
+    print("|---|---|---|---|---|", file=out)
+    classical = {n: load(RESULTS / "baselines" / f"{setting}_{n}.json") for n in CLASSICAL}
+    classical = {n: b for n, b in classical.items() if b is not None}
+    best_steps = min((median_steps(episodes(b)), n) for n, b in classical.items()) if classical else None
+    best_free = max((next(iter(per_count(b).values()))["summary"]["collision_free_rate"]["mean"], n)
+                    for n, b in classical.items()) if classical else None
+    for mode in ("sampled", "greedy"):
+        results = [load(s / f"eval_{mode}.json") for s in seeds]
+        summaries = [next(iter(per_count(r).values()))["summary"] for r in results]
+        ratios = [steps_ratio(episodes(r), episodes(oracle)) for r in results] if oracle else [float("nan")]
+        medians = [median_steps(episodes(r)) for r in results]
+        steps_vs = f"{spread(medians)} vs {best_steps[0]:.1f} (`{best_steps[1]}`)" if best_steps else "—"
+        free_vs = (f"{spread([s['collision_free_rate']['mean'] for s in summaries])} vs {best_free[0]:.3f} "
+                   f"(`{best_free[1]}`)") if best_free else "—"
+        print(f"| {mode} | {spread([s['reached_all_rate']['mean'] for s in summaries])} | {spread(ratios)} | "
+              f"{steps_vs} | {free_vs} |", file=out)
+
+
+def lever_table(setting: str, out) -> None:
+    runs = [(name, RESULTS / f"{setting}_{name}_seed0", what) for name, what in LEVERS.get(setting, {}).items()]
+    runs = [(n, r, w) for n, r, w in runs if (r / "eval_greedy.json").is_file()]
+    base = RESULTS / f"{setting}_seed0"
+    if not runs or not (base / "eval_greedy.json").is_file():
+        return
+    oracle = load(RESULTS / "baselines" / f"{setting}_oracle.json")
+    print(f"\n#### levers, {setting} (seed 0)\n", file=out)
+    print("| run | all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps "
+          "(delivered) | steps / oracle's (per map, both delivered) |", file=out)
+    print("|---|---|---|---|---|---|", file=out)
+    for label, run in [("the experiment as configured", base), *((f"{n}: {w}", r) for n, r, w in runs)]:
+        for mode in ("sampled", "greedy"):
+            print(row(f"{label}, {mode}", load(run / f"eval_{mode}.json"), oracle), file=out)
+
+
+def tables() -> str:
+    out = io.StringIO()
+    for setting in SETTINGS:
+        setting_tables(setting, out)
+        lever_table(setting, out)
+    return out.getvalue()
+
+
+def main() -> None:
+    text = tables()
+    if "--write" not in sys.argv:
+        print(text)
+        return
+    report = REPORT.read_text()
+    begin, end = (re.escape(m) for m in MARKERS)
+    if not re.search(f"{begin}.*{end}", report, re.S):
+        raise SystemExit(f"error: {REPORT} lacks the markers {MARKERS[0]} ... {MARKERS[1]}")
+    REPORT.write_text(re.sub(f"{begin}.*{end}", lambda _: f"{MARKERS[0]}\n{text.strip()}\n{MARKERS[1]}", report,
+                             flags=re.S))
+
+
+if __name__ == "__main__":
+    main()
