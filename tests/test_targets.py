@@ -443,3 +443,21 @@ def test_collect_pairs_merges_on_the_border_and_compaction_stacks_in_a_corner():
     assert plan[0] == 7 and len(plan) == 1 + 3  # (-1,-1,0), then (0,0,0) -> (2,2,2) in 3 same-sign moves
     pairs = collect_pairs_plan(grid, starts, np.array((2, 2, 2)), MOVES["paper12"], "pass", 20)
     assert pairs[0] == 7 and len(pairs) == 4
+
+
+def test_shipped_target1_policy_delivers_anywhere(tmp_path):
+    """experiments/models/target1.pt (120,000 episodes with random targets; experiments/targets.md) on 60 held-out
+    maps and their targets. Measured with env seeds 1-4 (other targets, other samples): sampled, every swarm
+    delivered on 1.000 of the maps each time, collision-free 0.933-1.000; greedy delivered 0.983-1.000 (0.960 on 200
+    maps, seed 0). The bounds leave 0.05 / 0.13 / 0.13 of room for other maps, seeds and float rounding."""
+    from pathlib import Path
+
+    from swarm_ppo.evaluate import evaluate
+
+    model = Path(__file__).resolve().parents[1] / "experiments" / "models" / "target1.pt"
+    base = ["experiment=target1", f"eval.checkpoint={model}", "eval.num_maps=60", "seed=1",
+            f"eval.out={tmp_path}/e.json"]
+    sampled = evaluate(compose_config(*base), tmp_path)["rows"][0]["summary"]
+    assert sampled["reached_all_rate"]["mean"] >= 0.95 and sampled["collision_free_rate"]["mean"] >= 0.80
+    greedy = evaluate(compose_config(*base, "eval.greedy=true"), tmp_path)["rows"][0]["summary"]
+    assert greedy["reached_all_rate"]["mean"] >= 0.85
