@@ -25,6 +25,7 @@ DELIVERED_REWARDS = ("every_step", "once")
 TARGETS = ("corner", "random", "point")
 ROLLOUT_STORAGE = ("obs", "state")
 PRECISIONS = ("fp32", "bf16")
+ORACLE_OBJECTIVES = ("collisions", "steps")  # fewest collisions then steps | fewest steps (Min-Gathering)
 MAX_PARTICLES = 127  # observations are uint8: 1 (obstacle) + 2 per particle must fit in 255
 
 
@@ -193,6 +194,9 @@ class EvalConfig:
     particles: list[int] = field(default_factory=list)  # particle counts to evaluate; empty: env.num_particles
     num_envs: int = 100  # maps stepped in parallel
     oracle_budget: int = 200_000  # oracle: expanded joint states per map before giving up on optimality
+    # oracle: collisions = fewest collisions, then steps | steps = fewest steps (Min-Gathering; the block-mode
+    # target experiments, docs/targets.md)
+    oracle_objective: str = "collisions"
     timing: bool = False  # exp4 (Table 1): also time one map at a time, and A*/Dijkstra/scipy on the same maps
     report: str | None = None  # write a Markdown report here (exp4: the paper's Table 1 layout)
     out: str = "eval.json"  # relative paths land in the run directory
@@ -414,6 +418,7 @@ def validate(cfg: Config | DictConfig) -> Config:
                           f"{e.target} choose one of {others}")
     for key in ("num_maps", "num_envs", "oracle_budget"):
         _positive(f"eval.{key}", getattr(ev, key))
+    _choice("eval.oracle_objective", ev.oracle_objective, ORACLE_OBJECTIVES)
     most = min(MAX_PARTICLES, start_cells(e))
     for count in ev.particles:
         if not 1 <= count <= most:

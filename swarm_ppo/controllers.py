@@ -121,12 +121,13 @@ class FollowPathController(PlanReplay):
 
 
 class OracleController(PlanReplay):
-    """Replay the joint-state oracle's plan (`swarm_ppo.oracle.solve`): fewest collisions, then fewest steps,
-    within env.max_steps. Where it finds no plan the environment gets the corner push."""
+    """Replay the joint-state oracle's plan (`swarm_ppo.oracle.solve`): fewest collisions, then fewest steps
+    (objective="steps": fewest steps), within env.max_steps. Where it finds no plan the environment gets the
+    corner push."""
 
-    def __init__(self, budget: int = 200_000):
+    def __init__(self, budget: int = 200_000, objective: str = "collisions"):
         super().__init__()
-        self.budget = budget
+        self.budget, self.objective = budget, objective
         self.results: list[OracleResult | None] = []  # the latest plan of each environment
 
     def _bind(self, env) -> None:
@@ -141,7 +142,7 @@ class OracleController(PlanReplay):
         targets = env.target[idx].cpu().numpy()
         for b, m, pos, target in zip(idx.tolist(), maps, positions, targets, strict=True):
             result = solve(env.maps.obstacles[m], pos, self.moves, env.cfg.obstacles, env.max_steps, self.budget,
-                           target)
+                           target, self.objective)
             self.results[b] = result
             plans.append(result.actions)
         lengths = torch.tensor([len(p) for p in plans], dtype=torch.long, device=env.device)
@@ -319,5 +320,6 @@ def make_controller(config: Config):
             raise ConfigError("eval.controller=checkpoint needs eval.checkpoint=RUN_DIR_OR_FILE")
         model = checkpoint.load_policy(ev.checkpoint, dataclasses.asdict(config), torch.device(config.device))
         return PolicyController(model, ev.greedy)
-    kwargs = {"oracle": {"budget": ev.oracle_budget}, "random": {"seed": config.seed}}.get(ev.controller, {})
+    kwargs = {"oracle": {"budget": ev.oracle_budget, "objective": ev.oracle_objective},
+              "random": {"seed": config.seed}}.get(ev.controller, {})
     return make_baseline(ev.controller, **kwargs)

@@ -24,7 +24,7 @@ import numpy as np
 import torch
 
 from swarm_ppo import cost_to_go
-from swarm_ppo.config import OBSTACLE_MODES
+from swarm_ppo.config import OBSTACLE_MODES, ORACLE_OBJECTIVES
 from swarm_ppo.pathfinding import _heap_pop, _heap_push
 
 UNREACHABLE = 1 << 30  # distance-field value of voxels from which t cannot be reached
@@ -275,8 +275,10 @@ def _search(nxt, hit, min_steps, min_collisions, start, horizon, budget):
 
 
 def solve(obstacles: np.ndarray, starts: np.ndarray, moves: np.ndarray, mode: str, horizon: int,
-          budget: int = 200_000, target=None) -> OracleResult:
-    """Fewest collisions, then fewest steps, to deliver every particle within `horizon` actions.
+          budget: int = 200_000, target=None, objective: str = "collisions") -> OracleResult:
+    """Fewest collisions, then fewest steps, to deliver every particle within `horizon` actions; with
+    objective="steps" fewest steps alone (Min-Gathering, Becker et al. 2020: in `block` mode a refused move can
+    be what gathers the swarm), its collisions counted afterwards.
 
     obstacles: (X, Y, Z) bool map; starts: (P, 3) particle voxels; moves: (A, 3) the env's move set;
     mode: the env's obstacle mode; horizon: the env's max_steps; budget: labels expanded before giving up
@@ -291,6 +293,8 @@ def solve(obstacles: np.ndarray, starts: np.ndarray, moves: np.ndarray, mode: st
         raise ValueError(f"starts must lie inside the map {obstacles.shape}, got {starts.tolist()}")
     if horizon < 0 or budget < 1:
         raise ValueError(f"horizon={horizon} must be >= 0 and budget={budget} >= 1")
+    if objective not in ORACLE_OBJECTIVES:
+        raise ValueError(f"objective={objective!r} is not allowed; choose one of {', '.join(ORACLE_OBJECTIVES)}")
     p = len(starts)
     if (2 * p * horizon + 1) * (horizon + 1) >= 1 << _F_BITS:
         raise ValueError(f"{p} particles with horizon={horizon} overflow the heap key; shorten the horizon")
@@ -308,7 +312,14 @@ def solve(obstacles: np.ndarray, starts: np.ndarray, moves: np.ndarray, mode: st
     label = np.arange(voxels, dtype=np.int32)
     label[[goal, voxels - 1]] = label[[voxels - 1, goal]]
     nxt, hit, start = label[nxt[label]], hit[label], label[start]
-    min_steps, min_collisions = distance_fields(nxt, hit)
-    found, optimal, collisions, steps, actions, expanded = _search(nxt, hit, min_steps, min_collisions, start,
+    searched = hit if objective == "collisions" else np.zeros_like(hit)  # steps: every move costs the same
+    min_steps, min_collisions = distance_fields(nxt, searched)
+    found, optimal, collisions, steps, actions, expanded = _search(nxt, searched, min_steps, min_collisions, start,
                                                                    horizon, budget)
+    if found and objective == "steps":
+        at, collisions = start.copy(), 0
+        for a in actions:  # the plan's collisions under the real table; delivered particles are static
+            moving = at != voxels - 1
+            collisions += int(hit[at[moving], a].sum())
+            at = np.where(moving, nxt[at, a], at)
     return OracleResult(bool(found), bool(optimal), collisions, steps, actions, int(expanded))

@@ -19,10 +19,10 @@ from tests.conftest import make_mapset
 FACE6 = {"+x": 0, "-x": 1, "+y": 2, "-y": 3}
 
 
-def brute_force(obstacles, starts, moves, mode, horizon, target=None):
+def brute_force(obstacles, starts, moves, mode, horizon, target=None, fewest_steps=False):
     """Lexicographically smallest (collisions, steps) over every action sequence of at most `horizon` actions
-    that delivers all particles to `target` (default t), or None. Plain enumeration: one row per live sequence
-    prefix."""
+    that delivers all particles to `target` (default t), or None; fewest_steps: the fewest steps, and the fewest
+    collisions among those plans. Plain enumeration: one row per live sequence prefix."""
     upper = np.array(obstacles.shape) - 1
     t = upper if target is None else np.asarray(target)
     pos = np.asarray(starts, dtype=np.int64)[None]  # (M, P, 3)
@@ -48,6 +48,8 @@ def brute_force(obstacles, starts, moves, mode, horizon, target=None):
         done = delivered.all(1)
         if done.any() and (best is None or collisions[done].min() < best[0]):
             best = int(collisions[done].min()), depth
+            if fewest_steps:
+                return best
         pos, collisions, delivered = pos[~done], collisions[~done], delivered[~done]
     return best
 
@@ -252,3 +254,31 @@ def test_oracle_controller_replays_its_plans_in_the_env():
             assert r.delivered == done
             if done:
                 assert (r.collisions, r.steps) == (c, n)
+
+
+def test_fewest_steps_objective_matches_brute_force():
+    """objective="steps" (Min-Gathering): the plan has the fewest steps of all plans, and reports its own
+    collisions, which may exceed the fewest-steps plan with the fewest collisions but never undercut it."""
+    rng = np.random.default_rng(5)
+    shorter = 0
+    for _ in range(8):
+        for shape, moves_name, horizon in CASES:
+            for mode in ("pass", "block"):
+                obstacles = rng.random(shape) < 0.4
+                obstacles[0, 0, 0] = obstacles[-1, -1, -1] = False
+                starts = rng.integers(0, shape, size=(int(rng.integers(1, 3)), 3))
+                result = solve(obstacles, starts, MOVES[moves_name], mode, horizon, objective="steps")
+                expected = brute_force(obstacles, starts, MOVES[moves_name], mode, horizon, fewest_steps=True)
+                if expected is None:
+                    assert not result.delivered
+                    continue
+                assert result.delivered and result.steps == expected[1] and result.collisions >= expected[0]
+                if result.steps:
+                    assert (result.collisions, result.steps) == replay(obstacles, starts, moves_name, mode,
+                                                                       result.actions)
+                lexicographic = solve(obstacles, starts, MOVES[moves_name], mode, horizon)
+                assert lexicographic.steps >= result.steps
+                shorter += lexicographic.steps > result.steps
+    assert shorter >= 3  # cases where fewest collisions cost steps: the two objectives differ
+    with pytest.raises(ValueError, match="objective='fast' is not allowed"):
+        solve(np.zeros((2, 2, 2), dtype=bool), [(0, 0, 0)], MOVES["face6"], "pass", 3, objective="fast")

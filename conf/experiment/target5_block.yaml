@@ -27,3 +27,5 @@ ppo:
   total_episodes: 60000
   learning_rate: 3e-4
   entropy_coef: 0.01
+eval:
+  oracle_objective: steps  # block mode: Min-Gathering, fewest steps (issue 22); a refused move may gather the swarm
