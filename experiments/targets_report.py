@@ -21,8 +21,9 @@ REPORT = Path(__file__).resolve().parent / "targets.md"
 SETTINGS = ("target1", "target1_block", "target5", "target5_block")
 BASELINES = ("compaction", "collect_pairs", "static_shortest_path", "move_to_extremum", "random")
 CLASSICAL = BASELINES[:-1]  # the planning baselines; random is the floor
-# Levers, each a seed-0 run named SETTING_LEVER_seed0 beside the setting's own seed 0 (experiments/targets.md)
-LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000"}}
+# Levers: runs named SETTING_LEVER_seedN, shown beside the setting's own run of each seed (experiments/targets.md)
+LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
+                       "others": "env.ego_others=true: views show the other particles"}}
 MARKERS = ("<!-- tables:start -->", "<!-- tables:end -->")  # nav_report.py's convention
 
 
@@ -91,19 +92,26 @@ def setting_tables(setting: str, out) -> None:
 
 
 def lever_table(setting: str, out) -> None:
-    runs = [(name, RESULTS / f"{setting}_{name}_seed0", what) for name, what in LEVERS.get(setting, {}).items()]
-    runs = [(n, r, w) for n, r, w in runs if (r / "eval_greedy.json").is_file()]
-    base = RESULTS / f"{setting}_seed0"
-    if not runs or not (base / "eval_greedy.json").is_file():
+    """Each lever's runs (SETTING_LEVER_seedN) beside the setting's own runs with the same seeds."""
+    levers = [(name, what, sorted((r for r in RESULTS.glob(f"{setting}_{name}_seed*")
+                                   if (r / "eval_greedy.json").is_file()), key=seed_label))
+              for name, what in LEVERS.get(setting, {}).items()]
+    levers = [(n, w, runs) for n, w, runs in levers if runs]
+    if not levers:
         return
     oracle = load(RESULTS / "baselines" / f"{setting}_oracle.json")
-    print(f"\n#### levers, {setting} (seed 0)\n", file=out)
+    print(f"\n#### levers, {setting}\n", file=out)
     print("| run | all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps "
           "(delivered) | steps / oracle's (per map, both delivered) |", file=out)
     print("|---|---|---|---|---|---|", file=out)
-    for label, run in [("the experiment as configured", base), *((f"{n}: {w}", r) for n, r, w in runs)]:
-        for mode in ("sampled", "greedy"):
-            print(row(f"{label}, {mode}", load(run / f"eval_{mode}.json"), oracle), file=out)
+    for name, what, runs in levers:
+        for run in runs:
+            base = RESULTS / f"{setting}_{seed_label(run)}"
+            for label, source in (("as configured", base), (f"{name} ({what})", run)):
+                if (source / "eval_greedy.json").is_file():
+                    for mode in ("sampled", "greedy"):
+                        print(row(f"{seed_label(run)}, {label}, {mode}", load(source / f"eval_{mode}.json"), oracle),
+                              file=out)
 
 
 def tables() -> str:

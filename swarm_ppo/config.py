@@ -101,6 +101,9 @@ class EnvConfig:
     potential_collision_cost: float = 10.0  # cost of one collision in D, in steps (shaping and obs=ego)
     ego_radius: int = 2  # obs=ego: each particle sees the (2r+1)^3 box around itself
     ego_field: bool = True  # obs=ego: show the cost-to-go channels (false: zeros, the views show only the map)
+    # obs=ego: a sixth channel, how many other undelivered particles stand on each voxel of the view (ours, issue 22:
+    # a swarm straddling the target looks the same to every particle without it)
+    ego_others: bool = False
 
 
 @dataclass
@@ -307,6 +310,8 @@ def validate_env(e: EnvConfig, size: list[int] | tuple[int, ...]) -> None:
                           f"{e.potential_collision_cost} must be finite and >= 0")
     if e.ego_radius < 1:
         raise ConfigError(f"env.ego_radius={e.ego_radius} must be >= 1")
+    if e.ego_others and e.obs != "ego":
+        raise ConfigError(f"env.ego_others=true needs env.obs=ego (got {e.obs}): the grids already show every particle")
     if e.obs == "ego" and e.ego_radius > max(size) - 1:
         # a larger view shows only more of the outside: its tables would grow as (2r+1)^3 for nothing
         raise ConfigError(f"env.ego_radius={e.ego_radius} exceeds what maps of size {list(size)} can show: at most "
@@ -435,10 +440,10 @@ EGO_CHANNELS = 5  # obs=ego, per voxel of a particle's view: obstacle, outside, 
 
 
 def obs_channels(env: EnvConfig) -> int:
-    """Observation channels: 1 for the paper's single grid, 3 for obstacle/count/path, 5 per view for ego; the
-    grids get one more, the target voxel, when the target is not the paper's fixed corner."""
+    """Observation channels: 1 for the paper's single grid, 3 for obstacle/count/path, 5 per view for ego (6 with
+    env.ego_others); the grids get one more, the target voxel, when the target is not the paper's fixed corner."""
     marked = env.target != "corner" and env.obs != "ego"
-    return {"paper": 1, "channels": 3, "ego": EGO_CHANNELS}[env.obs] + marked
+    return {"paper": 1, "channels": 3, "ego": EGO_CHANNELS + env.ego_others}[env.obs] + marked
 
 
 def max_steps(env: EnvConfig, size: list[int] | tuple[int, ...]) -> int:

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from swarm_ppo.config import EGO_CHANNELS, ConfigError, EnvConfig, max_steps, obs_channels, validate_env
+from swarm_ppo.config import ConfigError, EnvConfig, max_steps, obs_channels, validate_env
 from swarm_ppo.cost_to_go import cost_to_go, distances
 from swarm_ppo.dataset import MapSet
 from swarm_ppo.moves import move_particles, move_set
@@ -210,7 +210,8 @@ class SwarmEnv:
 
         Channels: obstacle; outside the map (a move there is clamped); the cost-to-go step D(q) - D(p) from the
         particle's voxel p, clipped to [-3, 3] (0 outside); active (not yet delivered), constant over the view;
-        the particle's own D(p) / max_steps, constant over the view. Delivered particles sit on t with D = 0.
+        the particle's own D(p) / max_steps, constant over the view; with env.ego_others, the other undelivered
+        particles on each voxel. Delivered particles sit on t with D = 0.
         env.ego_field=false zeroes the two cost-to-go channels. rows (B,): the view table's rows (`table_rows`)."""
         b, p = positions.shape[:2]
         k = 2 * self.cfg.ego_radius + 1
@@ -223,9 +224,23 @@ class SwarmEnv:
             own, step = torch.zeros_like(own), torch.zeros_like(step)
         target = self.target[rows] if self.per_episode else self.target[:1].expand(b, 3)
         active = ~positions.eq(target[:, None]).all(-1)  # (B, P)
-        views = torch.stack([obstacle, outside, step, active[..., None].float().expand_as(step),
-                             (own / self.max_steps)[..., None].expand_as(step)], dim=2)  # (B, P, 5, k^3)
-        return views.view(b, p, EGO_CHANNELS, k, k, k)
+        channels = [obstacle, outside, step, active[..., None].float().expand_as(step),
+                     (own / self.max_steps)[..., None].expand_as(step)]
+        if self.cfg.ego_others:
+            channels.append(self._others_in_view(positions, active))
+        return torch.stack(channels, dim=2).view(b, p, len(channels), k, k, k)  # (B, P, C, k, k, k)
+
+    def _others_in_view(self, positions: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
+        """(B, P, k^3) float32: on each voxel of each particle's view, the undelivered particles of the same
+        environment there, the particle itself left out (env.ego_others). Counted on a padded per-env grid with
+        the view table's indexing, so voxels outside the map read 0."""
+        b, p = positions.shape[:2]
+        at = (positions * self.view_centre).sum(-1)  # (B, P); + view_offsets: flat indices in a padded map
+        grid = torch.zeros(b, self.view_voxels, device=self.device)
+        grid.scatter_add_(1, at + self.view_offsets[len(self.view_offsets) // 2], active.float())  # the centres
+        seen = grid.gather(1, (at[..., None] + self.view_offsets).view(b, -1)).view(b, p, -1)
+        seen[..., seen.shape[-1] // 2] -= active.float()  # the view's centre holds the particle itself
+        return seen
 
     def _view_table(self, obstacles: torch.Tensor, cost: torch.Tensor) -> torch.Tensor:
         """What the ego views read: each map `obstacles` (R, X, Y, Z) with its cost-to-go `cost` (R, V), padded by

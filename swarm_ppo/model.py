@@ -40,21 +40,24 @@ def _conv_stack(cfg: ModelConfig, in_channels: int, extent: list[int]) -> tuple[
 class EgoEncoder(nn.Module):
     """obs=ego (ours): one Conv3d encoder shared by every particle's view, pooled over the active particles.
 
-    (B, P, 5, k, k, k) -> (B, 2 * feature_dim + 1): the max and the mean of the per-particle features over
+    (B, P, 5 or 6, k, k, k) -> (B, 2 * feature_dim + 1): the max and the mean of the per-particle features over
     the particles not yet delivered, and the active fraction. Max pooling lets one particle's obstacle veto a
     move for the whole swarm; pooling makes the network independent of the particle count and map size."""
 
-    def __init__(self, cfg: ModelConfig, view: int):
+    def __init__(self, cfg: ModelConfig, view: int, others: bool = False):
         super().__init__()
-        self.convs, width = _conv_stack(cfg, 3, [view] * 3)  # obstacle, outside, cost-to-go step
+        # obstacle, outside, cost-to-go step (and with env.ego_others the other particles, channel 5)
+        self.others = others
+        self.convs, width = _conv_stack(cfg, 3 + others, [view] * 3)
         self.particle = nn.Sequential(_init(nn.Linear(width + 2, cfg.feature_dim)), nn.ReLU())
         self.out_dim = 2 * cfg.feature_dim + 1
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
-        b, p, c, k = obs.shape[:4]
+        b, p, _, k = obs.shape[:4]
         r = k // 2
-        grids = self.convs(obs[:, :, :3].reshape(b * p, 3, k, k, k))  # (B*P, width)
-        scalars = obs[:, :, 3:, r, r, r].reshape(b * p, c - 3)  # active, own distance
+        grids = torch.cat([obs[:, :, :3], obs[:, :, 5:]], 2) if self.others else obs[:, :, :3]
+        grids = self.convs(grids.reshape(b * p, 3 + self.others, k, k, k))  # (B*P, width)
+        scalars = obs[:, :, 3:5, r, r, r].reshape(b * p, 2)  # active, own distance
         h = self.particle(torch.cat([grids, scalars], 1)).view(b, p, -1)  # (B, P, F)
         active = obs[:, :, 3, r, r, r] > 0.5  # (B, P)
         count = active.sum(1, keepdim=True)  # (B, 1)
@@ -80,7 +83,7 @@ class ActorCritic(nn.Module):
                                  and windows.applies(map_size, cfg.kernel_size))
         self.obs_mode, self.kernel_size = obs_mode, cfg.kernel_size
         if ego_view:  # obs=ego: views of side ego_view around each particle
-            self.features = EgoEncoder(cfg, ego_view)
+            self.features = EgoEncoder(cfg, ego_view, others=in_channels > 5)
             width = self.features.out_dim
         else:
             convs, conv_width = _conv_stack(cfg, in_channels, list(map_size))

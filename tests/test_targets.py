@@ -461,3 +461,34 @@ def test_shipped_target1_policy_delivers_anywhere(tmp_path):
     assert sampled["reached_all_rate"]["mean"] >= 0.95 and sampled["collision_free_rate"]["mean"] >= 0.80
     greedy = evaluate(compose_config(*base, "eval.greedy=true"), tmp_path)["rows"][0]["summary"]
     assert greedy["reached_all_rate"]["mean"] >= 0.85
+
+
+def test_ego_others_channel_counts_the_other_undelivered_particles():
+    """env.ego_others: a hand-checked case and a brute-force count. Three particles on a 6^3 map, two stacked
+    on (2,2,2) and one at (3,2,2); the view of radius 2 around (3,2,2) sees 2 others at offset (-1,0,0), and each
+    stacked particle sees 1 other on its own voxel and 1 at (+1,0,0). Outside the map reads 0."""
+    grids = np.zeros((1, 6, 6, 6), dtype=bool)
+    cfg = EnvConfig(num_particles=3, start_box=1, obs="ego", ego_others=True, target="point", target_point=[5, 5, 5])
+    env = SwarmEnv(cfg, make_mapset(grids, [[(0, 0, 0)]], [[(0, 0, 0)] * 3]), num_envs=2)
+    env.reset()
+    positions = torch.tensor([[[2, 2, 2], [2, 2, 2], [3, 2, 2]], [[0, 0, 0], [5, 5, 5], [1, 0, 0]]])
+    views = env.observe(positions, env.map_index)  # (2, 3, 6, 5, 5, 5)
+    assert views.shape == (2, 3, 6, 5, 5, 5)
+    others = views[:, :, 5]
+    assert others[0, 2, 1, 2, 2] == 2 and others[0, 2].sum() == 2
+    for i in (0, 1):
+        assert others[0, i, 2, 2, 2] == 1 and others[0, i, 3, 2, 2] == 1 and others[0, i].sum() == 2
+    # env 1: particle 1 sits on the target (delivered): nobody counts it; (0,0,0) and (1,0,0) see each other
+    assert others[1, 0, 3, 2, 2] == 1 and others[1, 0].sum() == 1 and others[1, 2, 1, 2, 2] == 1
+    assert others[1, 1].sum() == 0  # from (5,5,5) the two active ones are out of view
+    rng = np.random.default_rng(0)
+    for _ in range(20):  # brute force: every view voxel against a Python count
+        pos = torch.from_numpy(rng.integers(0, 6, size=(2, 3, 3)))
+        seen = env.observe(pos, env.map_index)[:, :, 5]
+        active = ~(pos == 5).all(-1)
+        for b in range(2):
+            for i in range(3):
+                for d in np.ndindex(5, 5, 5):
+                    q = pos[b, i] + torch.tensor(d) - 2
+                    want = sum(int(active[b, j] and (pos[b, j] == q).all()) for j in range(3) if j != i)
+                    assert seen[b, i][d] == want
