@@ -23,7 +23,8 @@ BASELINES = ("compaction", "collect_pairs", "static_shortest_path", "move_to_ext
 CLASSICAL = BASELINES[:-1]  # the planning baselines; random is the floor
 # Levers: runs named SETTING_LEVER_seedN, shown beside the setting's own run of each seed (experiments/targets.md)
 LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
-                       "others": "env.ego_others=true: views show the other particles"}}
+                       "others": "env.ego_others=true: views show the other particles"},
+          "target1_block": {"120k": "120,000 episodes instead of 30,000"}}
 MARKERS = ("<!-- tables:start -->", "<!-- tables:end -->")  # nav_report.py's convention
 
 
