@@ -120,7 +120,8 @@ def compaction_plan(obstacles: np.ndarray, starts: np.ndarray, target, moves: np
 @numba.njit(cache=True)
 def _merge_search(nxt, p, q):
     """Fewest actions that bring particles at voxels p and q onto one voxel, by breadth-first search over
-    unordered pairs (a, b), a < b; empty when none exists."""
+    unordered pairs (a, b), a < b; empty when none exists. Memory: 17 bytes per ordered pair of voxels, 17 MB on
+    10^3 maps and 1.1 GB on 20^3."""
     num_voxels, num_actions = nxt.shape
     parent = np.full(num_voxels * num_voxels, -1, np.int64)
     via = np.zeros(num_voxels * num_voxels, np.int8)
