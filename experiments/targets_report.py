@@ -25,6 +25,9 @@ CLASSICAL = BASELINES[:-1]  # the planning baselines; random is the floor
 LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                        "others": "env.ego_others=true: views show the other particles"},
           "target1_block": {"120k": "120,000 episodes instead of 30,000"}}
+# the columns `row` fills, after the first one (the controller or run), with the Markdown rule under them
+COLUMNS = ("| all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps (delivered) | "
+           "steps / oracle's (per map, both delivered) |\n|---|---|---|---|---|---|")
 MARKERS = ("<!-- tables:start -->", "<!-- tables:end -->")  # nav_report.py's convention
 
 
@@ -59,9 +62,7 @@ def setting_tables(setting: str, out) -> None:
     if not seeds and oracle is None:
         return
     print(f"\n#### {setting}\n", file=out)
-    print("| controller | all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps "
-          "(delivered) | steps / oracle's (per map, both delivered) |", file=out)
-    print("|---|---|---|---|---|---|", file=out)
+    print(f"| controller {COLUMNS}", file=out)
     for seed in seeds:
         for mode in ("sampled", "greedy"):
             print(row(f"policy {seed_label(seed)}, {mode}", load(seed / f"eval_{mode}.json"), oracle), file=out)
@@ -102,9 +103,7 @@ def lever_table(setting: str, out) -> None:
         return
     oracle = load(RESULTS / "baselines" / f"{setting}_oracle.json")
     print(f"\n#### levers, {setting}\n", file=out)
-    print("| run | all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps "
-          "(delivered) | steps / oracle's (per map, both delivered) |", file=out)
-    print("|---|---|---|---|---|---|", file=out)
+    print(f"| run {COLUMNS}", file=out)
     for name, what, runs in levers:
         for run in runs:
             base = RESULTS / f"{setting}_{seed_label(run)}"
