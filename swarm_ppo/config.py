@@ -136,6 +136,12 @@ class PPOConfig:
     normalize_advantages: bool = True  # per minibatch (ours)
     clip_value_loss: bool = False  # PPO2-style value clipping with clip_eps (ours: off)
     normalize_rewards: bool = True  # "The rewards are normalized" (§4.1): running return scale
+    # Start from the network of a checkpoint or policy file (ours), e.g. the actor `python -m swarm_ppo.imitate`
+    # fitted to the oracle; checked like evaluation's (the network's keys must match). A resume keeps its own weights.
+    init_policy: str | None = None
+    # The first N iterations fit the critic alone, actor and features kept (ours): an initial actor is not
+    # updated against advantages from an untrained critic.
+    critic_warmup_iterations: int = 0
 
 
 @dataclass
@@ -335,6 +341,8 @@ def validate(cfg: Config | DictConfig) -> Config:
         raise ConfigError(f"data.min_obstacle_size={d.min_obstacle_size} must be <= "
                           f"data.max_obstacle_size={d.max_obstacle_size}")
     _positive("data.num_maps", d.num_maps)
+    if p.critic_warmup_iterations < 0:
+        raise ConfigError(f"ppo.critic_warmup_iterations={p.critic_warmup_iterations} must be >= 0")
     for key in ("episodes", "dagger_episodes", "epochs", "batch_size", "oracle_budget", "learning_rate"):
         _positive(f"imitate.{key}", getattr(cfg.imitate, key))
     if cfg.imitate.dagger_rounds < 0:

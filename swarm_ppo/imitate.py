@@ -8,8 +8,13 @@ plans the fewest collisions, then the fewest steps, for each start set. So
      each state the policy visits with its own best next action from there (planned over the steps left), the
      labels join the data set, and the network is fitted again. The policy learns to recover from its own
      mistakes, which plain cloning never shows it.
-States are kept as particle positions and a map index and rendered per minibatch (`SwarmEnv.observe`), so the
-data set stays small for any observation. Only the actor is fitted; the critic keeps its initial weights.
+Each labelled state is kept with the observation the policy saw there, as rendered at the time, because with a
+per-episode target (env.target=random) that observation depends on a target the env forgets when the episode
+ends. That is the data set's memory: a grid observation is uint8, C * X * Y * Z bytes per label; ego views are
+float32, 4 * P * 5 * 125 bytes per label at radius 2 (25 KB at 10 particles, 0.5 GB per 20,000 labels).
+The oracle plans toward each episode's own target, with the experiment's eval.oracle_objective.
+Only the actor is fitted; the critic keeps its initial weights (`ppo.init_policy` and
+`ppo.critic_warmup_iterations` then start PPO from the fitted actor).
 
 The run directory gets `policy.pt` after every fit (the `export_policy` format: evaluate, plot and replay read
 it; written atomically) and `metrics.jsonl`, one line per fit: labels, loss, accuracy on the labels, and the
@@ -30,7 +35,7 @@ from tqdm import tqdm
 
 from swarm_ppo import checkpoint, dataset, model
 from swarm_ppo.cli import hydra_entry
-from swarm_ppo.config import Config, ConfigError, validate
+from swarm_ppo.config import Config, validate
 from swarm_ppo.controllers import OracleController, PolicyController
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.oracle import solve
@@ -40,11 +45,14 @@ log = logging.getLogger(__name__)
 
 @dataclasses.dataclass
 class Labels:
-    """Labelled states: positions (N, P, 3), map_index (N,), steps taken before the state (N,), action (N,)."""
+    """Labelled states: positions (N, P, 3), map_index (N,), steps taken before the state (N,), the episode's
+    target (N, 3), the observation there (N, ...) and the label, an action (N,)."""
 
     positions: torch.Tensor
     map_index: torch.Tensor
     steps: torch.Tensor
+    target: torch.Tensor
+    obs: torch.Tensor
     action: torch.Tensor
 
     def __len__(self) -> int:
@@ -67,9 +75,10 @@ def drive(env: SwarmEnv, controller, num_episodes: int, label, progress: bool, d
     bar = tqdm(total=num_episodes, desc=desc, unit="episode", disable=not progress)
     while len(reached) < num_episodes:
         action = controller(env, obs)
-        target = label(env, action)
-        use = target >= 0
-        kept.append(Labels(env.positions[use].clone(), env.map_index[use].clone(), env.steps[use].clone(), target[use]))
+        labelled = label(env, action)
+        use = labelled >= 0
+        kept.append(Labels(env.positions[use].clone(), env.map_index[use].clone(), env.steps[use].clone(),
+                           env.target[use].clone(), obs[use].clone(), labelled[use]))
         obs, _, terminated, truncated, info = env.step(action)
         collisions += info.collisions.long()
         done = info.done_index
@@ -90,22 +99,23 @@ def oracle_labels_along_its_plans(oracle: OracleController):
     return label
 
 
-def oracle_labels_from_here(budget: int):
-    """Label each state with the first action of the oracle's best plan from it, over the steps left."""
+def oracle_labels_from_here(budget: int, objective: str = "collisions"):
+    """Label each state with the first action of the oracle's best plan from it to the episode's target, over the
+    steps left."""
     def label(env: SwarmEnv, action: torch.Tensor) -> torch.Tensor:
         moves = env.moves.numpy()
         out = torch.full_like(action, -1)
         for b in range(env.num_envs):
             left = env.max_steps - int(env.steps[b])
             result = solve(env.maps.obstacles[int(env.map_index[b])], env.positions[b].numpy(), moves,
-                           env.cfg.obstacles, left, budget)
+                           env.cfg.obstacles, left, budget, env.target[b].numpy(), objective)
             if result.delivered and len(result.actions):
                 out[b] = int(result.actions[0])
         return out
     return label
 
 
-def fit(net: torch.nn.Module, labels: Labels, env: SwarmEnv, config: Config, generator: torch.Generator) -> dict:
+def fit(net: torch.nn.Module, labels: Labels, config: Config, generator: torch.Generator) -> dict:
     """Cross-entropy of the actor's logits against the labels, `imitate.epochs` passes in shuffled minibatches.
     Returns the last pass's mean loss and the accuracy of the fitted network's argmax on all labels."""
     im = config.imitate
@@ -114,7 +124,7 @@ def fit(net: torch.nn.Module, labels: Labels, env: SwarmEnv, config: Config, gen
     for _ in range(im.epochs):
         total, count = 0.0, 0
         for batch in torch.randperm(len(labels), generator=generator).split(im.batch_size):
-            logits, _ = net(env.observe(labels.positions[batch], labels.map_index[batch]))
+            logits, _ = net(labels.obs[batch])
             loss = torch.nn.functional.cross_entropy(logits, labels.action[batch])
             optimizer.zero_grad()
             loss.backward()
@@ -122,16 +132,13 @@ def fit(net: torch.nn.Module, labels: Labels, env: SwarmEnv, config: Config, gen
             total, count = total + loss.item() * len(batch), count + len(batch)
     net.eval()
     with torch.no_grad():
-        hits = sum(int((net(env.observe(labels.positions[b], labels.map_index[b]))[0].argmax(1)
-                        == labels.action[b]).sum()) for b in torch.arange(len(labels)).split(4096))
+        hits = sum(int((net(labels.obs[b])[0].argmax(1) == labels.action[b]).sum())
+                   for b in torch.arange(len(labels)).split(4096))
     return {"loss": total / count, "accuracy": hits / len(labels)}
 
 
 def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
     config = validate(cfg)
-    if config.env.target != "corner":
-        raise ConfigError(f"imitate needs env.target=corner (got {config.env.target}): its labelled states do not "
-                          "record their episode's target yet")
     if run_dir is None:
         from hydra.core.hydra_config import HydraConfig
 
@@ -145,16 +152,17 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
     net = model.build(config.model, config.env, maps.size, env.num_actions, config.compute)
     generator = torch.Generator().manual_seed(config.seed)
 
-    oracle = OracleController(im.oracle_budget)
+    objective = config.eval.oracle_objective  # the experiment's (steps: the block-mode target settings)
+    oracle = OracleController(im.oracle_budget, objective)
     labels, outcome = drive(env, oracle, im.episodes, oracle_labels_along_its_plans(oracle), progress, "oracle")
     rows = []
     for round_ in range(im.dagger_rounds + 1):
         if round_:
             more, outcome = drive(env, PolicyController(net, greedy=False), im.dagger_episodes,
-                                  oracle_labels_from_here(im.oracle_budget), progress, f"dagger {round_}")
+                                  oracle_labels_from_here(im.oracle_budget, objective), progress, f"dagger {round_}")
             labels = labels.join(more)
         row = {"round": round_, "labels": len(labels), **{f"rollout_{k}": v for k, v in outcome.items()},
-               **fit(net, labels, env, config, generator)}
+               **fit(net, labels, config, generator)}
         rows.append(row)
         log.info("round %d: %s", round_, row)
         checkpoint.save_policy(dataclasses.asdict(config), net.state_dict(), fingerprint, run_dir / "policy.pt")

@@ -123,6 +123,8 @@ class Trainer:
         self.model = model.build(config.model, config.env, self.maps.size, self.env.num_actions, config.compute)
         self.model.to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=p.learning_rate, eps=1e-5)
+        critic = {id(param) for param in self.model.critic.parameters()}
+        self.actor_side = [param for param in self.model.parameters() if id(param) not in critic]
         self.normalizer = ReturnNormalizer(p.num_envs, p.gamma, self.device)
         self.rollout = Rollout.allocate(p.rollout_steps, self.env, config.compute.rollout_storage)
         self.obs = self.env.reset()
@@ -131,6 +133,12 @@ class Trainer:
         self.pending = torch.zeros(0, len(EPISODE_FIELDS), dtype=torch.float64)  # finished, not yet logged
         self.iteration = self.episodes = self.env_steps = self.metrics_lines = 0
         self.last_losses: dict[str, float] = {}
+
+    def start_from(self, path: str) -> None:
+        """ppo.init_policy: this run's network takes the weights of the network in `path` (checked against the
+        run's config by `load_policy`); the optimiser starts fresh."""
+        self.model.load_state_dict(checkpoint.load_policy(path, dataclasses.asdict(self.config)).state_dict())
+        log.info("network initialised from %s", path)
 
     # ------------------------------------------------------------------ state for exact resume
     def state_dict(self) -> dict:
@@ -205,6 +213,7 @@ class Trainer:
             returns = advantages + ro.values
         b_actions, b_log_probs = ro.actions.flatten(), ro.log_probs.flatten()
         b_values, b_adv, b_returns = ro.values.flatten(), advantages.flatten(), returns.flatten()
+        critic_only = self.iteration < p.critic_warmup_iterations  # ppo.critic_warmup_iterations
         batch = b_actions.numel()
         minibatch = batch // p.minibatches
         micro = self.config.compute.microbatch_size or minibatch
@@ -225,10 +234,14 @@ class Trainer:
                         part_terms = ppo_loss(logits, values, b_actions[part], b_log_probs[part], b_values[part],
                                               part_adv, b_returns[part], p)
                     with section("backward"):
-                        (share * part_terms.total).backward()  # gradients of the parts add up in .grad
+                        loss = p.value_coef * part_terms.value if critic_only else part_terms.total
+                        (share * loss).backward()  # gradients of the parts add up in .grad
                     for f in dataclasses.fields(part_terms):
                         terms[f.name] = terms.get(f.name, 0.0) + share * getattr(part_terms, f.name).detach()
                 with section("optimizer"):
+                    if critic_only:  # Adam skips parameters without a gradient: actor and features keep theirs
+                        for param in self.actor_side:
+                            param.grad = None
                     grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), p.max_grad_norm)
                     # The one read-back per minibatch: a non-finite step must stop before it reaches the weights.
                     checked = torch.stack([terms["total"].float(), grad_norm.float()])
@@ -546,6 +559,8 @@ def train(cfg: DictConfig | Config, run_dir: str | Path | None = None, overrides
         if state is not None:
             check_same_maps(config, state, trainer.data_fingerprint, run_dir)
             trainer.load_state_dict(state)
+        elif config.ppo.init_policy:
+            trainer.start_from(config.ppo.init_policy)
         return trainer.run(started)
 
 
@@ -567,6 +582,8 @@ def prepare(config: Config, overrides: list[str], argv: list[str]) -> list[str]:
             extra.append(f"hydra.run.dir={hydra_value(target)}")
         if Path(target).absolute() == run_dir.absolute() and "hydra.output_subdir" not in given:
             extra.append("hydra.output_subdir=null")
+    elif config.ppo.init_policy:  # a bad file is refused before Hydra makes the run directory
+        checkpoint.load_policy(config.ppo.init_policy, dataclasses.asdict(config))
     if target is not None and Path(target).is_dir():
         with run_lock(target):
             pass

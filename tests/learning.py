@@ -21,6 +21,8 @@ NAV1 = ("experiment=nav1", *QUIET)  # the experiment's own 30,000 episodes
 NAV1_EVAL_MAPS = 300  # held-out maps per controller: the rates' standard error is <= 0.03
 EXP1 = ("experiment=exp1", "ppo.total_episodes=2000", *QUIET)
 EXP2 = ("experiment=exp2", "compute=fast", "ppo.total_episodes=2000", *QUIET)
+TARGET1_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "target1.pt"  # 120,000 episodes
+TARGET1 = ("experiment=target1", f"eval.checkpoint={TARGET1_MODEL}", "eval.num_maps=60", *QUIET)
 
 
 def compose_config(*overrides):
@@ -79,6 +81,20 @@ def exp1_outcome(run_dir, *overrides) -> dict:
 def exp2_outcome(run_dir, *overrides) -> dict:
     """The same for exp2 under compute=fast (particle windows)."""
     return _reached_outcome(run_dir, *EXP2, *overrides)
+
+
+def target1_model_outcome(run_dir, *overrides) -> dict:
+    """The shipped target1.pt on 60 held-out maps and their targets (no training): sampled reached-all and
+    collision-free, greedy reached-all."""
+    rates = {}
+    for mode in ("sampled", "greedy"):
+        config = compose_config(*TARGET1, *overrides, f"eval.greedy={mode == 'greedy'}",
+                                f"eval.out={Path(run_dir).absolute()}/{mode}.json")
+        summary = evaluate.evaluate(config, run_dir)["rows"][0]["summary"]
+        rates[f"reached_{mode}"] = summary["reached_all_rate"]["mean"]
+        rates[f"free_{mode}"] = summary["collision_free_rate"]["mean"]
+    return {"reached": rates["reached_sampled"], "free_learned": rates["free_sampled"],
+            "reached_greedy": rates["reached_greedy"]}
 
 
 def _reached_outcome(run_dir, *overrides) -> dict:

@@ -89,3 +89,73 @@ def test_bad_imitation_settings_fail_in_one_line(override, needle, tmp_path):
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
+
+
+TARGETS = ["experiment=target1", "data.num_maps=30", "ppo.num_envs=8", "logger.progress=false"]
+
+
+def test_labels_with_random_targets_keep_each_episodes_target_and_view():
+    """With a per-episode target a label carries its own target, its first action starts an optimal plan to
+    that target (a fresh solve), and the view stored with it shows that target's cost-to-go (an independent
+    field from cost_to_go.distances) although the env has moved on to other episodes' targets."""
+    from swarm_ppo.cost_to_go import distances
+
+    config = validate(compose_config(*TARGETS))
+    env = SwarmEnv(config.env, training_maps(config), 8, seed=0)
+    oracle = OracleController()
+    labels, outcome = drive(env, oracle, 24, oracle_labels_along_its_plans(oracle), False, "")
+    assert outcome["reached_all_rate"] == 1.0
+    assert len({tuple(t) for t in labels.target.tolist()}) > 8  # many episodes' targets, not one
+    moves = env.moves.numpy()
+    n, m, l = env.maps.obstacles.shape[1:]
+    for i in range(0, len(labels), 5):
+        grid = env.maps.obstacles[int(labels.map_index[i])]
+        target = labels.target[i]
+        here = solve(grid, labels.positions[i].numpy(), moves, "pass", env.max_steps - int(labels.steps[i]),
+                     target=target.numpy())
+        assert here.delivered and here.steps >= 1
+        field = distances(torch.as_tensor(grid)[None], env.moves, "pass", config.env.potential_collision_cost,
+                          torch.tensor([int(target[0]) * m * l + int(target[1]) * l + int(target[2])]))[0]
+        flat = labels.positions[i] @ torch.tensor([m * l, l, 1])
+        centre = labels.obs[i][:, 4, 2, 2, 2]  # (P,) own D(p) / max_steps at each view's centre
+        torch.testing.assert_close(centre, field[flat].float() / env.max_steps)
+
+
+def test_labels_from_here_plan_to_the_episodes_target():
+    config = validate(compose_config(*TARGETS))
+    env = SwarmEnv(config.env, training_maps(config), 8, seed=1)
+    env.reset()
+    labels = oracle_labels_from_here(200_000)(env, torch.zeros(8, dtype=torch.long))
+    for b in range(8):
+        plan = solve(env.maps.obstacles[int(env.map_index[b])], env.positions[b].numpy(), env.moves.numpy(), "pass",
+                     env.max_steps, target=env.target[b].numpy())
+        assert int(labels[b]) == int(plan.actions[0])
+
+
+def test_ppo_starts_from_an_imitated_actor_and_warms_its_critic_up(tmp_path):
+    """ppo.init_policy loads the fitted network; during ppo.critic_warmup_iterations only the critic moves, after
+    them everything does."""
+    from swarm_ppo import checkpoint
+    from swarm_ppo.train import train
+
+    imitate(compose_config(*TARGETS, "imitate.episodes=16", "imitate.epochs=2"), tmp_path / "bc")
+    fitted = checkpoint.load(tmp_path / "bc" / "policy.pt")["model"]
+    smoke = [*TARGETS, f"ppo.init_policy={tmp_path}/bc/policy.pt", "ppo.rollout_steps=8", "ppo.epochs=1",
+             "ppo.minibatches=2", "logger.checkpoint_every_iterations=1"]
+
+    def moved(state):
+        return {name for name, w in state.items() if not torch.equal(w, fitted[name])}
+    train(compose_config(*smoke, "ppo.critic_warmup_iterations=1", "ppo.total_episodes=1"), tmp_path / "warm")
+    after_one = checkpoint.load(tmp_path / "warm" / "checkpoints" / "iter000001.pt")["model"]
+    assert moved(after_one) == {name for name in fitted if name.startswith("critic.")}
+    train(compose_config(*smoke, "ppo.total_episodes=1"), tmp_path / "cold")
+    assert moved(checkpoint.load(tmp_path / "cold" / "checkpoints" / "iter000001.pt")["model"]) == set(fitted)
+
+
+def test_a_policy_of_another_network_is_refused_before_training_starts(tmp_path):
+    imitate(compose_config(*TARGETS, "imitate.episodes=8", "imitate.epochs=1"), tmp_path / "bc")
+    r = subprocess.run([sys.executable, "-m", "swarm_ppo.train", *TARGETS, "model.feature_dim=32",
+                        f"ppo.init_policy={tmp_path}/bc/policy.pt", f"hydra.run.dir={tmp_path}/run"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "model.feature_dim: checkpoint 64 vs run 32" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()

@@ -447,20 +447,15 @@ def test_collect_pairs_merges_on_the_border_and_compaction_stacks_in_a_corner():
 
 def test_shipped_target1_policy_delivers_anywhere(tmp_path):
     """experiments/models/target1.pt (120,000 episodes with random targets; experiments/targets.md) on 60 held-out
-    maps and their targets. Measured with env seeds 1-4 (other targets, other samples): sampled, every swarm
-    delivered on 1.000 of the maps each time, collision-free 0.933-1.000; greedy delivered 0.983-1.000 (0.960 on 200
-    maps, seed 0). The bounds leave 0.05 / 0.13 / 0.13 of room for other maps, seeds and float rounding."""
-    from pathlib import Path
+    maps and their targets, env seed 1. The bounds come from runs over env seeds (other targets, other samples) and
+    perturbed float rounding (docs/reliability.md, `python experiments/learning_margins.py target1_model`): over
+    seeds 0-3, sampled, every swarm delivered on 1.000 of the maps each time, collision-free on 0.933-1.000; greedy
+    delivered 0.983-1.000 (0.960 on 200 maps, seed 0). The bounds leave 0.05 / 0.13 / 0.13 of room."""
+    from tests.learning import target1_model_outcome
 
-    from swarm_ppo.evaluate import evaluate
-
-    model = Path(__file__).resolve().parents[1] / "experiments" / "models" / "target1.pt"
-    base = ["experiment=target1", f"eval.checkpoint={model}", "eval.num_maps=60", "seed=1",
-            f"eval.out={tmp_path}/e.json"]
-    sampled = evaluate(compose_config(*base), tmp_path)["rows"][0]["summary"]
-    assert sampled["reached_all_rate"]["mean"] >= 0.95 and sampled["collision_free_rate"]["mean"] >= 0.80
-    greedy = evaluate(compose_config(*base, "eval.greedy=true"), tmp_path)["rows"][0]["summary"]
-    assert greedy["reached_all_rate"]["mean"] >= 0.85
+    outcome = target1_model_outcome(tmp_path, "seed=1")
+    assert outcome["reached"] >= 0.95 and outcome["free_learned"] >= 0.80, outcome
+    assert outcome["reached_greedy"] >= 0.85, outcome
 
 
 def test_ego_others_channel_counts_the_other_undelivered_particles():
