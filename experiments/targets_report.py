@@ -25,8 +25,8 @@ CLASSICAL = BASELINES[:-1]  # the planning baselines; random is the floor
 LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                        "others": "env.ego_others=true: views show the other particles"},
           "target1_block": {"120k": "120,000 episodes instead of 30,000"},
-          "target5": {"dagger2": "no PPO: cloned from 2,000 oracle episodes, then 2 DAgger rounds of 500",
-                      "dagger2ft": "dagger2, then 30,000 PPO episodes from it, the critic warmed up for 10 "
+          "target5": {"dagger1": "no PPO: cloned from 2,000 oracle episodes, then 1 DAgger round of 500",
+                      "dagger1ft": "dagger1, then 30,000 PPO episodes from it, the critic warmed up for 10 "
                                    "iterations"}}
 # the columns `row` fills, after the first one (the controller or run), with the Markdown rule under them
 COLUMNS = ("| all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps (delivered) | "
