@@ -11,7 +11,8 @@ plans the fewest collisions, then the fewest steps, for each start set. So
 Each labelled state is kept with the observation the policy saw there, as rendered at the time, because with a
 per-episode target (env.target=random) that observation depends on a target the env forgets when the episode
 ends. That is the data set's memory: a grid observation is uint8, C * X * Y * Z bytes per label; ego views are
-float32, 4 * P * 5 * 125 bytes per label at radius 2 (25 KB at 10 particles, 0.5 GB per 20,000 labels).
+float32, 4 * P * C * (2r + 1)^3 bytes per label (C = 5, or 6 with env.ego_others): 25 KB at 10 particles and
+radius 2, 0.5 GB per 20,000 labels.
 The oracle plans toward each episode's own target, with the experiment's eval.oracle_objective.
 Only the actor is fitted; the critic keeps its initial weights (`ppo.init_policy` and
 `ppo.critic_warmup_iterations` then start PPO from the fitted actor).
