@@ -375,7 +375,10 @@ class Trainer:
         # A resumed run drops only what a killed process logged after its checkpoint: every point of this
         # run is logged at a step of at most its episode count, and the first one after it at a larger step.
         resumed = self.iteration > 0
-        writer = SummaryWriter(str(self.run_dir / "tensorboard"), purge_step=self.episodes + 1 if resumed else None)
+        folder = self.run_dir / "tensorboard"
+        if resumed:
+            _wait_past_newest_event_file(folder)
+        writer = SummaryWriter(str(folder), purge_step=self.episodes + 1 if resumed else None)
         if not resumed:
             writer.add_text("config", "```\n" + OmegaConf.to_yaml(OmegaConf.structured(self.config)) + "\n```")
         return writer
@@ -470,6 +473,17 @@ def evaluate_command(config: Config, run_dir: Path) -> str:
     keys = [f"{k}={_override(v)}" for k, v in ours.items() if k.startswith(("data.", "env.", "model."))
             and not k.startswith(EVALUATION_IGNORES) and v != base.get(k)]
     return shlex.join(["python", "-m", "swarm_ppo.evaluate", *group, *keys, f"eval.checkpoint={run_dir}"])
+
+
+def _wait_past_newest_event_file(folder: Path) -> None:
+    """TensorBoard reads a directory's event files in name order, and a name is its creation second, then host,
+    pid and a per-process counter compared as text. A resume's file opened in the same second as the newest one
+    can sort before it (counter "10" < "9"); read first, its purge step would then drop the points it keeps.
+    So a new file waits for the next second (at most one second, only when a resume follows a run at once)."""
+    seconds = [int(part) for path in folder.glob("events.out.tfevents.*")
+               if (part := path.name.split(".")[3]).isdigit()]
+    while seconds and int(time.time()) <= max(seconds):
+        time.sleep(0.05)
 
 
 def _truncate_lines(path: Path, keep: int) -> None:

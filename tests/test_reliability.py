@@ -259,7 +259,13 @@ def scalars(run):
             if tag != "charts/env_steps_per_s"}  # a wall-clock rate: its values differ from run to run
 
 
-def test_resuming_a_finished_run_keeps_tensorboard_and_one_hparams_entry(tmp_path):
+def test_resuming_a_finished_run_keeps_tensorboard_and_one_hparams_entry(tmp_path, monkeypatch):
+    from tensorboard.summary.writer import event_file_writer
+
+    # Event files are named <second>.<host>.<pid>.<counter>: start the process's counter at 8 so the resume's
+    # file (counter 10) sorts before the first run's (8) whenever both open in the same second, as they did
+    # when this test ran late in the suite. The run must keep every point anyway.
+    monkeypatch.setattr(event_file_writer, "_global_uid", event_file_writer.AtomicCounter(8))
     common = ["experiment=exp1", *SMOKE]
     run = tmp_path / "run"
     train(compose_config(*common), run)
