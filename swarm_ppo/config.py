@@ -19,7 +19,8 @@ MOVE_SETS = ("paper12", "face6", "edge18", "moore26")
 OBSTACLE_MODES = ("pass", "block")
 OBS_MODES = ("paper", "channels", "ego")
 PLANNERS = ("astar", "dijkstra")
-MAP_GENERATORS = ("blobs", "rooms", "tunnels")
+MIXED_GENERATORS = ("blobs", "rooms", "tunnels")  # data.generator=mixed: each map one of these, uniformly
+MAP_GENERATORS = (*MIXED_GENERATORS, "mixed")
 START_MODES = ("random", "dataset")
 VALUE_HEADS = ("tanh", "linear")
 DELIVERED_REWARDS = ("every_step", "once")
@@ -52,6 +53,7 @@ class DataConfig:
     size: list[int] = field(default_factory=lambda: [10, 10, 10])  # (n, m, l)
     # blobs: the paper's random obstacle objects (the max/min_obstacle keys below) | rooms: buildings of storeys,
     # walls with doors, shafts and pipes | tunnels: a winding vessel with branches in solid (ours, structured.py)
+    # | mixed: each map drawn from one of the three, uniformly
     generator: str = "blobs"
     max_obstacles: int = 8  # each map gets 1..max_obstacles obstacle objects
     min_obstacle_size: int = 1  # voxels per obstacle object (6-connected blob)

@@ -12,7 +12,7 @@ import json
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +20,7 @@ from tqdm import tqdm
 
 from swarm_ppo import realmaps
 from swarm_ppo.atomic import atomic_write, strict_json
-from swarm_ppo.config import Config, ConfigError, DataConfig, DatasetError, EnvConfig, start_cells
+from swarm_ppo.config import MIXED_GENERATORS, Config, ConfigError, DataConfig, DatasetError, EnvConfig, start_cells
 from swarm_ppo.maps import random_obstacles
 from swarm_ppo.moves import move_set
 from swarm_ppo.pathfinding import shortest_path, walkable_mask
@@ -77,13 +77,7 @@ def generate(data: DataConfig, env: EnvConfig, seed: int | None = None, num_maps
         if len(kept_paths) >= num_maps:
             break
         drawn = num_maps - len(kept_paths)
-        if data.generator == "blobs":
-            batch = random_obstacles(rng, drawn, tuple(data.size), data.max_obstacles,
-                                     data.min_obstacle_size, data.max_obstacle_size)
-        else:
-            from swarm_ppo.structured import structured_obstacles  # scipy loads only for these maps
-
-            batch = structured_obstacles(rng, drawn, tuple(data.size), data.generator)
+        batch = _draw_maps(rng, drawn, data)
         roomy = free_box_cells(batch, env.start_box, start_reach(batch, env)).sum(1) >= env.num_particles
         batch = batch[roomy & usable_maps(batch, env)]
         for grid, path in zip(batch, plan_paths(batch, data, env), strict=True):
@@ -100,6 +94,23 @@ def generate(data: DataConfig, env: EnvConfig, seed: int | None = None, num_maps
                            "data.max_obstacles or data.max_obstacle_size")
     return assemble(np.stack(kept_obstacles), kept_paths, data, env, seed)
 
+
+
+def _draw_maps(rng: np.random.Generator, count: int, data: DataConfig) -> np.ndarray:
+    """(count, X, Y, Z) bool maps of data.generator; `mixed` draws each map's generator uniformly from
+    MIXED_GENERATORS (blobs with the data.*_obstacle* keys), so one data set trains on every kind."""
+    if data.generator == "mixed":
+        kinds = rng.integers(len(MIXED_GENERATORS), size=count)
+        grids = np.empty((count, *data.size), dtype=bool)
+        for i, kind in enumerate(MIXED_GENERATORS):
+            grids[kinds == i] = _draw_maps(rng, int((kinds == i).sum()), replace(data, generator=kind))
+        return grids
+    if data.generator == "blobs":
+        return random_obstacles(rng, count, tuple(data.size), data.max_obstacles, data.min_obstacle_size,
+                                data.max_obstacle_size)
+    from swarm_ppo.structured import structured_obstacles  # scipy loads only for these maps
+
+    return structured_obstacles(rng, count, tuple(data.size), data.generator)
 
 def _check_feasible(kept: int, drawn: int, env: EnvConfig) -> None:
     """Fail after the first round, not after MAX_ROUNDS, when too few random maps are usable.

@@ -63,7 +63,7 @@ def test_the_same_seed_gives_the_same_maps(generator):
     assert np.array_equal(a, b) and not np.array_equal(a, c)
 
 
-@pytest.mark.parametrize("generator", ["rooms", "tunnels"])
+@pytest.mark.parametrize("generator", ["rooms", "tunnels", "mixed"])
 def test_data_sets_of_structured_maps_carry_their_optimal_paths(generator):
     data, env = DataConfig(size=[16, 16, 16], generator=generator, num_maps=6), EnvConfig(num_particles=3)
     maps = generate(data, env)
@@ -75,8 +75,18 @@ def test_data_sets_of_structured_maps_carry_their_optimal_paths(generator):
         assert (np.abs(np.diff(voxels, axis=0)).max(1) == 1).all()  # one move per step
 
 
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_mixed_data_sets_hold_every_kind_in_about_equal_shares(seed):
+    # The kinds are told apart by obstacle density, which does not overlap at 10^3 with exp1's blobs: blobs
+    # <= 8 objects of <= 3 voxels (<= 2.4%); over 3,000 maps each, rooms 9.2-63.5%, tunnels 65.3-92.7%.
+    maps = generate(DataConfig(generator="mixed", num_maps=60, seed=seed), EnvConfig(num_particles=2))
+    density = maps.obstacles.mean(axis=(1, 2, 3))
+    kinds = np.digitize(density, [0.025, 0.645])  # 0 blobs, 1 rooms, 2 tunnels
+    assert all(8 <= count <= 32 for count in np.bincount(kinds, minlength=3)), np.bincount(kinds)  # 20 expected
+
+
 @pytest.mark.parametrize("overrides, needle", [
-    (["data.generator=caves"], "data.generator='caves' is not allowed; choose one of blobs, rooms, tunnels"),
+    (["data.generator=caves"], "data.generator='caves' is not allowed; choose one of blobs, rooms, tunnels, mixed"),
     (["data.generator=rooms", "data.path=some.npz"], "data.generator=rooms generates maps, data.path loads them"),
 ])
 def test_bad_generator_settings_are_refused(overrides, needle):
