@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, is_dataclass
-from pathlib import Path
 from typing import Any
 
 from hydra.core.config_store import ConfigStore
@@ -344,8 +343,6 @@ def validate(cfg: Config | DictConfig) -> Config:
         raise ConfigError(f"data.min_obstacle_size={d.min_obstacle_size} must be <= "
                           f"data.max_obstacle_size={d.max_obstacle_size}")
     _positive("data.num_maps", d.num_maps)
-    if p.init_policy is not None and not Path(str(p.init_policy)).exists():
-        raise ConfigError(f"ppo.init_policy={p.init_policy}: no such checkpoint or policy file")
     if p.critic_warmup_iterations < 0:
         raise ConfigError(f"ppo.critic_warmup_iterations={p.critic_warmup_iterations} must be >= 0")
     for key in ("episodes", "dagger_episodes", "epochs", "batch_size", "oracle_budget", "learning_rate"):

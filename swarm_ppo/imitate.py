@@ -59,9 +59,11 @@ class Labels:
     def __len__(self) -> int:
         return len(self.action)
 
+    def columns(self) -> tuple[torch.Tensor, ...]:  # not dataclasses.astuple: that deep-copies every tensor
+        return tuple(getattr(self, f.name) for f in dataclasses.fields(self))
+
     def join(self, other: Labels) -> Labels:
-        return Labels(*(torch.cat([a, b]) for a, b in zip(dataclasses.astuple(self), dataclasses.astuple(other),
-                                                           strict=True)))
+        return Labels(*(torch.cat([a, b]) for a, b in zip(self.columns(), other.columns(), strict=True)))
 
 
 def drive(env: SwarmEnv, controller, num_episodes: int, label, progress: bool, desc: str
@@ -78,8 +80,8 @@ def drive(env: SwarmEnv, controller, num_episodes: int, label, progress: bool, d
         action = controller(env, obs)
         labelled = label(env, action)
         use = labelled >= 0
-        kept.append(Labels(env.positions[use].clone(), env.map_index[use].clone(), env.steps[use].clone(),
-                           env.target[use].clone(), obs[use].clone(), labelled[use]))
+        kept.append(Labels(env.positions[use], env.map_index[use], env.steps[use], env.target[use], obs[use],
+                           labelled[use]))  # boolean indexing copies: the env's next step does not touch these
         obs, _, terminated, truncated, info = env.step(action)
         collisions += info.collisions.long()
         done = info.done_index
@@ -88,7 +90,7 @@ def drive(env: SwarmEnv, controller, num_episodes: int, label, progress: bool, d
         collisions[done] = 0
         bar.update(len(done))
     bar.close()
-    labels = Labels(*(torch.cat(parts) for parts in zip(*map(dataclasses.astuple, kept), strict=True)))
+    labels = Labels(*(torch.cat(parts) for parts in zip(*(part.columns() for part in kept), strict=True)))
     return labels, {"reached_all_rate": float(np.mean(reached)), "collision_free_rate": float(np.mean(free))}
 
 

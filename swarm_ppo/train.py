@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import json
 import logging
 import math
@@ -31,9 +32,9 @@ from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
 from swarm_ppo import checkpoint, dataset, model
-from swarm_ppo.atomic import LockedError, exclusive_lock, strict_json
+from swarm_ppo.atomic import LockedError, atomic_write, exclusive_lock, strict_json
 from swarm_ppo.cli import CONFIG_DIR, Stopped, compose_config, given_keys, hydra_entry, hydra_value, unwritable
-from swarm_ppo.config import Config, TrainingError, dotted_leaves, validate
+from swarm_ppo.config import Config, ConfigError, TrainingError, dotted_leaves, validate
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.ppo import ReturnNormalizer, gae, normalize_advantages, ppo_loss
 from swarm_ppo.sections import Sections
@@ -134,11 +135,10 @@ class Trainer:
         self.iteration = self.episodes = self.env_steps = self.metrics_lines = 0
         self.last_losses: dict[str, float] = {}
 
-    def start_from(self, path: str) -> None:
-        """ppo.init_policy: this run's network takes the weights of the network in `path` (checked against the
-        run's config by `load_policy`); the optimiser starts fresh."""
-        self.model.load_state_dict(checkpoint.load_policy(path, dataclasses.asdict(self.config)).state_dict())
-        log.info("network initialised from %s", path)
+    def start_from(self, initial: torch.nn.Module) -> None:
+        """ppo.init_policy: this run's network takes the weights of `initial` (`initial_policy`); the optimiser
+        starts fresh."""
+        self.model.load_state_dict(initial.state_dict())
 
     # ------------------------------------------------------------------ state for exact resume
     def state_dict(self) -> dict:
@@ -482,7 +482,12 @@ def _wait_past_newest_event_file(folder: Path) -> None:
     So a new file waits for the next second (at most one second, only when a resume follows a run at once)."""
     seconds = [int(part) for path in folder.glob("events.out.tfevents.*")
                if (part := path.name.split(".")[3]).isdigit()]
-    while seconds and int(time.time()) <= max(seconds):
+    newest = max(seconds, default=0)
+    if newest > time.time() + 1:  # written by a clock ahead of this one: waiting would not end
+        log.warning("%s: an event file is dated %d s ahead of this clock; TensorBoard may order this resume's "
+                    "points wrongly", folder, newest - time.time())
+        return
+    while int(time.time()) <= newest:
         time.sleep(0.05)
 
 
@@ -517,6 +522,20 @@ def resumed_config(config: Config, state: dict, path: Path, overrides: list[str]
     return validate(OmegaConf.merge(OmegaConf.structured(Config), merged))
 
 
+def initial_policy(config: Config) -> tuple[torch.nn.Module, dict]:
+    """ppo.init_policy of a fresh run: its network (checked against `config` by `load_policy`) and the record
+    of what it was (`init_policy.json`: the resolved file and its sha256). Only a fresh start reads the file, so
+    a resume goes on after it was moved or deleted."""
+    source = config.ppo.init_policy
+    try:
+        path = checkpoint.resolve(source)
+    except checkpoint.CheckpointError:
+        raise ConfigError(f"ppo.init_policy={source}: no such checkpoint or policy file") from None
+    network = checkpoint.load_policy(path, dataclasses.asdict(config))
+    log.info("network initialised from %s", path)
+    return network, {"init_policy": str(path.resolve()), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
 def check_same_maps(config: Config, state: dict, now: dict, run_dir: Path) -> None:
     """A resume continues on the maps the run trained on: refuse others, naming where they came from."""
     then = state.get("data_fingerprint")
@@ -548,10 +567,12 @@ def train(cfg: DictConfig | Config, run_dir: str | Path | None = None, overrides
     command line's, None: the whole `cfg`) may change."""
     started = time.perf_counter()
     config = validate(cfg)
-    state = None
+    state = initial = None
     if config.resume:
         path, state, run_dir = open_resume(config.resume)
         config = resumed_config(config, state, path, overrides)
+    elif config.ppo.init_policy:
+        initial, initial_record = initial_policy(config)
     if run_dir is None:
         from hydra.core.hydra_config import HydraConfig
 
@@ -567,14 +588,17 @@ def train(cfg: DictConfig | Config, run_dir: str | Path | None = None, overrides
     with run_lock(run_dir):
         if state is None:
             (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(config)))
+        if initial is not None:  # which bytes the run started from: the file at that path may be rewritten later
+            with atomic_write(run_dir / "init_policy.json") as f:
+                f.write(strict_json(initial_record, indent=1).encode())
         for stale in (run_dir / "checkpoints").glob(".*.tmp"):  # left by a write that was killed mid-way
             stale.unlink()
         trainer = Trainer(config, run_dir)
         if state is not None:
             check_same_maps(config, state, trainer.data_fingerprint, run_dir)
             trainer.load_state_dict(state)
-        elif config.ppo.init_policy:
-            trainer.start_from(config.ppo.init_policy)
+        elif initial is not None:
+            trainer.start_from(initial)
         return trainer.run(started)
 
 
@@ -597,7 +621,7 @@ def prepare(config: Config, overrides: list[str], argv: list[str]) -> list[str]:
         if Path(target).absolute() == run_dir.absolute() and "hydra.output_subdir" not in given:
             extra.append("hydra.output_subdir=null")
     elif config.ppo.init_policy:  # a bad file is refused before Hydra makes the run directory
-        checkpoint.load_policy(config.ppo.init_policy, dataclasses.asdict(config))
+        initial_policy(config)
     if target is not None and Path(target).is_dir():
         with run_lock(target):
             pass

@@ -1,6 +1,7 @@
 """Learning from the exact oracle (swarm_ppo/imitate.py): the labels are the oracle's actions, the fitted network
 imitates them, and the written policy is one that evaluate reads."""
 
+import hashlib
 import json
 import subprocess
 import sys
@@ -150,12 +151,25 @@ def test_ppo_starts_from_an_imitated_actor_and_warms_its_critic_up(tmp_path):
     assert moved(after_one) == {name for name in fitted if name.startswith("critic.")}
     train(compose_config(*smoke, "ppo.total_episodes=1"), tmp_path / "cold")
     assert moved(checkpoint.load(tmp_path / "cold" / "checkpoints" / "iter000001.pt")["model"]) == set(fitted)
+    # The run records the bytes it started from; a resume never reads the file, so it goes on without it.
+    record = json.loads((tmp_path / "warm" / "init_policy.json").read_text())
+    policy = tmp_path / "bc" / "policy.pt"
+    assert record == {"init_policy": str(policy.resolve()), "sha256": hashlib.sha256(policy.read_bytes()).hexdigest()}
+    policy.unlink()
+    summary = train(compose_config(*smoke, "ppo.critic_warmup_iterations=1", "ppo.total_episodes=2",
+                                   f"resume={tmp_path / 'warm'}"))  # the same command line, longer
+    assert summary["episodes"] >= 2
 
 
 def test_a_policy_of_another_network_is_refused_before_training_starts(tmp_path):
+    from swarm_ppo.train import train
+
     imitate(compose_config(*TARGETS, "imitate.episodes=8", "imitate.epochs=1"), tmp_path / "bc")
     r = subprocess.run([sys.executable, "-m", "swarm_ppo.train", *TARGETS, "model.feature_dim=32",
                         f"ppo.init_policy={tmp_path}/bc/policy.pt", f"hydra.run.dir={tmp_path}/run"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "model.feature_dim: checkpoint 64 vs run 32" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
+    with pytest.raises(ConfigError, match=r"^ppo.init_policy=\S+/gone.pt: no such checkpoint or policy file$"):
+        train(compose_config(*TARGETS, f"ppo.init_policy={tmp_path}/gone.pt"), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
