@@ -265,7 +265,8 @@ def test_resuming_a_finished_run_keeps_tensorboard_and_one_hparams_entry(tmp_pat
     # Event files are named <second>.<host>.<pid>.<counter>: start the process's counter at 8 so the resume's
     # file (counter 10) sorts before the first run's (8) whenever both open in the same second, as they did
     # when this test ran late in the suite. The run must keep every point anyway.
-    monkeypatch.setattr(event_file_writer, "_global_uid", event_file_writer.AtomicCounter(8))
+    if hasattr(event_file_writer, "AtomicCounter"):  # TensorBoard internals (2.x): without them, unpinned
+        monkeypatch.setattr(event_file_writer, "_global_uid", event_file_writer.AtomicCounter(8))
     common = ["experiment=exp1", *SMOKE]
     run = tmp_path / "run"
     train(compose_config(*common), run)
