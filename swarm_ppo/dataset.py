@@ -95,7 +95,6 @@ def generate(data: DataConfig, env: EnvConfig, seed: int | None = None, num_maps
     return assemble(np.stack(kept_obstacles), kept_paths, data, env, seed)
 
 
-
 def _draw_maps(rng: np.random.Generator, count: int, data: DataConfig) -> np.ndarray:
     """(count, X, Y, Z) bool maps of data.generator; `mixed` draws each map's generator uniformly from
     MIXED_GENERATORS (blobs with the data.*_obstacle* keys), so one data set trains on every kind."""
@@ -111,6 +110,7 @@ def _draw_maps(rng: np.random.Generator, count: int, data: DataConfig) -> np.nda
     from swarm_ppo.structured import structured_obstacles  # scipy loads only for these maps
 
     return structured_obstacles(rng, count, tuple(data.size), data.generator)
+
 
 def _check_feasible(kept: int, drawn: int, env: EnvConfig) -> None:
     """Fail after the first round, not after MAX_ROUNDS, when too few random maps are usable.
