@@ -144,6 +144,9 @@ class PPOConfig:
     # The first N iterations fit the critic alone, actor and features kept (ours): an initial actor is not
     # updated against advantages from an untrained critic.
     critic_warmup_iterations: int = 0
+    # beta of a beta * KL(pi_init || pi_theta) term added to eq. 7's loss (ours; "kickstarting", Schmitt et al.
+    # 2018): keeps the fine-tuned actor near ppo.init_policy's on the states it visits. 0: no term.
+    init_kl_coef: float = 0.0
 
 
 @dataclass
@@ -345,6 +348,10 @@ def validate(cfg: Config | DictConfig) -> Config:
     _positive("data.num_maps", d.num_maps)
     if p.critic_warmup_iterations < 0:
         raise ConfigError(f"ppo.critic_warmup_iterations={p.critic_warmup_iterations} must be >= 0")
+    if p.init_kl_coef < 0:
+        raise ConfigError(f"ppo.init_kl_coef={p.init_kl_coef} must be >= 0")
+    if p.init_kl_coef > 0 and not p.init_policy:
+        raise ConfigError(f"ppo.init_kl_coef={p.init_kl_coef} needs ppo.init_policy: the policy the term keeps near")
     for key in ("episodes", "dagger_episodes", "epochs", "batch_size", "oracle_budget", "learning_rate"):
         _positive(f"imitate.{key}", getattr(cfg.imitate, key))
     if cfg.imitate.dagger_rounds < 0:

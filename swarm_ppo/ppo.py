@@ -35,12 +35,13 @@ def gae(rewards: torch.Tensor, values: torch.Tensor, terminated: torch.Tensor, t
 
 @dataclass
 class LossTerms:
-    total: torch.Tensor  # -(L^CLIP - c1 L^VF + c2 S), the quantity minimised
+    total: torch.Tensor  # -(L^CLIP - c1 L^VF + c2 S) [+ beta KL(pi_init || pi_theta)], the quantity minimised
     policy: torch.Tensor  # -L^CLIP
     value: torch.Tensor  # L^VF
     entropy: torch.Tensor  # S
     approx_kl: torch.Tensor
     clip_fraction: torch.Tensor
+    init_kl: torch.Tensor | None = None  # KL(pi_init || pi_theta), where ppo.init_kl_coef > 0
 
 
 def normalize_advantages(advantages: torch.Tensor) -> torch.Tensor:
@@ -49,8 +50,13 @@ def normalize_advantages(advantages: torch.Tensor) -> torch.Tensor:
 
 
 def ppo_loss(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor, old_log_probs: torch.Tensor,
-             old_values: torch.Tensor, advantages: torch.Tensor, returns: torch.Tensor, cfg: PPOConfig) -> LossTerms:
+             old_values: torch.Tensor, advantages: torch.Tensor, returns: torch.Tensor, cfg: PPOConfig,
+             init_log_probs: torch.Tensor | None = None) -> LossTerms:
     """Eq. 7: L^{CLIP+VF+S} = E[L^CLIP - c1 L^VF + c2 S], returned negated for gradient descent.
+
+    With `init_log_probs` (B, A), the initial policy's log-probabilities of every action on these samples, the
+    term beta * E[KL(pi_init || pi_theta)] (beta = ppo.init_kl_coef) is added: the cross-entropy from the initial
+    policy, which pulls the actor back toward it where PPO would move it away (kickstarting).
 
     The expectations are means over the samples given; `advantages` are used as given (the trainer
     normalises them over the whole minibatch first, so that a minibatch split into microbatches has
@@ -67,10 +73,14 @@ def ppo_loss(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor, 
         l_vf = 0.5 * ((values - returns) ** 2).mean()
     entropy = dist.entropy().mean()
     total = -(l_clip - cfg.value_coef * l_vf + cfg.entropy_coef * entropy)
+    init_kl = None
+    if init_log_probs is not None:
+        init_kl = (init_log_probs.exp() * (init_log_probs - dist.logits)).sum(-1).mean()  # dist.logits: log pi
+        total = total + cfg.init_kl_coef * init_kl
     with torch.no_grad():
         approx_kl = ((ratio - 1.0) - log_ratio).mean()  # the low-variance k3 estimator
         clip_fraction = ((ratio - 1.0).abs() > cfg.clip_eps).float().mean()
-    return LossTerms(total, -l_clip, l_vf, entropy, approx_kl, clip_fraction)
+    return LossTerms(total, -l_clip, l_vf, entropy, approx_kl, clip_fraction, init_kl)
 
 
 class ReturnNormalizer:

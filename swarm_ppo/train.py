@@ -83,6 +83,7 @@ class Rollout:
     obs: torch.Tensor | None  # (T, B, *obs_shape): (T, B, C, X, Y, Z) uint8 grids, or float ego views
     positions: torch.Tensor | None  # (T, B, P, 3) int64
     map_index: torch.Tensor | None  # (T, B) int64
+    init_log_probs: torch.Tensor | None = None  # (T, B, A): log pi_init(.|obs), where ppo.init_kl_coef > 0
 
     @classmethod
     def allocate(cls, steps: int, env: SwarmEnv, storage: str) -> Rollout:
@@ -128,6 +129,13 @@ class Trainer:
         self.actor_side = [param for param in self.model.parameters() if id(param) not in critic]
         self.normalizer = ReturnNormalizer(p.num_envs, p.gamma, self.device)
         self.rollout = Rollout.allocate(p.rollout_steps, self.env, config.compute.rollout_storage)
+        # ppo.init_kl_coef: a frozen copy of the initial network (start_from, or the checkpoint on a resume)
+        self.initial_model = None
+        if p.init_kl_coef > 0:
+            self.initial_model = model.build(config.model, config.env, self.maps.size, self.env.num_actions,
+                                             config.compute).to(self.device).requires_grad_(False)
+            self.rollout.init_log_probs = torch.zeros(p.rollout_steps, p.num_envs, self.env.num_actions,
+                                                      device=self.device)
         self.obs = self.env.reset()
         b = p.num_envs
         self.episode_acc = torch.zeros(b, 3, dtype=torch.float64, device=self.device)  # reward, collisions, length
@@ -139,6 +147,8 @@ class Trainer:
         """ppo.init_policy: this run's network takes the weights of `initial` (`initial_policy`); the optimiser
         starts fresh."""
         self.model.load_state_dict(initial.state_dict())
+        if self.initial_model is not None:
+            self.initial_model.load_state_dict(initial.state_dict())
 
     # ------------------------------------------------------------------ state for exact resume
     def state_dict(self) -> dict:
@@ -146,6 +156,7 @@ class Trainer:
             "config": dataclasses.asdict(self.config),
             "data_fingerprint": self.data_fingerprint,
             "model": self.model.state_dict(),
+            "initial_model": None if self.initial_model is None else self.initial_model.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "normalizer": self.normalizer.state_dict(),
             "torch_rng": torch.get_rng_state(),
@@ -160,6 +171,8 @@ class Trainer:
 
     def load_state_dict(self, state: dict) -> None:
         self.model.load_state_dict(state["model"])
+        if self.initial_model is not None:
+            self.initial_model.load_state_dict(state["initial_model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.normalizer.load_state_dict(state["normalizer"])
         torch.set_rng_state(state["torch_rng"])
@@ -183,6 +196,8 @@ class Trainer:
             ro.store_observation(t, self.obs, env)
             with section("forward"):
                 action, log_prob, value = self.model.act(self.obs)
+                if self.initial_model is not None:  # the term's target, once per sample rather than per epoch
+                    ro.init_log_probs[t] = torch.log_softmax(self.initial_model(self.obs)[0], -1)
             with section("env_step"):
                 self.obs, reward, terminated, truncated, info = env.step(action)
             ro.actions[t], ro.log_probs[t], ro.values[t] = action, log_prob, value
@@ -213,6 +228,7 @@ class Trainer:
             returns = advantages + ro.values
         b_actions, b_log_probs = ro.actions.flatten(), ro.log_probs.flatten()
         b_values, b_adv, b_returns = ro.values.flatten(), advantages.flatten(), returns.flatten()
+        b_init = None if ro.init_log_probs is None else ro.init_log_probs.flatten(0, 1)
         critic_only = self.iteration < p.critic_warmup_iterations  # ppo.critic_warmup_iterations
         batch = b_actions.numel()
         minibatch = batch // p.minibatches
@@ -232,12 +248,15 @@ class Trainer:
                     with section("forward_loss"):
                         logits, values = self.model(obs)
                         part_terms = ppo_loss(logits, values, b_actions[part], b_log_probs[part], b_values[part],
-                                              part_adv, b_returns[part], p)
+                                              part_adv, b_returns[part], p,
+                                              None if b_init is None else b_init[part])
                     with section("backward"):
                         loss = p.value_coef * part_terms.value if critic_only else part_terms.total
                         (share * loss).backward()  # gradients of the parts add up in .grad
                     for f in dataclasses.fields(part_terms):
-                        terms[f.name] = terms.get(f.name, 0.0) + share * getattr(part_terms, f.name).detach()
+                        term = getattr(part_terms, f.name)
+                        if term is not None:
+                            terms[f.name] = terms.get(f.name, 0.0) + share * term.detach()
                 with section("optimizer"):
                     if critic_only:  # Adam skips parameters without a gradient: actor and features keep theirs
                         for param in self.actor_side:

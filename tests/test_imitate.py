@@ -173,3 +173,50 @@ def test_a_policy_of_another_network_is_refused_before_training_starts(tmp_path)
     with pytest.raises(ConfigError, match=r"^ppo.init_policy=\S+/gone.pt: no such checkpoint or policy file$"):
         train(compose_config(*TARGETS, f"ppo.init_policy={tmp_path}/gone.pt"), tmp_path / "run")
     assert not (tmp_path / "run").exists()
+
+
+def test_the_init_kl_term_keeps_the_actor_near_the_initial_policy_and_resumes_exactly(tmp_path):
+    """ppo.init_kl_coef: the checkpoint keeps the initial network frozen beside the trained one, a run split by a
+    resume ends where the straight run does, and a large coefficient leaves the actor's policy nearer the initial
+    one than no term does (measured on the env's first observations)."""
+    from swarm_ppo import checkpoint
+    from swarm_ppo.model import build
+    from swarm_ppo.train import train
+
+    imitate(compose_config(*TARGETS, "imitate.episodes=16", "imitate.epochs=2"), tmp_path / "bc")
+    fitted = checkpoint.load(tmp_path / "bc" / "policy.pt")["model"]
+    smoke = [*TARGETS, f"ppo.init_policy={tmp_path}/bc/policy.pt", "ppo.rollout_steps=8", "ppo.epochs=2",
+             "ppo.minibatches=2", "logger.checkpoint_every_iterations=1", "logger.log_every_episodes=1",
+             "ppo.learning_rate=1e-3"]
+    with pytest.raises(ConfigError, match=r"^ppo.init_kl_coef=0.5 needs ppo.init_policy"):
+        validate(compose_config(*TARGETS, "ppo.init_kl_coef=0.5"))
+    train(compose_config(*smoke, "ppo.init_kl_coef=0.5", "ppo.total_episodes=12"), tmp_path / "straight")
+    train(compose_config(*smoke, "ppo.init_kl_coef=0.5", "ppo.total_episodes=4"), tmp_path / "split")
+    train(compose_config(*smoke, "ppo.init_kl_coef=0.5", "ppo.total_episodes=12", f"resume={tmp_path / 'split'}"))
+    straight = checkpoint.load(tmp_path / "straight" / "checkpoints" / "latest.pt")
+    split = checkpoint.load(tmp_path / "split" / "checkpoints" / "latest.pt")
+    assert straight["counters"] == split["counters"]
+    for name, w in straight["model"].items():
+        assert torch.equal(w, split["model"][name]), name
+    for name, w in fitted.items():
+        assert torch.equal(straight["initial_model"][name], w), name  # frozen: never stepped by the optimiser
+    rows = [json.loads(line) for line in (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()]
+    assert all(row["init_kl"] >= 0 for row in rows)
+
+    config = validate(compose_config(*TARGETS))
+    env = SwarmEnv(config.env, training_maps(config), 64, seed=5)
+    obs = env.reset()
+
+    def kl_to_initial(state):
+        net = build(config.model, config.env, env.maps.size, env.num_actions, config.compute)
+        net.load_state_dict(state)
+        with torch.no_grad():
+            initial, now = (torch.log_softmax(m(obs)[0], -1) for m in (init_net, net))
+        return (initial.exp() * (initial - now)).sum(-1).mean().item()
+    init_net = build(config.model, config.env, env.maps.size, env.num_actions, config.compute)
+    init_net.load_state_dict(fitted)
+    train(compose_config(*smoke, "ppo.total_episodes=12"), tmp_path / "free")
+    free = kl_to_initial(checkpoint.load(tmp_path / "free" / "checkpoints" / "latest.pt")["model"])
+    anchored = kl_to_initial(straight["model"])
+    print(f"KL to the initial policy: anchored {anchored:.5f}, free {free:.5f}")
+    assert anchored < free / 2

@@ -192,6 +192,8 @@ def test_checkpoint_from_other_config_is_refused(tmp_path):
     ("data.min_obstacle_size=4", "data.min_obstacle_size=4 must be <= data.max_obstacle_size=3"),
     ("ppo.minibatches=7", "ppo.minibatches=7 must divide"),
     ("ppo.critic_warmup_iterations=-1", "ppo.critic_warmup_iterations=-1 must be >= 0"),
+    ("ppo.init_kl_coef=-0.5", "ppo.init_kl_coef=-0.5 must be >= 0"),
+    ("ppo.init_kl_coef=nan", "ppo.init_kl_coef=nan must be a finite number"),
 ])
 def test_incompatible_values_are_rejected(override, needle):
     with pytest.raises(ConfigError, match=re.escape(needle)):
