@@ -4,7 +4,8 @@
 # mid-training resumes from its last checkpoint.
 #   [GROUP=targets] bash experiments/nav_runs.sh NAME EXPERIMENT SEED [override ...]
 # Training goes to outputs/GROUP/NAME (GROUP: nav unless set); its metrics, config and held-out evaluations (200
-# maps from eval.data_seed, sampled and greedy actions) are copied to experiments/results/GROUP/NAME.
+# maps from eval.data_seed, sampled and greedy actions) are copied to experiments/results/GROUP/NAME, with
+# legs.txt (when each training leg started and ended) and wall.json (the last leg's seconds).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -16,11 +17,13 @@ out=experiments/results/$GROUP/$name
 mkdir -p "$out"
 if [[ -f $out/eval_greedy.json ]]; then echo "$name: done"; exit 0; fi
 start=$(date +%s)
+echo "start $(date -u +%FT%TZ) $*" >> "$out/legs.txt"  # every leg, also one a session's end stopped
 if [[ -f $run/checkpoints/latest.pt ]]; then
   $PY -m swarm_ppo.train experiment="$experiment" seed="$seed" "$@" resume="$run" logger.progress=false
 else
   $PY -m swarm_ppo.train experiment="$experiment" seed="$seed" "$@" hydra.run.dir="$run" logger.progress=false
 fi
+echo "end $(date -u +%FT%TZ)" >> "$out/legs.txt"
 echo "{\"train_wall_s\": $(( $(date +%s) - start ))}" > "$out/wall.json"
 cp "$run/metrics.jsonl" "$run/config.yaml" "$out/"
 for mode in sampled greedy; do
