@@ -71,8 +71,9 @@ def drive(env: SwarmEnv, controller, num_episodes: int, label, progress: bool, d
     """Run `controller` on `env` until `num_episodes` episodes have finished, labelling the visited states.
 
     label(env, action) -> (B,) actions, -1 where a state gets no label. Returns the labels and the finished
-    episodes' reached-all and collision-free rates."""
-    obs = env.reset()
+    episodes' reached-all and collision-free rates. The episodes are numbered on from the env's previous drive, so
+    a DAgger round meets new random targets, not the ones the cloning round already labelled."""
+    obs = env.reset(first_episode=env.episodes_started)
     kept, reached, free = [], [], []
     collisions = torch.zeros(env.num_envs, dtype=torch.long)
     bar = tqdm(total=num_episodes, desc=desc, unit="episode", disable=not progress)

@@ -122,6 +122,23 @@ def test_labels_with_random_targets_keep_each_episodes_target_and_view():
         torch.testing.assert_close(centre, field[flat].float() / env.max_steps)
 
 
+def test_a_second_drive_meets_new_targets_on_the_same_maps():
+    """Each drive (the cloning round, then each DAgger round) numbers its episodes on from the last one, so its
+    random targets are new draws: the first state of each map in round 2 has another target than in round 1."""
+    config = validate(compose_config(*TARGETS))
+    env = SwarmEnv(config.env, training_maps(config), 8, seed=0)
+    oracle = OracleController()
+
+    def first_targets(labels):  # map -> target of the first labelled state on it (steps 0: an episode's start)
+        starts = labels.steps == 0
+        return {int(m): tuple(t) for m, t in zip(labels.map_index[starts].tolist()[::-1],
+                                                 labels.target[starts].tolist()[::-1], strict=True)}
+    one = first_targets(drive(env, oracle, 8, oracle_labels_along_its_plans(oracle), False, "")[0])
+    two = first_targets(drive(env, oracle, 8, oracle_labels_along_its_plans(oracle), False, "")[0])
+    assert set(range(8)) <= set(one) & set(two)  # both drives start on maps 0..7
+    assert sum(one[m] != two[m] for m in range(8)) >= 7  # a repeat is a 1-in-hundreds draw per map
+
+
 def test_labels_from_here_plan_to_the_episodes_target():
     config = validate(compose_config(*TARGETS))
     env = SwarmEnv(config.env, training_maps(config), 8, seed=1)
