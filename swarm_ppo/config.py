@@ -22,6 +22,7 @@ MIXED_GENERATORS = ("blobs", "rooms", "tunnels")  # data.generator=mixed: each m
 MAP_GENERATORS = (*MIXED_GENERATORS, "mixed")
 START_MODES = ("random", "dataset")
 VALUE_HEADS = ("tanh", "linear")
+EGO_ACTORS = ("pooled", "particle_min")
 DELIVERED_REWARDS = ("every_step", "once")
 TARGETS = ("corner", "random", "point")
 ROLLOUT_STORAGE = ("obs", "state")
@@ -117,6 +118,9 @@ class ModelConfig:
     feature_dim: int = 32  # 64 in the doubled network of experiments 2-5
     head_dim: int = 16  # 32 in the doubled network
     value_head: str = "tanh"  # tanh: the paper's bounded critic | linear: an unbounded one (ours, docs/paper.md)
+    # env.obs=ego (ours): pooled: the actor reads the pooled swarm features | particle_min: it adds, per action,
+    # the lowest of the active particles' own scores for it, so one particle can veto a move for the swarm
+    ego_actor: str = "pooled"
 
 
 @dataclass
@@ -390,6 +394,9 @@ def validate(cfg: Config | DictConfig) -> Config:
     if len(m.conv_channels) != 2 or min(m.conv_channels) < 1:
         raise ConfigError(f"model.conv_channels={list(m.conv_channels)} must be two positive channel counts")
     _choice("model.value_head", m.value_head, VALUE_HEADS)
+    _choice("model.ego_actor", m.ego_actor, EGO_ACTORS)
+    if m.ego_actor != "pooled" and cfg.env.obs != "ego":
+        raise ConfigError(f"model.ego_actor={m.ego_actor} needs env.obs=ego (per-particle views), not {e.obs}")
     _positive("model.feature_dim", m.feature_dim)
     _positive("model.head_dim", m.head_dim)
     c = cfg.compute

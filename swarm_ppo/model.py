@@ -5,7 +5,8 @@ actor:    Linear(feature_dim -> head_dim) -> ReLU -> Linear(head_dim -> |A|)   (
 critic:   Linear(feature_dim -> head_dim) -> ReLU -> Linear(head_dim -> 1) -> Tanh (model.value_head)
 Stride 1, no padding. The ReLU after the feature layer is our reading (docs/paper.md).
 With env.obs=ego (ours) the feature network is `EgoEncoder`: the same two Conv3d layers over each particle's
-view, pooled over the particles; actor and critic are unchanged.
+view, pooled over the particles; actor and critic are unchanged, and `model.ego_actor=particle_min` adds a
+per-particle action score to the actor (the lowest over the particles still active).
 """
 
 from __future__ import annotations
@@ -53,17 +54,23 @@ class EgoEncoder(nn.Module):
         self.out_dim = 2 * cfg.feature_dim + 1
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.pool(*self.particles(obs))
+
+    def particles(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-particle features (B, P, F) and which particles are still active (B, P) bool."""
         b, p, _, k = obs.shape[:4]
         r = k // 2
         grids = torch.cat([obs[:, :, :3], obs[:, :, 5:]], 2) if self.others else obs[:, :, :3]
         grids = self.convs(grids.reshape(b * p, 3 + self.others, k, k, k))  # (B*P, width)
         scalars = obs[:, :, 3:5, r, r, r].reshape(b * p, 2)  # active, own distance
         h = self.particle(torch.cat([grids, scalars], 1)).view(b, p, -1)  # (B, P, F)
-        active = obs[:, :, 3, r, r, r] > 0.5  # (B, P)
+        return h, obs[:, :, 3, r, r, r] > 0.5
+
+    def pool(self, h: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
         count = active.sum(1, keepdim=True)  # (B, 1)
         pooled_max = torch.where(active[..., None], h, 0.0).amax(1)  # features are >= 0 after the ReLU
         pooled_mean = torch.where(active[..., None], h, 0.0).sum(1) / count.clamp(min=1)
-        return torch.cat([pooled_max, pooled_mean, count / p], 1)
+        return torch.cat([pooled_max, pooled_mean, count / h.shape[1]], 1)
 
 
 class ActorCritic(nn.Module):
@@ -91,6 +98,10 @@ class ActorCritic(nn.Module):
             width = cfg.feature_dim
         self.actor = nn.Sequential(_init(nn.Linear(width, cfg.head_dim)), nn.ReLU(),
                                    _init(nn.Linear(cfg.head_dim, num_actions), gain=0.01))
+        # model.ego_actor=particle_min: each particle scores every action from its own features; the swarm's
+        # logit adds the lowest active score, so a particle whose view shows a wall ahead can veto that move alone
+        self.particle_actor = (_init(nn.Linear(cfg.feature_dim, num_actions), gain=0.01)
+                               if ego_view and cfg.ego_actor == "particle_min" else None)
         self.critic = nn.Sequential(_init(nn.Linear(width, cfg.head_dim)), nn.ReLU(),
                                     _init(nn.Linear(cfg.head_dim, 1), gain=1.0),
                                     nn.Tanh() if cfg.value_head == "tanh" else nn.Identity())
@@ -118,8 +129,13 @@ class ActorCritic(nn.Module):
         logits, values = [], []
         for piece in self._pieces(obs):
             with self._autocast(piece):
-                h = self._features(piece)
-                logits.append(self.actor(h).float())
+                if self.particle_actor is None:
+                    h = self._features(piece)
+                    logits.append(self.actor(h).float())
+                else:
+                    per_particle, active = self.features.particles(self._input(piece))
+                    h = self.features.pool(per_particle, active)
+                    logits.append((self.actor(h) + self._veto(per_particle, active)).float())
                 values.append(self.critic(h).squeeze(-1).float())
         return torch.cat(logits), torch.cat(values)
 
@@ -131,6 +147,12 @@ class ActorCritic(nn.Module):
             return windows.features(self.features[:4], self.features[5], self.features[6:], obs, self.obs_mode,
                                     self.kernel_size, self._input)
         return self.features(self._input(obs))
+
+    def _veto(self, per_particle: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
+        """(B, A): per action, the lowest score over the active particles (0 where none is left)."""
+        scores = self.particle_actor(per_particle)  # (B, P, A)
+        lowest = torch.where(active[..., None], scores, torch.inf).amin(1)
+        return torch.where(active.any(1, keepdim=True), lowest, 0.0)
 
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         return self(obs)[1]  # the actor head costs < 1% of the convolutions it shares them with

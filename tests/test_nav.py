@@ -146,6 +146,42 @@ def test_ego_network_ignores_particle_order_and_delivered_particles():
     torch.testing.assert_close(net(changed)[0], logits)
 
 
+def test_particle_min_actor_adds_the_lowest_active_particles_score():
+    """model.ego_actor=particle_min against a loop over the particles by hand: logits = actor(pooled) + per action
+    the minimum of the active particles' own scores, 0 once none is active; it keeps the pooled network's
+    invariances (particle order, delivered particles' views) and makes one particle's veto the swarm's."""
+    torch.manual_seed(0)
+    cfg = ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16, ego_actor="particle_min")
+    net = model.build(cfg, EnvConfig(obs="ego", ego_radius=2), (10, 10, 10), 12)
+    torch.nn.init.normal_(net.particle_actor.weight)  # scores of order 1, not the initial 0.01 gain's
+    views = torch.rand(4, 6, 5, 5, 5, 5)
+    views[:, :, 3] = (torch.rand(4, 6, 1, 1, 1) < 0.7).float()  # the active channel
+    views[:, 0, 3] = 1.0
+    views[3, :, 3] = 0.0  # sample 3: every particle delivered
+    logits, _ = net(views)
+    with torch.no_grad():
+        for b in range(4):
+            pooled = net.features(views[b:b + 1])
+            expected = net.actor(pooled)[0]
+            scores = [net.particle_actor(net.features.particles(views[b:b + 1, q:q + 1])[0][0, 0])
+                      for q in range(6) if views[b, q, 3, 2, 2, 2] > 0.5]
+            if scores:
+                expected = expected + torch.stack(scores).min(0).values
+            torch.testing.assert_close(logits[b], expected)
+    perm = torch.randperm(6)
+    torch.testing.assert_close(net(views[:, perm])[0], logits)
+    changed = views.clone()
+    inactive = changed[:, :, 3, 2, 2, 2] < 0.5
+    changed[inactive, :3] = torch.rand_like(changed[inactive, :3])
+    torch.testing.assert_close(net(changed)[0], logits)
+    # the default network has no per-particle scores: its checkpoints keep their keys
+    plain = model.build(ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16),
+                        EnvConfig(obs="ego", ego_radius=2), (10, 10, 10), 12)
+    assert set(net.state_dict()) - set(plain.state_dict()) == {"particle_actor.weight", "particle_actor.bias"}
+    with pytest.raises(ConfigError, match=r"^model.ego_actor=particle_min needs env.obs=ego"):
+        validate(compose_config("experiment=exp1", "model.ego_actor=particle_min"))
+
+
 @pytest.mark.parametrize("override, needle", [
     ("env.reward_potential=1 env.potential_gamma=0.9", "must equal ppo.gamma"),
     ("env.reward_potential=nan", "env.reward_potential"),
@@ -179,12 +215,14 @@ def test_short_nav1_run_reads_the_map(tmp_path):
     assert outcome["free_learned"] >= max(outcome["free_corner"], outcome["free_blind"]) + 0.08, outcome
 
 
-def test_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path):
+@pytest.mark.parametrize("actor", ["pooled", "particle_min"])
+def test_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path, actor):
     from tests.test_train import SMOKE
 
-    train(compose_config("experiment=nav1", *SMOKE, "logger.tensorboard=false"), tmp_path / "run")
+    train(compose_config("experiment=nav1", *SMOKE, "logger.tensorboard=false", f"model.ego_actor={actor}"),
+          tmp_path / "run")
     exported = checkpoint.export_policy(tmp_path / "run", tmp_path / "nav1.pt")
-    config = dataclasses.asdict(validate(compose_config("experiment=nav1")))
+    config = dataclasses.asdict(validate(compose_config("experiment=nav1", f"model.ego_actor={actor}")))
     full = checkpoint.load_policy(tmp_path / "run", config)
     small = checkpoint.load_policy(exported, config)
     views = torch.rand(7, 2, 5, 5, 5, 5)
