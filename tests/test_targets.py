@@ -449,9 +449,9 @@ def test_shipped_target1_policy_delivers_anywhere(tmp_path):
     """experiments/models/target1.pt (120,000 episodes with random targets; experiments/targets.md) on 60 held-out
     maps and their targets, env seed 1. The bounds come from runs over env seeds (other targets, other samples) and
     perturbed float rounding (docs/reliability.md, `python experiments/learning_margins.py target1_model`): over
-    seeds 0-4 and seed 0 with oneDNN off, sampled, every swarm delivered on 1.000 of the maps each time,
-    collision-free on 0.933-1.000; greedy delivered 0.983-1.000 (0.960 on 200 maps, seed 0). The bounds leave
-    0.05 / 0.13 / 0.13 of room."""
+    seeds 0-4 and seed 0 with oneDNN off, one thread and bf16, sampled, every swarm delivered on 1.000 of the maps
+    each time, collision-free on 0.933-1.000; greedy delivered 0.983-1.000 (0.960 on 200 maps, seed 0). The bounds
+    leave 0.05 / 0.13 / 0.13 of room."""
     from tests.learning import target1_model_outcome
 
     outcome = target1_model_outcome(tmp_path, "seed=1")
