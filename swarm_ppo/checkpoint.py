@@ -25,7 +25,7 @@ LATEST = "latest.pt"
 # Keys that must agree between a checkpoint and the run that loads it: the network's shapes and the
 # meaning of its inputs and outputs depend on them.
 POLICY_KEYS = ("data.size", "env.moves", "env.obs", "env.ego_radius", "env.ego_others", "model.kernel_size",
-               "model.conv_channels", "model.feature_dim", "model.head_dim", "model.value_head")
+               "model.conv_channels", "model.feature_dim", "model.head_dim", "model.value_head", "model.ego_actor")
 # An env.obs=ego network sees one fixed-size view per particle and pools over the particles, never the whole map:
 # it runs on maps of any size and shape (issue 21). The grid observations' Linear layer fixes the map size.
 EGO_MAY_CHANGE = ("data.size",)

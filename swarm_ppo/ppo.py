@@ -55,8 +55,8 @@ def ppo_loss(logits: torch.Tensor, values: torch.Tensor, actions: torch.Tensor, 
     """Eq. 7: L^{CLIP+VF+S} = E[L^CLIP - c1 L^VF + c2 S], returned negated for gradient descent.
 
     With `init_log_probs` (B, A), the initial policy's log-probabilities of every action on these samples, the
-    term beta * E[KL(pi_init || pi_theta)] (beta = ppo.init_kl_coef) is added: the cross-entropy from the initial
-    policy, which pulls the actor back toward it where PPO would move it away (kickstarting).
+    term beta * E[KL(pi_init || pi_theta)] (beta = ppo.init_kl_coef) is added, which pulls the actor back toward the
+    initial policy where PPO would move it away (kickstarting; its gradient is the cross-entropy's).
 
     The expectations are means over the samples given; `advantages` are used as given (the trainer
     normalises them over the whole minibatch first, so that a minibatch split into microbatches has

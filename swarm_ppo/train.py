@@ -13,6 +13,7 @@ training prints where the run is, how it did and how to evaluate it (docs/reliab
 from __future__ import annotations
 
 import contextlib
+import copy
 import dataclasses
 import hashlib
 import json
@@ -83,17 +84,19 @@ class Rollout:
     obs: torch.Tensor | None  # (T, B, *obs_shape): (T, B, C, X, Y, Z) uint8 grids, or float ego views
     positions: torch.Tensor | None  # (T, B, P, 3) int64
     map_index: torch.Tensor | None  # (T, B) int64
-    init_log_probs: torch.Tensor | None = None  # (T, B, A): log pi_init(.|obs), where ppo.init_kl_coef > 0
+    init_log_probs: torch.Tensor | None  # (T, B, A): log pi_init(.|obs), where ppo.init_kl_coef > 0
 
     @classmethod
-    def allocate(cls, steps: int, env: SwarmEnv, storage: str) -> Rollout:
+    def allocate(cls, steps: int, env: SwarmEnv, storage: str, keep_init_log_probs: bool = False) -> Rollout:
         b, dev = env.num_envs, env.device
         zeros = lambda *shape, dtype=torch.float32: torch.zeros(steps, *shape, dtype=dtype, device=dev)  # noqa: E731
         per_step = (zeros(b, dtype=torch.long), zeros(b), zeros(b), zeros(b), zeros(b, dtype=torch.bool),
                     zeros(b, dtype=torch.bool), zeros(b))
+        init_log_probs = zeros(b, env.num_actions) if keep_init_log_probs else None
         if storage == "obs":
-            return cls(*per_step, zeros(b, *env.obs_shape, dtype=env.obs_dtype), None, None)
-        return cls(*per_step, None, zeros(b, env.num_particles, 3, dtype=torch.long), zeros(b, dtype=torch.long))
+            return cls(*per_step, zeros(b, *env.obs_shape, dtype=env.obs_dtype), None, None, init_log_probs)
+        return cls(*per_step, None, zeros(b, env.num_particles, 3, dtype=torch.long), zeros(b, dtype=torch.long),
+                   init_log_probs)
 
     def store_observation(self, t: int, obs: torch.Tensor, env: SwarmEnv) -> None:
         """Record step t's observation `obs`, which the env rendered from its current state."""
@@ -128,14 +131,11 @@ class Trainer:
         critic = {id(param) for param in self.model.critic.parameters()}
         self.actor_side = [param for param in self.model.parameters() if id(param) not in critic]
         self.normalizer = ReturnNormalizer(p.num_envs, p.gamma, self.device)
-        self.rollout = Rollout.allocate(p.rollout_steps, self.env, config.compute.rollout_storage)
-        # ppo.init_kl_coef: a frozen copy of the initial network (start_from, or the checkpoint on a resume)
-        self.initial_model = None
-        if p.init_kl_coef > 0:
-            self.initial_model = model.build(config.model, config.env, self.maps.size, self.env.num_actions,
-                                             config.compute).to(self.device).requires_grad_(False)
-            self.rollout.init_log_probs = torch.zeros(p.rollout_steps, p.num_envs, self.env.num_actions,
-                                                      device=self.device)
+        # ppo.init_kl_coef: a frozen copy of the initial network (start_from, or the checkpoint on a resume). A copy,
+        # not a second build, draws no random numbers: the run samples as one with the coefficient 0 would.
+        self.initial_model = copy.deepcopy(self.model).requires_grad_(False) if p.init_kl_coef > 0 else None
+        self.rollout = Rollout.allocate(p.rollout_steps, self.env, config.compute.rollout_storage,
+                                        keep_init_log_probs=self.initial_model is not None)
         self.obs = self.env.reset()
         b = p.num_envs
         self.episode_acc = torch.zeros(b, 3, dtype=torch.float64, device=self.device)  # reward, collisions, length

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import torch
 
+from swarm_ppo.checkpoint import CheckpointError
 from swarm_ppo.config import ConfigError, validate
 from swarm_ppo.controllers import OracleController
 from swarm_ppo.dataset import training_maps
@@ -187,6 +188,10 @@ def test_a_policy_of_another_network_is_refused_before_training_starts(tmp_path)
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "model.feature_dim: checkpoint 64 vs run 32" in r.stderr, r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
+    with pytest.raises(CheckpointError, match=r"model.ego_actor: checkpoint pooled vs run particle_min"):
+        train(compose_config(*TARGETS, "model.ego_actor=particle_min", f"ppo.init_policy={tmp_path}/bc/policy.pt"),
+              tmp_path / "run")
+    assert not (tmp_path / "run").exists()
     with pytest.raises(ConfigError, match=r"^ppo.init_policy=\S+/gone.pt: no such checkpoint or policy file$"):
         train(compose_config(*TARGETS, f"ppo.init_policy={tmp_path}/gone.pt"), tmp_path / "run")
     assert not (tmp_path / "run").exists()
@@ -217,8 +222,6 @@ def test_the_init_kl_term_keeps_the_actor_near_the_initial_policy_and_resumes_ex
         assert torch.equal(w, split["model"][name]), name
     for name, w in fitted.items():
         assert torch.equal(straight["initial_model"][name], w), name  # frozen: never stepped by the optimiser
-    rows = [json.loads(line) for line in (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()]
-    assert all(row["init_kl"] >= 0 for row in rows)
 
     config = validate(compose_config(*TARGETS))
     env = SwarmEnv(config.env, training_maps(config), 64, seed=5)

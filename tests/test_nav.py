@@ -13,7 +13,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from swarm_ppo import checkpoint, model, oracle
-from swarm_ppo.config import ConfigError, EnvConfig, ModelConfig, validate
+from swarm_ppo.config import ComputeConfig, ConfigError, EnvConfig, ModelConfig, validate
 from swarm_ppo.cost_to_go import cost_to_go
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.evaluate import evaluate
@@ -174,6 +174,15 @@ def test_particle_min_actor_adds_the_lowest_active_particles_score():
     inactive = changed[:, :, 3, 2, 2, 2] < 0.5
     changed[inactive, :3] = torch.rand_like(changed[inactive, :3])
     torch.testing.assert_close(net(changed)[0], logits)
+    # bf16 and the backward pass: the +inf fill of delivered particles never reaches a value or a gradient
+    fast = model.build(cfg, EnvConfig(obs="ego", ego_radius=2), (10, 10, 10), 12, ComputeConfig(precision="bf16"))
+    fast.load_state_dict(net.state_dict())
+    fast_logits, fast_values = fast(views)
+    torch.testing.assert_close(fast_logits, logits, rtol=0.05, atol=0.05)
+    assert torch.equal(fast_logits[3], fast.actor(fast.features(views[3:4]))[0].float())  # none active: no veto
+    (fast_logits.sum() + fast_values.sum()).backward()
+    assert all(torch.isfinite(w.grad).all() for w in fast.parameters())
+    assert fast.particle_actor.weight.grad.abs().sum() > 0
     # the default network has no per-particle scores: its checkpoints keep their keys
     plain = model.build(ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16),
                         EnvConfig(obs="ego", ego_radius=2), (10, 10, 10), 12)
