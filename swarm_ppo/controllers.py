@@ -129,6 +129,7 @@ class OracleController(PlanReplay):
         super().__init__()
         self.budget, self.objective = budget, objective
         self.results: list[OracleResult | None] = []  # the latest plan of each environment
+        self.by_episode: dict[int, OracleResult] = {}  # every plan, by env.episode_id: evaluate reports them
 
     def _bind(self, env) -> None:
         super()._bind(env)
@@ -140,10 +141,11 @@ class OracleController(PlanReplay):
         positions = env.positions[idx].cpu().numpy()
         plans = []
         targets = env.target[idx].cpu().numpy()
-        for b, m, pos, target in zip(idx.tolist(), maps, positions, targets, strict=True):
+        episodes = env.episode_id[idx].tolist()
+        for b, m, pos, target, episode in zip(idx.tolist(), maps, positions, targets, episodes, strict=True):
             result = solve(env.maps.obstacles[m], pos, self.moves, env.cfg.obstacles, env.max_steps, self.budget,
                            target, self.objective)
-            self.results[b] = result
+            self.results[b] = self.by_episode[episode] = result
             plans.append(result.actions)
         lengths = torch.tensor([len(p) for p in plans], dtype=torch.long, device=env.device)
         padded = np.zeros((len(plans), max(1, int(lengths.max()))), dtype=np.int64)

@@ -26,7 +26,7 @@ from swarm_ppo import checkpoint, dataset
 from swarm_ppo.atomic import atomic_write, strict_json
 from swarm_ppo.cli import hydra_entry
 from swarm_ppo.config import Config, ConfigError, EnvConfig, validate
-from swarm_ppo.controllers import make_controller
+from swarm_ppo.controllers import OracleController, make_controller
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.moves import move_set
 from swarm_ppo.starts import draw_start_sets
@@ -160,7 +160,7 @@ def summarize_episodes(records: dict[str, np.ndarray]) -> dict:
     n = len(records["reached_all"])
     reached = records["reached_all"] > 0
     free = records["collisions"] == 0
-    return {
+    summary = {
         "episodes": n,
         "reached_all_rate": {"mean": float(reached.mean()), "ci95": wilson_interval(reached.sum(), n)},
         "collision_free_rate": {"mean": float(free.mean()), "ci95": wilson_interval(free.sum(), n)},
@@ -168,6 +168,10 @@ def summarize_episodes(records: dict[str, np.ndarray]) -> dict:
         "steps_to_deliver": mean_normal_ci(records["steps"][reached]),
         "return": mean_normal_ci(records["return"]),
     }
+    if "oracle_optimal" in records:  # the share of maps where the oracle's plan is proven optimal
+        optimal = records["oracle_optimal"] > 0
+        summary["oracle_optimal_rate"] = {"mean": float(optimal.mean()), "ci95": wilson_interval(optimal.sum(), n)}
+    return summary
 
 
 def format_table(rows: list[dict]) -> str:
@@ -195,6 +199,8 @@ def setting_name(config: Config, maps: dataset.MapSet | None = None) -> str:
     """The table's label of the maps: the random generator's settings, or the file(s) of eval.maps and the crop."""
     d = config.data
     size = "x".join(map(str, d.size))
+    if config.eval.maps is None and d.generator != "blobs":
+        return f"{size} {d.generator}"
     if config.eval.maps is None:
         return f"{size} <= {d.max_obstacles} obst. of <= {d.max_obstacle_size}"
     if Path(config.eval.maps).suffix == ".npz":
@@ -228,6 +234,10 @@ def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dic
         env_maps = with_start_sets(maps, config.env, count, config.eval.data_seed)
         env = SwarmEnv(env_cfg, env_maps, min(config.eval.num_envs, maps.num_maps), device, seed=config.seed)
         records, seconds = timed(run_episodes, env, controller, maps.num_maps)
+        if isinstance(controller, OracleController):  # did each search finish within eval.oracle_budget?
+            plans = [controller.by_episode[i] for i in range(maps.num_maps)]
+            records["oracle_optimal"] = np.array([p.optimal for p in plans], dtype=float)
+            records["oracle_expanded"] = np.array([p.expanded for p in plans], dtype=float)
         row = {"setting": setting_name(config, maps), "num_particles": count, "summary": summarize_episodes(records),
                "seconds_per_map_batched": seconds / maps.num_maps,
                "episodes": {k: v.tolist() for k, v in records.items()}}

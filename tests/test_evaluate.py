@@ -8,7 +8,7 @@ import sys
 import pytest
 import torch
 
-from swarm_ppo.config import Config, DataConfig, EvalConfig
+from swarm_ppo.config import Config, DataConfig, EvalConfig, validate
 from swarm_ppo.dataset import training_maps
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.evaluate import held_out_maps, run_episodes, summarize_episodes, with_start_sets
@@ -75,3 +75,28 @@ def test_evaluate_cli_with_a_checkpoint(tmp_path):
         bad = subprocess.run([*EVALUATE, override],
                              capture_output=True, text=True, timeout=120, cwd=tmp_path)
         assert bad.returncode == 2 and needle in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_oracle_evaluation_records_where_each_search_finished(tmp_path):
+    """eval.controller=oracle: each episode's `oracle_optimal` is whether `solve` finishes within eval.oracle_budget
+    on that map and start set, checked by solving each again. The budget is set between the searches' sizes on
+    these maps, so that some finish and some do not; a budget of 1 state finishes nowhere."""
+    from swarm_ppo.evaluate import evaluate
+    from swarm_ppo.oracle import solve
+
+    base = ["experiment=exp3_p5_10", "eval.controller=oracle", "eval.num_maps=12", f"eval.out={tmp_path}/e.json"]
+    config = validate(compose_config(*base))
+    maps = held_out_maps(config, [config.env.num_particles])
+    starts = with_start_sets(maps, config.env, config.env.num_particles, config.eval.data_seed).starts
+    moves = MOVES[config.env.moves]
+
+    def searches(budget):
+        return [solve(maps.obstacles[i], starts[i], moves, "pass", config.env.max_steps, budget) for i in range(12)]
+    sizes = sorted(r.expanded for r in searches(200_000))
+    assert sizes[0] < sizes[-1]
+    for budget in (1, sizes[6]):
+        row = evaluate(compose_config(*base, f"eval.oracle_budget={budget}"), tmp_path)["rows"][0]
+        expected = [float(r.optimal) for r in searches(budget)]
+        assert row["episodes"]["oracle_optimal"] == expected, budget
+        assert row["summary"]["oracle_optimal_rate"]["mean"] == sum(expected) / 12
+        assert (0 < sum(expected) < 12) if budget > 1 else not any(expected)

@@ -1,0 +1,55 @@
+#!/usr/bin/env bash
+# Navigation at scale (issue 21): one ego policy, or the baselines, on held-out maps of every size and generator,
+# each result one JSON file in experiments/results/nav_scale/SETTING/ (a file already there is kept):
+#   bash experiments/nav_scale_eval.sh baselines [SETTING ...]           # follow_path, corner, oracle
+#   bash experiments/nav_scale_eval.sh NAME CHECKPOINT [SETTING ...]     # the policy, sampled and greedy
+# Settings (all on nav5's recipe and network; the maps are generated from eval.data_seed, so every controller
+# meets the same maps and start sets; env.max_steps is n + m + l + 20 unless given):
+#   crowded10    nav5's own crowded 10^3 maps, 10 and 20 particles
+#   blobs20      20^3, up to 60 blobs of <= 4 voxels, 3 and 10 particles
+#   rooms20      20^3 buildings (data.generator=rooms), 3 and 10 particles
+#   tunnels20    20^3 vessel networks (data.generator=tunnels), 3 and 10 particles
+#   blobs40, rooms40, tunnels40: the same at 40^3 (blobs: up to 500), 100 maps
+# The oracle plans within eval.oracle_budget expanded joint states per map (200,000 unless ORACLE_BUDGET is set);
+# where it gives up it falls back to its best partial plan, and the JSON records how often it finished.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
+name=$1; shift
+checkpoint=
+if [[ $name != baselines ]]; then checkpoint=$1; shift; fi
+all=(crowded10 blobs20 rooms20 tunnels20 blobs40 rooms40 tunnels40)
+if [[ $# -gt 0 ]]; then settings=("$@"); else settings=("${all[@]}"); fi
+
+overrides() {  # overrides SETTING: the data, particle counts and map count of a setting
+  case $1 in
+    crowded10) echo "eval.particles=[10,20] eval.num_maps=200" ;;
+    blobs20) echo "data.size=[20,20,20] data.max_obstacles=60 eval.particles=[3,10] eval.num_maps=200" ;;
+    rooms20 | tunnels20) echo "data.generator=${1%20} data.size=[20,20,20] eval.particles=[3,10] eval.num_maps=200" ;;
+    blobs40) echo "data.size=[40,40,40] data.max_obstacles=500 eval.particles=[3,10] eval.num_maps=100" ;;
+    rooms40 | tunnels40) echo "data.generator=${1%40} data.size=[40,40,40] eval.particles=[3,10] eval.num_maps=100" ;;
+    *) echo "unknown setting '$1' (known: ${all[*]})" >&2; return 2 ;;
+  esac
+}
+
+evaluate() {  # evaluate SETTING FILE OVERRIDE...
+  local setting=$1 file=$2; shift 2
+  local out=experiments/results/nav_scale/$setting
+  mkdir -p "$out"
+  [[ -f $out/$file.json ]] && { echo "$setting $file: done"; return; }
+  read -r -a data <<< "$(overrides "$setting")"
+  $PY -m swarm_ppo.evaluate experiment=nav5 "${data[@]}" torch_threads=${THREADS:-1} "$@" \
+    eval.out="$PWD/$out/$file.json" hydra.run.dir="outputs/nav_scale/eval/$setting/$file" | tail -n +3
+}
+
+for setting in "${settings[@]}"; do
+  overrides "$setting" > /dev/null
+  if [[ -z $checkpoint ]]; then
+    for controller in follow_path corner oracle; do
+      evaluate "$setting" "$controller" eval.controller=$controller eval.oracle_budget=${ORACLE_BUDGET:-200000}
+    done
+  else
+    evaluate "$setting" "${name}_sampled" eval.checkpoint="$checkpoint"
+    evaluate "$setting" "${name}_greedy" eval.checkpoint="$checkpoint" eval.greedy=true
+  fi
+done
