@@ -4,7 +4,7 @@
 #   bash experiments/nav_scale_eval.sh baselines [SETTING ...]           # follow_path, corner, oracle
 #   bash experiments/nav_scale_eval.sh NAME CHECKPOINT [SETTING ...]     # the policy, sampled and greedy
 # Settings (all on nav5's recipe and network; the maps are generated from eval.data_seed, so every controller
-# meets the same maps and start sets; env.max_steps is n + m + l + 20 unless given):
+# meets the same maps and start sets):
 #   crowded10    nav5's own crowded 10^3 maps, 10 and 20 particles
 #   blobs20      20^3, up to 60 blobs of <= 4 voxels, 3 and 10 particles
 #   rooms20      20^3 buildings (data.generator=rooms), 3 and 10 particles
@@ -21,13 +21,15 @@ if [[ $name != baselines ]]; then checkpoint=$1; shift; fi
 all=(crowded10 blobs20 rooms20 tunnels20 blobs40 rooms40 tunnels40)
 if [[ $# -gt 0 ]]; then settings=("$@"); else settings=("${all[@]}"); fi
 
+# nav5 fixes env.max_steps=50 for its 10^3 maps; the larger maps get the paper's n + m + l + 20 (80, 140)
+larger="env.max_steps=null eval.particles=[3,10]"
 overrides() {  # overrides SETTING: the data, particle counts and map count of a setting
   case $1 in
     crowded10) echo "eval.particles=[10,20] eval.num_maps=200" ;;
-    blobs20) echo "data.size=[20,20,20] data.max_obstacles=60 eval.particles=[3,10] eval.num_maps=200" ;;
-    rooms20 | tunnels20) echo "data.generator=${1%20} data.size=[20,20,20] eval.particles=[3,10] eval.num_maps=200" ;;
-    blobs40) echo "data.size=[40,40,40] data.max_obstacles=500 eval.particles=[3,10] eval.num_maps=100" ;;
-    rooms40 | tunnels40) echo "data.generator=${1%40} data.size=[40,40,40] eval.particles=[3,10] eval.num_maps=100" ;;
+    blobs20) echo "data.size=[20,20,20] data.max_obstacles=60 $larger eval.num_maps=200" ;;
+    rooms20 | tunnels20) echo "data.generator=${1%20} data.size=[20,20,20] $larger eval.num_maps=200" ;;
+    blobs40) echo "data.size=[40,40,40] data.max_obstacles=500 $larger eval.num_maps=100" ;;
+    rooms40 | tunnels40) echo "data.generator=${1%40} data.size=[40,40,40] $larger eval.num_maps=100" ;;
     *) echo "unknown setting '$1' (known: ${all[*]})" >&2; return 2 ;;
   esac
 }
