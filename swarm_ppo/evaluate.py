@@ -252,7 +252,8 @@ def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dic
               "data_seed": config.eval.data_seed if config.eval.maps is None else None,
               "maps": maps_record(config, maps), "held_out": held_out,
               "training_data": None if training is None else {k: v for k, v in training.items() if k != "map_digests"},
-              "data": dataclasses.asdict(config.data), "env": dataclasses.asdict(config.env), "machine": machine(),
+              "data": dataclasses.asdict(config.data), "env": dataclasses.asdict(config.env),
+              "eval": dataclasses.asdict(config.eval), "machine": machine(),
               "rows": rows}
     if config.eval.timing:
         result["pathfinding"] = time_pathfinding(maps, move_set(config.env.moves), repeats=3)

@@ -95,7 +95,9 @@ def test_oracle_evaluation_records_where_each_search_finished(tmp_path):
     sizes = sorted(r.expanded for r in searches(200_000))
     assert sizes[0] < sizes[-1]
     for budget in (1, sizes[6]):
-        row = evaluate(compose_config(*base, f"eval.oracle_budget={budget}"), tmp_path)["rows"][0]
+        result = evaluate(compose_config(*base, f"eval.oracle_budget={budget}"), tmp_path)
+        assert result["eval"]["oracle_budget"] == budget  # the JSON says which budget its rows had
+        row = result["rows"][0]
         expected = [float(r.optimal) for r in searches(budget)]
         assert row["episodes"]["oracle_optimal"] == expected, budget
         assert row["summary"]["oracle_optimal_rate"]["mean"] == sum(expected) / 12
