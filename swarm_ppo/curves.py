@@ -4,6 +4,10 @@
 and draws: mean episode reward with its running mean (Fig. 2), episodes in which all particles
 reached the target against the number of collisions (Figs. 3, 7, 9, 10), and the loss
 L^{CLIP+VF+S} (Figs. 4, 8). Several runs (seeds) of one experiment are drawn as mean and min-max band.
+
+`--compare LABEL=RUN_DIR[,RUN_DIR ...]` (repeatable) overlays other configurations instead, one colour each:
+reached-all, collision-free, episode length and loss per block, each group's mean over its runs and min-max band
+(the positional runs are the first group, named by `--label`).
 """
 
 from __future__ import annotations
@@ -116,14 +120,77 @@ def plot_runs(run_dirs: list[str | Path], out: str | Path, title: str | None = N
     return out
 
 
+COMPARED = (("reached_all_rate", "reached-all rate"), ("collision_free_rate", "collision-free rate"),
+            ("episode_length", "episode length (steps)"), ("loss_total", "loss L^{CLIP+VF+S}"))
+
+
+def comparison_figure(groups: dict[str, list[str | Path]], title: str | None = None, smooth: int = 1):
+    """One panel per metric of COMPARED, one colour per group (label -> its runs), each run first averaged over
+    its last `smooth` blocks (per-block rates of 100 episodes scatter by ~0.05); returns the figure."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics = {label: [read_metrics(d) for d in dirs] for label, dirs in groups.items()}
+    empty = [str(d) for label, dirs in groups.items() for d, r in zip(dirs, metrics[label], strict=True) if not r]
+    if empty:
+        raise ValueError(f"no metrics yet in {', '.join(empty)}")
+    fig, axes = plt.subplots(1, len(COMPARED), figsize=(5 * len(COMPARED), 4))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, (key, name) in zip(axes, COMPARED, strict=True):
+        for color, (label, runs) in zip(colors, metrics.items(), strict=False):
+            episodes, values = stack(runs, key)
+            values = np.array([running_mean(run, smooth) for run in values])
+            draw_band(ax, episodes, values, f"{label} ({len(runs)} run{'s' * (len(runs) > 1)})", color,
+                      spread="range")
+        ax.set(xlabel="episode", title=name)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    fig.suptitle((title + "; " if title else "") + (f"running mean over {smooth} blocks" if smooth > 1 else ""))
+    fig.tight_layout()
+    return fig
+
+
+def plot_comparison(groups: dict[str, list[str | Path]], out: str | Path, title: str | None = None,
+                    smooth: int = 1) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig = comparison_figure(groups, title, smooth)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def parse_group(text: str) -> tuple[str, list[str]]:
+    label, sep, dirs = text.partition("=")
+    if not sep or not label or not dirs:
+        raise argparse.ArgumentTypeError(f"--compare {text}: expected LABEL=RUN_DIR[,RUN_DIR ...]")
+    return label, dirs.split(",")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m swarm_ppo.curves", description=__doc__.splitlines()[0])
     parser.add_argument("run_dirs", nargs="+")
     parser.add_argument("--out", required=True, help="PNG file to write")
     parser.add_argument("--title")
+    parser.add_argument("--compare", type=parse_group, action="append", default=[], metavar="LABEL=RUN_DIR[,...]",
+                        help="another configuration's runs, overlaid (repeatable)")
+    parser.add_argument("--label", help="with --compare: the positional runs' label (default: the first's name)")
+    parser.add_argument("--smooth", type=int, default=1, help="with --compare: running mean over this many blocks")
     args = parser.parse_args(argv)
+    if args.smooth < 1:
+        parser.error(f"--smooth {args.smooth}: must be >= 1")
     try:
-        print(plot_runs(args.run_dirs, args.out, args.title))
+        if args.compare:
+            groups = {args.label or Path(args.run_dirs[0]).name: args.run_dirs, **dict(args.compare)}
+            if len(groups) < len(args.compare) + 1:
+                raise ValueError("--compare: each group needs its own label")
+            print(plot_comparison(groups, args.out, args.title, args.smooth))
+        else:
+            print(plot_runs(args.run_dirs, args.out, args.title))
     except (OSError, ValueError) as exc:  # a missing run, an unwritable --out: one line naming the file
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from swarm_ppo.curves import main, plot_runs, running_mean
+from swarm_ppo.curves import comparison_figure, main, plot_runs, running_mean
 
 
 def write_run(path, seed):
@@ -14,7 +14,8 @@ def write_run(path, seed):
     with open(path / "metrics.jsonl", "w") as fh:
         for i in range(1, 21):
             fh.write(json.dumps({"episodes": 100 * i, "reward_mean": float(rng.normal()), "reached_all_rate": 0.5,
-                                 "collision_free_rate": 0.7, "collisions": 12.0, "loss_total": 0.1}) + "\n")
+                                 "collision_free_rate": float(rng.uniform()), "collisions": 12.0, "loss_total": 0.1,
+                                 "episode_length": 30.0 + seed}) + "\n")
 
 
 def test_running_mean_by_hand():
@@ -37,3 +38,30 @@ def test_bad_run_dir(tmp_path, capsys):
     with pytest.raises(ValueError, match="metrics.jsonl:2"):
         plot_runs([tmp_path / "broken"], tmp_path / "x.png")
     assert not (tmp_path / "x.png").exists()
+
+
+def test_compare_overlays_each_groups_mean(tmp_path):
+    """--compare: each panel has one line per group, the mean over that group's runs, computed here by hand from
+    the files; a bad group argument is one line and exit 2."""
+    for name, seed in (("a0", 0), ("a1", 1), ("b0", 5)):
+        write_run(tmp_path / name, seed)
+
+    def column(run, key):
+        return [json.loads(line)[key] for line in (tmp_path / run / "metrics.jsonl").read_text().splitlines()]
+    fig = comparison_figure({"A": [tmp_path / "a0", tmp_path / "a1"], "B": [tmp_path / "b0"]})
+    free_panel, length_panel = fig.axes[1], fig.axes[2]
+    a_free = (np.array(column("a0", "collision_free_rate")) + np.array(column("a1", "collision_free_rate"))) / 2
+    np.testing.assert_allclose(free_panel.lines[0].get_ydata(), a_free)
+    np.testing.assert_allclose(free_panel.lines[1].get_ydata(), column("b0", "collision_free_rate"))
+    np.testing.assert_allclose(length_panel.lines[1].get_ydata(), 35.0)
+    assert [t.get_text() for t in free_panel.get_legend().get_texts()] == ["A (2 runs)", "B (1 run)"]
+    smoothed = comparison_figure({"A": [tmp_path / "a0", tmp_path / "a1"]}, smooth=3).axes[1].lines[0].get_ydata()
+    by_hand = [a_free[max(0, i - 2): i + 1].mean() for i in range(len(a_free))]  # the last 3 blocks, fewer at first
+    np.testing.assert_allclose(smoothed, by_hand)
+    out = tmp_path / "cmp.png"
+    main([str(tmp_path / "a0"), str(tmp_path / "a1"), "--label", "A", "--compare", f"B={tmp_path / 'b0'}",
+          "--out", str(out)])
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(tmp_path / "a0"), "--compare", "no-equals-sign", "--out", str(out)])
+    assert exit_info.value.code == 2
