@@ -128,16 +128,15 @@ def comparison_figure(groups: dict[str, list[str | Path]], title: str | None = N
     """One panel per metric of COMPARED, one colour per group (label -> its runs), each run first averaged over
     its last `smooth` blocks (per-block rates of 100 episodes scatter by ~0.05); returns the figure."""
     import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from matplotlib.figure import Figure  # no pyplot: a notebook keeps its backend
 
     metrics = {label: [read_metrics(d) for d in dirs] for label, dirs in groups.items()}
     empty = [str(d) for label, dirs in groups.items() for d, r in zip(dirs, metrics[label], strict=True) if not r]
     if empty:
         raise ValueError(f"no metrics yet in {', '.join(empty)}")
-    fig, axes = plt.subplots(1, len(COMPARED), figsize=(5 * len(COMPARED), 4))
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig = Figure(figsize=(5 * len(COMPARED), 4), layout="constrained")
+    axes = fig.subplots(1, len(COMPARED))
+    colors = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, (key, name) in zip(axes, COMPARED, strict=True):
         for color, (label, runs) in zip(colors, metrics.items(), strict=False):
             episodes, values = stack(runs, key)
@@ -148,19 +147,15 @@ def comparison_figure(groups: dict[str, list[str | Path]], title: str | None = N
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
     fig.suptitle((title + "; " if title else "") + (f"running mean over {smooth} blocks" if smooth > 1 else ""))
-    fig.tight_layout()
     return fig
 
 
 def plot_comparison(groups: dict[str, list[str | Path]], out: str | Path, title: str | None = None,
                     smooth: int = 1) -> Path:
-    import matplotlib.pyplot as plt
-
     fig = comparison_figure(groups, title, smooth)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)
-    plt.close(fig)
     return out
 
 

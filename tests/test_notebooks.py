@@ -58,11 +58,13 @@ def images(outputs, kind):
 
 def test_curves_notebook(smoke_runs, kernel, monkeypatch):
     monkeypatch.setenv("SWARM_RUN_DIRS", ":".join(map(str, smoke_runs)))
+    monkeypatch.setenv("SWARM_COMPARE", f"both={smoke_runs[0]}:{smoke_runs[1]};one={smoke_runs[1]}")
     outputs = execute("curves.ipynb", kernel)
-    assert images(outputs, "image/png") == 4  # Figs. 2, 3, 4 and the aggregate figure
+    assert images(outputs, "image/png") == 5  # Figs. 2, 3, 4, the aggregate figure and the comparison
     table = next(out["data"]["text/markdown"] for out in outputs if "text/markdown" in out.get("data", {}))
     assert "n=2 runs" in table and "| reached_all_rate |" in table
     assert any("2 run(s)" in out.get("text", "") for out in outputs)
+    assert any("both: 2 run(s), one: 1 run(s)" in out.get("text", "") for out in outputs)
 
 
 def test_trajectories_notebook(smoke_runs, kernel, monkeypatch):
