@@ -11,10 +11,14 @@
 #   tunnels20    20^3 vessel networks (data.generator=tunnels), 3 and 10 particles
 #   blobs40, rooms40, tunnels40: the same at 40^3 (blobs: up to 500), 100 maps
 # The oracle plans within eval.oracle_budget expanded joint states per map (200,000 unless ORACLE_BUDGET is set);
-# where it gives up it falls back to its best partial plan, and the JSON records how often it finished.
+# where the budget runs out it has no plan and plays the corner push; the JSON records per map whether its search
+# finished (oracle_optimal) and found a plan (oracle_planned).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
+if [[ $# -eq 0 || ($1 != baselines && $# -lt 2) ]]; then
+  echo "usage: bash experiments/nav_scale_eval.sh baselines|NAME CHECKPOINT [SETTING ...]" >&2; exit 2
+fi
 name=$1; shift
 checkpoint=
 if [[ $name != baselines ]]; then checkpoint=$1; shift; fi
@@ -39,13 +43,14 @@ evaluate() {  # evaluate SETTING FILE OVERRIDE...
   local out=experiments/results/nav_scale/$setting
   mkdir -p "$out"
   [[ -f $out/$file.json ]] && { echo "$setting $file: done"; return; }
+  echo "== $setting $file"
   read -r -a data <<< "$(overrides "$setting")"
   $PY -m swarm_ppo.evaluate experiment=nav5 "${data[@]}" torch_threads=${THREADS:-1} "$@" \
-    eval.out="$PWD/$out/$file.json" hydra.run.dir="outputs/nav_scale/eval/$setting/$file" | tail -n +3
+    eval.out="$PWD/$out/$file.json" hydra.run.dir="outputs/nav_scale/eval/$setting/$file"
 }
 
+for setting in "${settings[@]}"; do overrides "$setting" > /dev/null; done  # a typo fails before hours of work
 for setting in "${settings[@]}"; do
-  overrides "$setting" > /dev/null
   if [[ -z $checkpoint ]]; then
     for controller in follow_path corner oracle; do
       evaluate "$setting" "$controller" eval.controller=$controller eval.oracle_budget=${ORACLE_BUDGET:-200000}

@@ -5,7 +5,9 @@ writes under experiments/results/nav_scale/SETTING/ (nothing typed by hand):
 
 Per setting and particle count: each policy's held-out rates (sampled and greedy), the baselines and the oracle on
 the same maps and start sets, the share of maps where the oracle's search finished within its budget, and each
-policy's collision-free gap to the oracle on exactly those maps (paired per map)."""
+controller's gap to the oracle on the maps where that search found a plan: per map, delivered with no collision
+(1 or 0) minus the oracle's, averaged, with a normal 95% interval of the paired differences. Collision-free alone
+would reward a policy that stalls; delivery alone ignores what the oracle optimises."""
 
 from __future__ import annotations
 
@@ -13,6 +15,10 @@ import io
 import json
 import sys
 from pathlib import Path
+
+import numpy as np
+
+from swarm_ppo.stats import mean_normal_ci
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "nav_scale"
@@ -30,17 +36,32 @@ def rate(row: dict, key: str) -> str:
     return f"{s['mean']:.3f} [{s['ci95'][0]:.3f}, {s['ci95'][1]:.3f}]"
 
 
-def oracle_gap(policy: dict, oracle: dict) -> tuple[float, int] | None:
-    """Mean over the maps where the oracle's search finished of (policy collision-free - oracle collision-free),
-    and how many maps that is; None where the oracle's file predates the `oracle_optimal` record."""
-    if "oracle_optimal" not in oracle["episodes"]:
+def clean_delivery(row: dict) -> np.ndarray:
+    """Per map: 1 where every particle was delivered with no collision, else 0."""
+    episodes = row["episodes"]
+    return (np.array(episodes["reached_all"]) > 0) & (np.array(episodes["collisions"]) == 0)
+
+
+def oracle_gap(row: dict, oracle: dict) -> dict | None:
+    """`mean_normal_ci` of clean delivery minus the oracle's, per map, over the maps where the oracle's search
+    finished and found a plan (its optimum); None where the oracle's file predates those records."""
+    if "oracle_planned" not in oracle["episodes"]:
         return None
-    finished = [i for i, done in enumerate(oracle["episodes"]["oracle_optimal"]) if done]
-    if not finished:
-        return float("nan"), 0
-    free = [c == 0 for c in policy["episodes"]["collisions"]]
-    free_oracle = [c == 0 for c in oracle["episodes"]["collisions"]]
-    return sum(free[i] - free_oracle[i] for i in finished) / len(finished), len(finished)
+    solved = (np.array(oracle["episodes"]["oracle_optimal"]) > 0) & (np.array(oracle["episodes"]["oracle_planned"]) > 0)
+    return mean_normal_ci((clean_delivery(row).astype(float) - clean_delivery(oracle))[solved])
+
+
+def check_same_maps(setting: str, results: dict[str, dict]) -> None:
+    """Every file of a setting must come from the same maps, start seed, env and data settings: a file kept from an
+    earlier version of nav_scale_eval.sh would otherwise be paired with the others."""
+    def key(result):
+        env = {k: v for k, v in result["env"].items() if k != "num_particles"}  # evaluate sets it per row
+        return json.dumps([result["maps"], env, result["data"]], sort_keys=True)
+    reference_name, reference = next(iter(results.items()))
+    for name, result in results.items():
+        if key(result) != key(reference):
+            raise SystemExit(f"{RESULTS / setting}: {name} and {reference_name} were evaluated on different maps or "
+                             "settings; rerun the stale one (delete its file)")
 
 
 def setting_table(setting: str, out) -> None:
@@ -53,11 +74,13 @@ def setting_table(setting: str, out) -> None:
     results = {k: v for k, v in results.items() if v is not None}
     if not results:
         return
+    check_same_maps(setting, results)
     first = next(iter(results.values()))
     print(f"\n#### {setting}: {first['rows'][0]['setting']}, {first['rows'][0]['summary']['episodes']} maps, "
           f"{first['env']['max_steps'] or 'n + m + l + 20'} steps\n", file=out)
     print("| controller | P | reached-all [95% CI] | collision-free [95% CI] | collisions / episode | "
-          "oracle finished / gap to it where it did |", file=out)
+          "oracle: search finished / others: clean delivery minus the oracle's where it found its optimum |",
+          file=out)
     print("|---|---|---|---|---|---|", file=out)
     oracle = results.get("`oracle`")
     oracle_rows = {row["num_particles"]: row for row in oracle["rows"]} if oracle else {}
@@ -69,7 +92,8 @@ def setting_table(setting: str, out) -> None:
                 extra = f"{rate(row, 'oracle_optimal_rate')} of maps (budget {result_budget(result)})"
             elif result is not oracle and p in oracle_rows:
                 gap = oracle_gap(row, oracle_rows[p])
-                extra = "" if gap is None else f"{gap[0]:+.3f} on {gap[1]} maps"
+                extra = "" if gap is None else \
+                    f"{gap['mean']:+.3f} [{gap['ci95'][0]:+.3f}, {gap['ci95'][1]:+.3f}] on {gap['n']} maps"
             print(f"| {label} | {p} | {rate(row, 'reached_all_rate')} | {rate(row, 'collision_free_rate')} | "
                   f"{row['summary']['collisions_per_episode']['mean']:.3f} | {extra} |", file=out)
 

@@ -135,6 +135,7 @@ class OracleController(PlanReplay):
         super()._bind(env)
         self.moves = env.moves.cpu().numpy()
         self.results = [None] * env.num_envs
+        self.by_episode = {}  # another env numbers its episodes from 0 again
 
     def plan(self, env, idx):
         maps = env.map_index[idx].tolist()

@@ -13,6 +13,7 @@ reached-all, collision-free, episode length and loss per block, each group's mea
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 from pathlib import Path
@@ -138,7 +139,7 @@ def comparison_figure(groups: dict[str, list[str | Path]], title: str | None = N
     axes = fig.subplots(1, len(COMPARED))
     colors = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     for ax, (key, name) in zip(axes, COMPARED, strict=True):
-        for color, (label, runs) in zip(colors, metrics.items(), strict=False):
+        for color, (label, runs) in zip(itertools.cycle(colors), metrics.items()):
             episodes, values = stack(runs, key)
             values = np.array([running_mean(run, smooth) for run in values])
             draw_band(ax, episodes, values, f"{label} ({len(runs)} run{'s' * (len(runs) > 1)})", color,
@@ -146,7 +147,8 @@ def comparison_figure(groups: dict[str, list[str | Path]], title: str | None = N
         ax.set(xlabel="episode", title=name)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
-    fig.suptitle((title + "; " if title else "") + (f"running mean over {smooth} blocks" if smooth > 1 else ""))
+    smoothing = f"running mean over {smooth} blocks" if smooth > 1 else None
+    fig.suptitle("; ".join(part for part in (title, smoothing) if part))
     return fig
 
 
@@ -161,7 +163,7 @@ def plot_comparison(groups: dict[str, list[str | Path]], out: str | Path, title:
 
 def parse_group(text: str) -> tuple[str, list[str]]:
     label, sep, dirs = text.partition("=")
-    if not sep or not label or not dirs:
+    if not sep or not label or "" in dirs.split(","):
         raise argparse.ArgumentTypeError(f"--compare {text}: expected LABEL=RUN_DIR[,RUN_DIR ...]")
     return label, dirs.split(",")
 
@@ -178,6 +180,8 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if args.smooth < 1:
         parser.error(f"--smooth {args.smooth}: must be >= 1")
+    if not args.compare and (args.label or args.smooth != 1):
+        parser.error("--label and --smooth apply to --compare only")
     try:
         if args.compare:
             groups = {args.label or Path(args.run_dirs[0]).name: args.run_dirs, **dict(args.compare)}

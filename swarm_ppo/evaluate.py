@@ -235,9 +235,11 @@ def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dic
         env = SwarmEnv(env_cfg, env_maps, min(config.eval.num_envs, maps.num_maps), device, seed=config.seed)
         records, seconds = timed(run_episodes, env, controller, maps.num_maps)
         if isinstance(controller, OracleController):  # did each search finish within eval.oracle_budget?
-            plans = [controller.by_episode[i] for i in range(maps.num_maps)]
-            records["oracle_optimal"] = np.array([p.optimal for p in plans], dtype=float)
-            records["oracle_expanded"] = np.array([p.expanded for p in plans], dtype=float)
+            results = [controller.by_episode[i] for i in range(maps.num_maps)]
+            records["oracle_optimal"] = np.array([r.optimal for r in results], dtype=float)
+            # a finished search may also prove that no plan exists; then the corner push was played
+            records["oracle_planned"] = np.array([r.delivered for r in results], dtype=float)
+            records["oracle_expanded"] = np.array([r.expanded for r in results], dtype=float)
         row = {"setting": setting_name(config, maps), "num_particles": count, "summary": summarize_episodes(records),
                "seconds_per_map_batched": seconds / maps.num_maps,
                "episodes": {k: v.tolist() for k, v in records.items()}}

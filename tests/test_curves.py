@@ -62,6 +62,7 @@ def test_compare_overlays_each_groups_mean(tmp_path):
     main([str(tmp_path / "a0"), str(tmp_path / "a1"), "--label", "A", "--compare", f"B={tmp_path / 'b0'}",
           "--out", str(out)])
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    with pytest.raises(SystemExit) as exit_info:
-        main([str(tmp_path / "a0"), "--compare", "no-equals-sign", "--out", str(out)])
-    assert exit_info.value.code == 2
+    for bad in (["--compare", "no-equals-sign"], ["--compare", "B=a,"], ["--smooth", "5"]):
+        with pytest.raises(SystemExit) as exit_info:
+            main([str(tmp_path / "a0"), *bad, "--out", str(out)])
+        assert exit_info.value.code == 2, bad

@@ -79,12 +79,14 @@ def test_evaluate_cli_with_a_checkpoint(tmp_path):
 
 def test_oracle_evaluation_records_where_each_search_finished(tmp_path):
     """eval.controller=oracle: each episode's `oracle_optimal` is whether `solve` finishes within eval.oracle_budget
-    on that map and start set, checked by solving each again. The budget is set between the searches' sizes on
+    on that map and start set, checked by solving each again (5 environments for 12 maps, so most episodes run on
+    an environment that ran another map before). The budget is set between the searches' sizes on
     these maps, so that some finish and some do not; a budget of 1 state finishes nowhere."""
     from swarm_ppo.evaluate import evaluate
     from swarm_ppo.oracle import solve
 
-    base = ["experiment=exp3_p5_10", "eval.controller=oracle", "eval.num_maps=12", f"eval.out={tmp_path}/e.json"]
+    base = ["experiment=exp3_p5_10", "eval.controller=oracle", "eval.num_maps=12", "eval.num_envs=5",  # reused envs
+            f"eval.out={tmp_path}/e.json"]
     config = validate(compose_config(*base))
     maps = held_out_maps(config, [config.env.num_particles])
     starts = with_start_sets(maps, config.env, config.env.num_particles, config.eval.data_seed).starts
@@ -98,7 +100,10 @@ def test_oracle_evaluation_records_where_each_search_finished(tmp_path):
         result = evaluate(compose_config(*base, f"eval.oracle_budget={budget}"), tmp_path)
         assert result["eval"]["oracle_budget"] == budget  # the JSON says which budget its rows had
         row = result["rows"][0]
-        expected = [float(r.optimal) for r in searches(budget)]
+        fresh = searches(budget)
+        expected = [float(r.optimal) for r in fresh]
         assert row["episodes"]["oracle_optimal"] == expected, budget
+        assert row["episodes"]["oracle_expanded"] == [float(r.expanded) for r in fresh]
+        assert row["episodes"]["oracle_planned"] == [float(r.delivered) for r in fresh]
         assert row["summary"]["oracle_optimal_rate"]["mean"] == sum(expected) / 12
         assert (0 < sum(expected) < 12) if budget > 1 else not any(expected)

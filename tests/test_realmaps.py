@@ -287,6 +287,8 @@ def test_real_map_evaluation_labels_and_the_map_count_warning(tmp_path, capsys):
     assert evaluate.setting_name(npz, many) == "held_out.npz (10x13x10)"
     generated = dataclasses.replace(config, eval=EvalConfig())
     assert evaluate.setting_name(generated) == "10x13x10 <= 8 obst. of <= 3"
+    rooms = dataclasses.replace(generated, data=DataConfig(size=[12, 12, 12], generator="rooms"))
+    assert evaluate.setting_name(rooms) == "12x12x12 rooms"  # a structured generator has no blob settings
 
 
 # ---------------------------------------------------------------- docs/maps.md runs as written
