@@ -192,6 +192,16 @@ def replay_table(out) -> None:
                   f"{r['action_tv_other_obstacles']:.3f} |", file=out)
 
 
+def replace_generated(text: str, name: str, block: str, source: Path) -> str:
+    """`text` with the block between `<!-- NAME:start -->` and `<!-- NAME:end -->` replaced by `block`; the report
+    scripts write their tables there. A report without the markers is refused."""
+    begin, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
+    pattern = f"{re.escape(begin)}.*?{re.escape(end)}"
+    if not re.search(pattern, text, re.S):
+        raise SystemExit(f"error: {source} lacks the markers {begin} ... {end}")
+    return re.sub(pattern, lambda _: f"{begin}\n{block.strip()}\n{end}", text, flags=re.S)
+
+
 def write_report(path: Path) -> None:
     """Replace the generated blocks of nav.md (between `<!-- NAME:start -->` and `<!-- NAME:end -->`)."""
     sections = {"replay": io.StringIO(), "tables": io.StringIO(), "ablation": io.StringIO(),
@@ -205,9 +215,7 @@ def write_report(path: Path) -> None:
     ablation_table("nav5", "nav5_30k_seed0", sections["ablation"])
     text = path.read_text()
     for name, block in sections.items():
-        generated = f"<!-- {name}:start -->\n{block.getvalue().strip()}\n<!-- {name}:end -->"
-        text = re.sub(rf"<!-- {name}:start -->\n.*?\n<!-- {name}:end -->", lambda _, g=generated: g, text,
-                      flags=re.S)
+        text = replace_generated(text, name, block.getvalue(), path)
     path.write_text(text)
 
 

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from nav_report import load, rate, replace_generated
 
 from swarm_ppo.stats import mean_normal_ci
 
@@ -25,15 +26,6 @@ RESULTS = HERE / "results" / "nav_scale"
 REPORT = HERE / "nav_scale.md"
 SETTINGS = ("crowded10", "blobs20", "rooms20", "tunnels20", "blobs40", "rooms40", "tunnels40")
 BASELINES = ("follow_path", "corner", "oracle")
-
-
-def load(path: Path) -> dict | None:
-    return json.loads(path.read_text()) if path.is_file() else None
-
-
-def rate(row: dict, key: str) -> str:
-    s = row["summary"][key]
-    return f"{s['mean']:.3f} [{s['ci95'][0]:.3f}, {s['ci95'][1]:.3f}]"
 
 
 def clean_delivery(row: dict) -> np.ndarray:
@@ -115,11 +107,7 @@ def main() -> None:
     if "--write" not in sys.argv:
         print(text)
         return
-    doc = REPORT.read_text()
-    start, end = "<!-- tables:start -->", "<!-- tables:end -->"
-    head, rest = doc.split(start)
-    _, tail = rest.split(end)
-    REPORT.write_text(f"{head}{start}\n{text}{end}{tail}")
+    REPORT.write_text(replace_generated(REPORT.read_text(), "tables", text, REPORT))
 
 
 if __name__ == "__main__":

@@ -9,12 +9,11 @@ greedy, beside every baseline on the same maps, start sets and targets; steps ag
 from __future__ import annotations
 
 import io
-import re
 import statistics
 import sys
 from pathlib import Path
 
-from nav_report import load, per_count, rate, seed_label, spread
+from nav_report import load, per_count, rate, replace_generated, seed_label, spread
 
 RESULTS = Path(__file__).resolve().parent / "results" / "targets"
 REPORT = Path(__file__).resolve().parent / "targets.md"
@@ -31,7 +30,6 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
 # the columns `row` fills, after the first one (the controller or run), with the Markdown rule under them
 COLUMNS = ("| all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps (delivered) | "
            "steps / oracle's (per map, both delivered) |\n|---|---|---|---|---|---|")
-MARKERS = ("<!-- tables:start -->", "<!-- tables:end -->")  # nav_report.py's convention
 
 
 def episodes(result: dict) -> dict:
@@ -130,12 +128,7 @@ def main() -> None:
     if "--write" not in sys.argv:
         print(text)
         return
-    report = REPORT.read_text()
-    begin, end = (re.escape(m) for m in MARKERS)
-    if not re.search(f"{begin}.*{end}", report, re.S):
-        raise SystemExit(f"error: {REPORT} lacks the markers {MARKERS[0]} ... {MARKERS[1]}")
-    REPORT.write_text(re.sub(f"{begin}.*{end}", lambda _: f"{MARKERS[0]}\n{text.strip()}\n{MARKERS[1]}", report,
-                             flags=re.S))
+    REPORT.write_text(replace_generated(REPORT.read_text(), "tables", text, REPORT))
 
 
 if __name__ == "__main__":

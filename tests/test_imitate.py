@@ -199,8 +199,10 @@ def test_a_policy_of_another_network_is_refused_before_training_starts(tmp_path)
 
 def test_the_init_kl_term_keeps_the_actor_near_the_initial_policy_and_resumes_exactly(tmp_path):
     """ppo.init_kl_coef: the checkpoint keeps the initial network frozen beside the trained one, a run split by a
-    resume ends where the straight run does, and a large coefficient leaves the actor's policy nearer the initial
-    one than no term does (measured on the env's first observations)."""
+    resume ends where the straight run does, and the coefficient (0.5) leaves the actor's policy nearer the initial
+    one than no term does (measured on the env's first observations). The bound asks for half the free run's KL;
+    measured (seed 0; seeds 1, 2; seed 3 in bf16; one thread; oneDNN off) the anchored KL is 0.004-0.019 against
+    0.037-0.55 free, 5-55x below it."""
     from swarm_ppo import checkpoint
     from swarm_ppo.model import build
     from swarm_ppo.train import train
