@@ -10,8 +10,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import beta
-from scipy.stats import t as student_t
 
 Z95 = 1.959963984540054  # the normal 0.975 quantile
 
@@ -29,6 +27,8 @@ def wilson_interval(successes: float, n: int) -> list[float]:
 def clopper_pearson_upper(successes: int, n: int) -> float:
     """The exact (Clopper-Pearson) 95% upper bound of a proportion of `successes` in `n` trials; 1 when all
     succeeded. Used where a bound must hold even for tiny n (the data generator's feasibility check)."""
+    from scipy.stats import beta  # imported here: scipy.stats takes ~1 s to import, every CLI start would pay it
+
     return 1.0 if successes >= n else float(beta.ppf(0.975, successes + 1, n - successes))
 
 
@@ -44,6 +44,8 @@ def mean_normal_ci(x: np.ndarray) -> dict:
 def mean_t_halfwidth(values: np.ndarray, axis: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Mean over `axis` (the runs) and the half-width of its 95% t-interval: t_{0.975, n-1} * s / sqrt(n),
     NaN for a single run."""
+    from scipy.stats import t as student_t  # imported here, as in clopper_pearson_upper
+
     n = values.shape[axis]
     mean = values.mean(axis)
     if n < 2:
