@@ -3,8 +3,8 @@
 # each result one JSON file in experiments/results/nav_scale/SETTING/ (a file already there is kept):
 #   bash experiments/nav_scale_eval.sh baselines [SETTING ...]           # follow_path, corner, oracle
 #   bash experiments/nav_scale_eval.sh NAME CHECKPOINT [SETTING ...]     # the policy, sampled and greedy
-#   OVERRIDES="model.ego_actor=particle_min" bash experiments/nav_scale_eval.sh ...  # a policy trained with other
-#                                                                        # model keys (a checkpoint must be given them)
+# A policy trained with other model keys needs them given, e.g.
+#   OVERRIDES="model.ego_actor=particle_min" bash experiments/nav_scale_eval.sh nav5_pmin outputs/nav/nav5_pmin_seed0
 # Settings (all on nav5's recipe and network; the maps are generated from eval.data_seed, so every controller
 # meets the same maps and start sets):
 #   crowded10    nav5's own crowded 10^3 maps, 10 and 20 particles
