@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
 # Navigation at scale (issue 21): one ego policy, or the baselines, on held-out maps of every size and generator,
 # each result one JSON file in experiments/results/nav_scale/SETTING/ (a file already there is kept):
-#   bash experiments/nav_scale_eval.sh baselines [SETTING ...]           # follow_path, corner, oracle
+#   bash experiments/nav_scale_eval.sh baselines [SETTING ...]           # follow_path, corner, descend, oracle
 #   bash experiments/nav_scale_eval.sh NAME CHECKPOINT [SETTING ...]     # the policy, sampled and greedy
 # A policy trained with other model keys needs them given, e.g.
 #   OVERRIDES="model.ego_actor=particle_min" bash experiments/nav_scale_eval.sh nav5_pmin outputs/nav/nav5_pmin_seed0
+# and a policy under the one-step shield (eval.shield: no move that makes an undelivered particle collide):
+#   OVERRIDES="eval.shield=true" bash experiments/nav_scale_eval.sh nav5_shield experiments/models/nav5.pt
 # Settings (all on nav5's recipe and network; the maps are generated from eval.data_seed, so every controller
 # meets the same maps and start sets):
 #   crowded10    nav5's own crowded 10^3 maps, 10 and 20 particles
@@ -54,9 +56,10 @@ evaluate() {  # evaluate SETTING FILE OVERRIDE...
 for setting in "${settings[@]}"; do overrides "$setting" > /dev/null; done  # a typo fails before hours of work
 for setting in "${settings[@]}"; do
   if [[ -z $checkpoint ]]; then
-    for controller in follow_path corner oracle; do
+    for controller in follow_path corner descend oracle; do
       evaluate "$setting" "$controller" eval.controller=$controller eval.oracle_budget=${ORACLE_BUDGET:-200000}
     done
+    evaluate "$setting" descend_shield eval.controller=descend eval.shield=true
   else
     evaluate "$setting" "${name}_sampled" eval.checkpoint="$checkpoint"
     evaluate "$setting" "${name}_greedy" eval.checkpoint="$checkpoint" eval.greedy=true

@@ -25,7 +25,7 @@ HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "nav_scale"
 REPORT = HERE / "nav_scale.md"
 SETTINGS = ("crowded10", "blobs20", "rooms20", "tunnels20", "blobs40", "rooms40", "tunnels40")
-BASELINES = ("follow_path", "corner", "oracle")
+BASELINES = ("follow_path", "corner", "descend", "descend_shield", "oracle")
 
 
 def clean_delivery(row: dict) -> np.ndarray:

@@ -196,7 +196,8 @@ class ImitateConfig:
 
 
 CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "move_to_extremum",
-               "static_shortest_path", "compaction", "collect_pairs")
+               "static_shortest_path", "compaction", "collect_pairs", "descend")
+SHIELDED_CONTROLLERS = ("checkpoint", "descend")  # eval.shield needs a score for every action
 CORNER_CONTROLLERS = ("corner", "follow_path")  # they steer toward t only
 
 
@@ -207,6 +208,9 @@ class EvalConfig:
     controller: str = "checkpoint"  # checkpoint | random | corner | follow_path | oracle | move_to_extremum | ...
     checkpoint: str | None = None  # run directory or checkpoint file, for controller=checkpoint
     greedy: bool = False  # checkpoint: sampled actions, as trained (false), or argmax actions (true)
+    # checkpoint, descend: rule out every action under which an undelivered particle would collide, wherever one is
+    # safe (a one-step shield at decision time; docs/baselines.md). Training never sees it.
+    shield: bool = False
     num_maps: int = 100  # held-out maps per setting; each is run once from its data-set start set
     data_seed: int = 1_000_003  # generator seed of the held-out maps; training uses data.seed
     particles: list[int] = field(default_factory=list)  # particle counts to evaluate; empty: env.num_particles
@@ -441,6 +445,10 @@ def validate(cfg: Config | DictConfig) -> Config:
     if ev.controller == "compaction" and e.obstacles != "pass":
         raise ConfigError("eval.controller=compaction stacks the swarm in a corner, which obstacles can prevent; it "
                           f"needs env.obstacles=pass (got {e.obstacles!r})")
+    if ev.shield and ev.controller not in SHIELDED_CONTROLLERS:
+        allowed = ", ".join(SHIELDED_CONTROLLERS)
+        raise ConfigError(f"eval.shield=true needs a controller that scores every action ({allowed}); "
+                          f"eval.controller={ev.controller} does not")
     if e.target != "corner" and ev.controller in CORNER_CONTROLLERS:
         others = ", ".join(c for c in CONTROLLERS if c not in CORNER_CONTROLLERS)
         raise ConfigError(f"eval.controller={ev.controller} steers toward the paper's corner t; with env.target="

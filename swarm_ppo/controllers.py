@@ -15,6 +15,7 @@ import dataclasses
 
 import numpy as np
 import torch
+from torch.distributions import Categorical
 
 from swarm_ppo import checkpoint
 from swarm_ppo.config import Config, ConfigError
@@ -31,6 +32,15 @@ def _successors(env, positions: torch.Tensor) -> torch.Tensor:
     """(B, K, A) flat voxels of the particles `positions` (B, K, 3) after each action, by the env's own rule."""
     dest, _ = env.successors(positions[:, :, None, :], env.map_index, env.moves)  # (B, K, A, 3)
     return (dest * env.strides).sum(-1)
+
+
+def safe_actions(env) -> torch.Tensor:
+    """(B, A) bool: the actions under which no undelivered particle collides (enters an obstacle in `pass` mode,
+    is refused by one in `block` mode), by the env's own rule; all True in an environment where no action is safe,
+    so that the shield (`eval.shield`) never leaves a controller without a move."""
+    _, hit = env.successors(env.positions[:, :, None, :], env.map_index, env.moves)  # (B, P, A)
+    unsafe = (hit & ~env.delivered[..., None]).any(1)  # delivered particles do not move (env.step)
+    return ~unsafe | unsafe.all(1, keepdim=True)
 
 
 class RandomController:
@@ -247,6 +257,27 @@ class MoveToExtremumController(_Gathering):
         return torch.where(descend, best, self._follow(succ))
 
 
+class DescendController(_Gathering):
+    """Greedy descent of the cost-to-go field, closed loop: every step the action with the lowest sum over the
+    undelivered particles of the field's Bellman value of the move, its collisions (env.potential_collision_cost
+    each) plus the cost to the target after it (ties: lowest action index). MoveToExtremum's descent without its
+    tracking phase, so a swarm can stall where the particles pull apart. With `shield` (eval.shield) it chooses
+    among the safe actions only (`safe_actions`): the classical controller to set beside a shielded policy
+    (docs/baselines.md)."""
+
+    def __init__(self, shield: bool = False):
+        super().__init__()
+        self.shield = shield
+
+    def act(self, env, dist, active, succ):
+        _, hit = env.successors(env.positions[:, :, None, :], env.map_index, env.moves)  # (B, P, A)
+        value = succ + env.cfg.potential_collision_cost * hit  # the field's own step costs, as cost_to_go charges
+        after = torch.where(active[..., None], value, 0).sum(1)  # (B, A)
+        if self.shield:
+            after = after.masked_fill(~safe_actions(env), torch.inf)
+        return after.argmin(1)
+
+
 class CompactionController(PlanReplay):
     """`pass` mode: push the swarm into the corner of the map that makes the cheapest whole plan, where the clamp
     stacks it on one voxel, then move the stack to the target as one (`gathering.compaction_plan`)."""
@@ -282,14 +313,19 @@ def _plans(env, idx: torch.Tensor, planner) -> tuple[torch.Tensor, torch.Tensor]
 
 
 class PolicyController:
-    """A trained network as a controller: greedy (argmax) or sampled actions."""
+    """A trained network as a controller: greedy (argmax) or sampled actions. With `shield` (eval.shield) the
+    actions that `safe_actions` rules out get probability 0 and the rest keep their ratios: the policy's own
+    choice among the safe moves."""
 
-    def __init__(self, model: torch.nn.Module, greedy: bool):
-        self.model, self.greedy = model, greedy
+    def __init__(self, model: torch.nn.Module, greedy: bool, shield: bool = False):
+        self.model, self.greedy, self.shield = model, greedy, shield
 
     @torch.no_grad()
     def __call__(self, env, obs: torch.Tensor) -> torch.Tensor:
-        return self.model.act(obs, greedy=self.greedy)[0]
+        if not self.shield:
+            return self.model.act(obs, greedy=self.greedy)[0]
+        logits = self.model(obs)[0].masked_fill(~safe_actions(env), -torch.inf)  # (B, A)
+        return logits.argmax(-1) if self.greedy else Categorical(logits=logits, validate_args=False).sample()
 
 
 # The baselines by name; with "checkpoint" (a trained policy) they are config.CONTROLLERS, the values
@@ -303,12 +339,13 @@ BASELINES = {
     "static_shortest_path": StaticShortestPathController,
     "compaction": CompactionController,
     "collect_pairs": CollectPairsController,
+    "descend": DescendController,
 }
 
 
 def make_baseline(name: str, **kwargs):
     """A baseline controller by name, with its constructor arguments (seed for random, budget for oracle,
-    greedy for move_to_extremum)."""
+    greedy for move_to_extremum, shield for descend)."""
     if name not in BASELINES:
         raise ValueError(f"controller={name!r} is not allowed; choose one of {', '.join(BASELINES)}")
     return BASELINES[name](**kwargs)
@@ -322,7 +359,7 @@ def make_controller(config: Config):
         if not ev.checkpoint:
             raise ConfigError("eval.controller=checkpoint needs eval.checkpoint=RUN_DIR_OR_FILE")
         model = checkpoint.load_policy(ev.checkpoint, dataclasses.asdict(config), torch.device(config.device))
-        return PolicyController(model, ev.greedy)
+        return PolicyController(model, ev.greedy, ev.shield)
     kwargs = {"oracle": {"budget": ev.oracle_budget, "objective": ev.oracle_objective},
-              "random": {"seed": config.seed}}.get(ev.controller, {})
+              "random": {"seed": config.seed}, "descend": {"shield": ev.shield}}.get(ev.controller, {})
     return make_baseline(ev.controller, **kwargs)

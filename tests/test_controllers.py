@@ -1,5 +1,7 @@
 """Baseline controllers against hand-computed minima and traces, and delivery properties in the env."""
 
+import copy
+
 import numpy as np
 import pytest
 import torch
@@ -7,19 +9,21 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from swarm_ppo.config import CONTROLLERS, Config, ConfigError, DataConfig, EnvConfig, EvalConfig
+from swarm_ppo.config import CONTROLLERS, Config, ConfigError, DataConfig, EnvConfig, EvalConfig, validate
 from swarm_ppo.controllers import (
     BASELINES,
     OracleController,
+    PolicyController,
     RandomController,
     make_baseline,
     make_controller,
+    safe_actions,
 )
 from swarm_ppo.dataset import generate
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.gathering import corner_sequence
 from swarm_ppo.moves import MOVES
-from swarm_ppo.reference import grid_graph
+from swarm_ppo.reference import ReferenceSwarmEnv, grid_graph
 from tests.conftest import make_mapset
 
 FACE6 = {"+x": 0, "-x": 1, "+y": 2, "-y": 3, "+z": 4, "-z": 5}
@@ -263,3 +267,126 @@ def test_make_controller_takes_its_arguments_from_the_config():
     assert isinstance(oracle, OracleController) and oracle.budget == 123
     with pytest.raises(ConfigError, match="eval.controller=checkpoint needs eval.checkpoint="):
         make_controller(Config(eval=EvalConfig(controller="checkpoint")))
+
+
+@pytest.mark.parametrize("mode", ["pass", "block"])
+@pytest.mark.parametrize("moves_name", ["paper12", "face6"])
+def test_safe_actions_are_the_moves_the_reference_env_counts_no_collision_for(mode, moves_name):
+    """On random 5^3 maps with 4 particles, along a random walk (so in pass mode particles also sit inside
+    obstacles, and some get delivered): an action is safe iff the plain reference env, stepped with it from the
+    same state, counts no collision; where none is, every action is allowed."""
+    rng = np.random.default_rng(3)
+    n_maps, p, shape = 8, 4, (5, 5, 5)
+    moves = MOVES[moves_name]
+    obstacles = rng.random((n_maps, *shape)) < 0.3
+    obstacles[:, -1, -1, -1] = False
+    starts = np.stack([np.argwhere(~g)[rng.choice(int((~g).sum()), p, replace=False)] for g in obstacles])
+    cfg = EnvConfig(num_particles=p, start_box=4, starts="dataset", moves=moves_name, obstacles=mode, max_steps=100)
+    env = SwarmEnv(cfg, make_mapset(obstacles, [[(0, 0, 0)]] * n_maps, starts), num_envs=n_maps)
+    env.reset()
+    refs = []
+    for b in range(n_maps):
+        refs.append(ReferenceSwarmEnv(obstacles[int(env.map_index[b])], np.zeros((0, 3)), moves, 100, mode))
+        refs[b].reset(starts[int(env.map_index[b])])
+    seen_unsafe = seen_none_safe = 0
+    for _ in range(12):
+        expected = np.array([[copy.deepcopy(ref).step(a)[4][2] == 0 for a in range(len(moves))] for ref in refs])
+        seen_unsafe += int((~expected).sum())
+        none_safe = ~expected.any(1)
+        seen_none_safe += int(none_safe.sum())
+        expected[none_safe] = True
+        np.testing.assert_array_equal(safe_actions(env).numpy(), expected)
+        row = rng.integers(len(moves), size=n_maps)
+        _, _, term, trunc, _ = env.step(torch.from_numpy(row))
+        assert not (term | trunc).any()  # the references do not follow resets
+        for b, ref in enumerate(refs):
+            ref.step(int(row[b]))
+    assert seen_unsafe > 0
+
+
+class FixedLogits(torch.nn.Module):
+    """A stand-in policy network: the same logits for every observation."""
+
+    def __init__(self, logits):
+        super().__init__()
+        self.logits = torch.tensor(logits)
+
+    def forward(self, obs):
+        b = obs.shape[0]
+        return self.logits.expand(b, -1), torch.zeros(b)
+
+    def act(self, obs, greedy=False):
+        logits, value = self(obs)
+        return logits.argmax(-1), None, value
+
+
+def one_particle_env(obstacle_cells, start, num_envs=1):
+    grid = np.zeros((1, 3, 3, 3), dtype=bool)
+    for cell in obstacle_cells:
+        grid[(0, *cell)] = True
+    cfg = EnvConfig(num_particles=len(start), start_box=2, starts="dataset", moves="face6")
+    env = SwarmEnv(cfg, make_mapset(grid, [[(0, 0, 0)]], [start]), num_envs=num_envs)
+    return env, env.reset()
+
+
+def test_the_shielded_policy_takes_its_own_best_safe_move():
+    # face6: +x, -x, +y, -y, +z, -z. One particle at (0,0,0), an obstacle at (1,0,0): only +x collides (-x, -y, -z
+    # are clamped at the border, no collision). The policy prefers +x, then +z.
+    env, obs = one_particle_env([(1, 0, 0)], [(0, 0, 0)], num_envs=400)
+    assert safe_actions(env)[0].tolist() == [False, True, True, True, True, True]
+    net = FixedLogits([3.0, 0.0, 1.0, 0.0, 2.0, 0.0])
+    assert (PolicyController(net, greedy=True)(env, obs) == FACE6["+x"]).all()
+    assert (PolicyController(net, greedy=True, shield=True)(env, obs) == FACE6["+z"]).all()
+    # Sampled: +x never, the others in the ratios of their probabilities (e^2 : e : 1 : 1 : 1, over 400 draws)
+    torch.manual_seed(0)
+    counts = torch.bincount(PolicyController(net, greedy=False, shield=True)(env, obs), minlength=6).float()
+    expected = torch.tensor([0.0, 1.0, np.e, 1.0, np.e**2, 1.0])
+    expected = 400 * expected / expected.sum()
+    assert counts[0] == 0 and ((counts - expected).abs() <= 4 * expected.sqrt() + 1).all(), counts
+
+
+def test_where_every_move_collides_the_shield_allows_them_all():
+    # Block mode, 5^3, an obstacle in the centre and a particle on each of its six faces: every action refuses one.
+    grid = np.zeros((1, 5, 5, 5), dtype=bool)
+    grid[0, 2, 2, 2] = True
+    faces = [(1, 2, 2), (3, 2, 2), (2, 1, 2), (2, 3, 2), (2, 2, 1), (2, 2, 3)]
+    cfg = EnvConfig(num_particles=6, start_box=4, starts="dataset", moves="face6", obstacles="block")
+    env = SwarmEnv(cfg, make_mapset(grid, [[(0, 0, 0)]], [faces]), num_envs=1)
+    obs = env.reset()
+    assert safe_actions(env).all()
+    net = FixedLogits([0.0, 0.0, 0.0, 5.0, 0.0, 0.0])
+    assert PolicyController(net, greedy=True, shield=True)(env, obs).item() == FACE6["-y"]
+
+
+def test_the_shield_needs_a_controller_that_scores_every_action():
+    assert validate(Config(eval=EvalConfig(controller="descend", shield=True))).eval.shield
+    with pytest.raises(ConfigError, match=r"^eval.shield=true needs .*checkpoint, descend.*follow_path"):
+        validate(Config(eval=EvalConfig(controller="follow_path", shield=True)))
+
+
+def descend_trace(shield, steps):
+    # face6 on a 3x2x2 map in pass mode, a wall filling x = 1, one particle at (0,0,0), t = (2,1,1). Every path
+    # crosses the wall once: D(0,0,0) = 4 + w with w = potential_collision_cost.
+    grid = np.zeros((1, 3, 2, 2), dtype=bool)
+    grid[0, 1] = True
+    cfg = EnvConfig(num_particles=1, start_box=0, starts="dataset", moves="face6", max_steps=20)
+    env = SwarmEnv(cfg, make_mapset(grid, [[(0, 0, 0)]], [[(0, 0, 0)]]), num_envs=1)
+    obs, controller = env.reset(), make_baseline("descend", shield=shield)
+    actions, collisions, delivered = [], 0, False
+    for _ in range(steps):
+        actions.append(controller(env, obs).item())
+        obs, _, term, _, info = env.step(torch.tensor(actions[-1:]))
+        collisions += int(info.collisions[0])
+        delivered |= bool(term[0])
+    return actions, collisions, delivered
+
+
+def test_descend_hand_trace_and_its_shield():
+    # Unshielded: +x, +y, +z all have value 1 + ... = 4 + w (into the wall: 1 + w + D(1,0,0) = 1 + w + 3; sideways:
+    # 1 + D(0,1,0) = 1 + 3 + w), the lowest index wins: +x into the wall, then +x out (3 against 3 + w for +y inside
+    # it), +y, +z: delivered in 4 steps with one collision.
+    assert descend_trace(False, 4) == ([FACE6["+x"], FACE6["+x"], FACE6["+y"], FACE6["+z"]], 1, True)
+    # Shielded, +x is ruled out: +y (4 + w, beside staying at 5 + w), then +z to (0,1,1) (3 + w), where every safe
+    # move stays or goes back (staying: 3 + w, lowest index -x). It never collides and never arrives: the price
+    # of a one-step shield behind a wall the swarm must cross.
+    assert descend_trace(True, 6) == ([FACE6["+y"], FACE6["+z"], *[FACE6["-x"]] * 4], 0, False)

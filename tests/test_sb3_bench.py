@@ -2,6 +2,7 @@
 (counted here from our model and SB3's expected heads), and enough SB3 rollout + train cycles."""
 
 import argparse
+import tempfile
 
 import pytest
 import torch
@@ -15,15 +16,26 @@ OVERRIDES = ["ppo.num_envs=4", "ppo.rollout_steps=8", "data.num_maps=16"]
 
 
 @pytest.fixture(scope="module")
-def result():
+def temp_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("tempdir")
+
+
+@pytest.fixture(scope="module")
+def result(temp_dir):
     parser = argparse.ArgumentParser()
     vs_sb3.add_arguments(parser)
-    threads = torch.get_num_threads()
+    threads, system_temp = torch.get_num_threads(), tempfile.tempdir
+    tempfile.tempdir = str(temp_dir)  # where SB3's default logger would make its folders
     try:  # the benchmark sets the process-wide thread count
         return vs_sb3.bench(parser.parse_args(
             ["--iterations", str(ITERATIONS), "--threads", "1", "--overrides", *OVERRIDES]))
     finally:
         torch.set_num_threads(threads)
+        tempfile.tempdir = system_temp
+
+
+def test_the_benchmark_leaves_no_log_folders_behind(result, temp_dir):
+    assert list(temp_dir.glob("SB3-*")) == []  # (torch's own caches may live there too)
 
 
 def test_rates_and_ratio(result):

@@ -45,12 +45,13 @@ def test_paper_settings_compose():
 
 
 # The fixed-seed learning regression test: the paper's fp32, the compute=fast preset, and each speed lever
-# alone (docs/performance.md). The single levers run under `make test-slow`; the fast suite checks each
-# against fp32 directly (test_model.py; microbatches and state storage below). The bound's margin over seeds and
-# perturbed rounding is measured in docs/reliability.md ("Learning tests on other machines").
-@pytest.mark.parametrize("lever", ["compute.precision=fp32", "compute=fast",
+# alone (docs/performance.md). The preset and the single levers run under `make test-slow` (the preset left the
+# fast suite when the suite reached 10 min on 2 AMD cores, docs/reliability.md); the fast suite checks each lever
+# against fp32 directly (test_model.py, test_windows.py; microbatches and state storage below). The bound's margin
+# over seeds and perturbed rounding is measured in docs/reliability.md ("Learning tests on other machines").
+@pytest.mark.parametrize("lever", ["compute.precision=fp32",
                                    *(pytest.param(lever, marks=pytest.mark.slow) for lever in
-                                     ("compute.precision=bf16", "compute.channels_last=true",
+                                     ("compute=fast", "compute.precision=bf16", "compute.channels_last=true",
                                       "compute.microbatch_size=256"))])
 def test_short_exp1_run_learns(tmp_path, lever):
     outcome = exp1_outcome(tmp_path, lever)

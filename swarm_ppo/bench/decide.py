@@ -1,7 +1,8 @@
 """`python -m swarm_ppo.bench decide`: what one decision costs as the map grows (issue 21). Per map size: an ego
 policy's time per step for one swarm (its views rendered and the network run, greedy), the per-map cost-to-go
-field the views read (computed once per map), and the exact oracle's planning time per episode with its budget,
-on the same maps and start sets. An ego network runs on any map size, so one checkpoint serves every row."""
+field the views read (computed once per map), the same policy's time under eval.shield on the same states, and the
+exact oracle's planning time per episode with its budget, on the same maps and start sets. An ego network runs on
+any map size, so one checkpoint serves every row."""
 
 from __future__ import annotations
 
@@ -61,7 +62,8 @@ def _row(config, generator: str, side: int, args) -> dict:
                                     config.eval.data_seed)
     env_cfg = dataclasses.replace(config.env, starts="dataset")
     policy = PolicyController(load_policy(config.eval.checkpoint, dataclasses.asdict(config)), greedy=True)
-    prepare_s, step_s, oracle_s, steps, delivered = [], [], [], [], []
+    shielded = PolicyController(policy.model, greedy=True, shield=True)  # eval.shield: timed on the same states
+    prepare_s, step_s, shielded_s, oracle_s, steps, delivered = [], [], [], [], [], []
     planned, optimal, oracle_steps = [], [], []
     for m in range(maps.num_maps):
         t0 = time.perf_counter()  # the per-map work an ego policy needs: its cost-to-go field and view table
@@ -73,6 +75,9 @@ def _row(config, generator: str, side: int, args) -> dict:
             t0 = time.perf_counter()
             action = policy(env, env.observe(env.positions, env.map_index))
             step_s.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            shielded(env, env.observe(env.positions, env.map_index))
+            shielded_s.append(time.perf_counter() - t0)
             _, _, terminated, truncated, _ = env.step(action)
             done, taken = bool(terminated[0] or truncated[0]), taken + 1
         steps.append(taken)
@@ -89,6 +94,7 @@ def _row(config, generator: str, side: int, args) -> dict:
     med = statistics.median
     return {"generator": generator, "size": side, "episodes": maps.num_maps, "max_steps": env.max_steps,
             "policy_ms_per_step": round(1e3 * med(step_s), 3),
+            "shielded_ms_per_step": round(1e3 * med(shielded_s), 3),
             "policy_ms_per_episode": round(1e3 * med(step_s) * med(steps), 2),
             "prepare_ms_per_map": round(1e3 * med(prepare_s), 2),
             "policy_delivered": sum(delivered), "policy_steps_median": med(steps),

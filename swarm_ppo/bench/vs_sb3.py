@@ -138,6 +138,7 @@ def _sb3_ppo(config, maps):
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.logger import Logger
     from stable_baselines3.common.policies import ActorCriticPolicy
     from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
@@ -194,4 +195,7 @@ def _sb3_ppo(config, maps):
                 vf_coef=p.value_coef, ent_coef=p.entropy_coef, max_grad_norm=p.max_grad_norm,
                 normalize_advantage=p.normalize_advantages, policy_kwargs=policy_kwargs, device="cpu",
                 seed=config.seed, verbose=0)
+    # SB3's default logger with verbose=0 writes nothing but makes a /tmp/SB3-<date> folder on every learn(); a
+    # logger without outputs records the same values and leaves nothing behind.
+    model.set_logger(Logger(folder=None, output_formats=[]))
     return model, CycleTimer()
