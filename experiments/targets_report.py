@@ -18,11 +18,12 @@ from nav_report import load, per_count, rate, replace_generated, seed_label, spr
 RESULTS = Path(__file__).resolve().parent / "results" / "targets"
 REPORT = Path(__file__).resolve().parent / "targets.md"
 SETTINGS = ("target1", "target1_block", "target5", "target5_block")
-BASELINES = ("compaction", "collect_pairs", "static_shortest_path", "move_to_extremum", "random")
+BASELINES = ("compaction", "collect_pairs", "static_shortest_path", "move_to_extremum", "descend", "random")
 CLASSICAL = BASELINES[:-1]  # the planning baselines; random is the floor
 # Levers: runs named SETTING_LEVER_seedN, shown beside the setting's own run of each seed (experiments/targets.md)
 LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
-                       "others": "env.ego_others=true: views show the other particles"},
+                       "others": "env.ego_others=true: views show the other particles",
+                       "120k_shield": "the 120k run (experiments/models/target1.pt) evaluated under eval.shield"},
           "target1_block": {"120k": "120,000 episodes instead of 30,000"},
           "target5": {"dagger1": "no PPO: cloned from 2,000 oracle episodes, then 1 DAgger round of 500",
                       "dagger1ft": "dagger1, then 30,000 PPO episodes from it, the critic warmed up for 10 "
@@ -75,10 +76,13 @@ def setting_tables(setting: str, out) -> None:
         return
     print("\nAcross seeds, against the issue's targets:\n", file=out)
     print("| actions | all delivered (≥ 0.98) | steps / oracle's (≤ 1.2) | median steps, policy vs best classical "
-          "baseline | collision-free vs best baseline |", file=out)
+          "baseline that delivers ≥ 0.98 | collision-free vs that best baseline |", file=out)
     print("|---|---|---|---|---|", file=out)
     classical = {n: load(RESULTS / "baselines" / f"{setting}_{n}.json") for n in CLASSICAL}
-    classical = {n: b for n, b in classical.items() if b is not None}
+    # The best baseline is one that delivers (the bar, >= 0.98 of the maps): a controller that stalls is
+    # collision-free for free (`descend` on target5: 0.975 collision-free, 0.215 delivered).
+    classical = {n: b for n, b in classical.items()
+                 if b is not None and next(iter(per_count(b).values()))["summary"]["reached_all_rate"]["mean"] >= 0.98}
     best_steps = min((median_steps(episodes(b)), n) for n, b in classical.items()) if classical else None
     best_free = max((next(iter(per_count(b).values()))["summary"]["collision_free_rate"]["mean"], n)
                     for n, b in classical.items()) if classical else None
