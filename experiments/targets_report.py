@@ -28,6 +28,8 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
           "target5": {"dagger1": "no PPO: cloned from 2,000 oracle episodes, then 1 DAgger round of 500",
                       "dagger1ft": "dagger1, then 30,000 PPO episodes from it, the critic warmed up for 10 "
                                    "iterations"}}
+# A lever measured on another lever's run is shown beside that run instead of the setting's own
+LEVER_BASES = {"120k_shield": "120k"}
 # the columns `row` fills, after the first one (the controller or run), with the Markdown rule under them
 COLUMNS = ("| all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps (delivered) | "
            "steps / oracle's (per map, both delivered) |\n|---|---|---|---|---|---|")
@@ -111,8 +113,9 @@ def lever_table(setting: str, out) -> None:
     print(f"| run {COLUMNS}", file=out)
     for name, what, runs in levers:
         for run in runs:
-            base = RESULTS / f"{setting}_{seed_label(run)}"
-            for label, source in (("as configured", base), (f"{name} ({what})", run)):
+            under = LEVER_BASES.get(name)
+            base = RESULTS / f"{setting}_{under + '_' if under else ''}{seed_label(run)}"
+            for label, source in ((under or "as configured", base), (f"{name} ({what})", run)):
                 if (source / "eval_greedy.json").is_file():
                     for mode in ("sampled", "greedy"):
                         print(row(f"{seed_label(run)}, {label}, {mode}", load(source / f"eval_{mode}.json"), oracle),

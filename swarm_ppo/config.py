@@ -151,6 +151,9 @@ class PPOConfig:
     # beta of a beta * KL(pi_init || pi_theta) term added to eq. 7's loss (ours; "kickstarting", Schmitt et al.
     # 2018): keeps the fine-tuned actor near ppo.init_policy's on the states it visits. 0: no term.
     init_kl_coef: float = 0.0
+    # Train under the one-step shield (ours; eval.shield's rule, swarm_ppo/shield.py): actions are sampled among the
+    # safe ones and the update masks the same actions, so the ratio and entropy are those of the policy that acted.
+    shield: bool = False
 
 
 @dataclass
@@ -209,7 +212,7 @@ class EvalConfig:
     checkpoint: str | None = None  # run directory or checkpoint file, for controller=checkpoint
     greedy: bool = False  # checkpoint: sampled actions, as trained (false), or argmax actions (true)
     # checkpoint, descend: rule out every action under which an undelivered particle would collide, wherever one is
-    # safe (a one-step shield at decision time; docs/baselines.md). Training never sees it.
+    # safe (a one-step shield at decision time; docs/baselines.md). ppo.shield trains under it.
     shield: bool = False
     num_maps: int = 100  # held-out maps per setting; each is run once from its data-set start set
     data_seed: int = 1_000_003  # generator seed of the held-out maps; training uses data.seed

@@ -15,13 +15,13 @@ import dataclasses
 
 import numpy as np
 import torch
-from torch.distributions import Categorical
 
 from swarm_ppo import checkpoint
 from swarm_ppo.config import Config, ConfigError
 from swarm_ppo.cost_to_go import distances
 from swarm_ppo.gathering import collect_pairs_plan, compaction_plan, corner_sequence
 from swarm_ppo.oracle import OracleResult, solve
+from swarm_ppo.shield import safe_actions
 
 
 def _corner(env) -> torch.Tensor:
@@ -32,15 +32,6 @@ def _successors(env, positions: torch.Tensor) -> torch.Tensor:
     """(B, K, A) flat voxels of the particles `positions` (B, K, 3) after each action, by the env's own rule."""
     dest, _ = env.successors(positions[:, :, None, :], env.map_index, env.moves)  # (B, K, A, 3)
     return (dest * env.strides).sum(-1)
-
-
-def safe_actions(env) -> torch.Tensor:
-    """(B, A) bool: the actions under which no undelivered particle collides (enters an obstacle in `pass` mode,
-    is refused by one in `block` mode), by the env's own rule; all True in an environment where no action is safe,
-    so that the shield (`eval.shield`) never leaves a controller without a move."""
-    _, hit = env.successors(env.positions[:, :, None, :], env.map_index, env.moves)  # (B, P, A)
-    unsafe = (hit & ~env.delivered[..., None]).any(1)  # delivered particles do not move (env.step)
-    return ~unsafe | unsafe.all(1, keepdim=True)
 
 
 class RandomController:
@@ -260,8 +251,9 @@ class MoveToExtremumController(_Gathering):
 class DescendController(_Gathering):
     """Greedy descent of the cost-to-go field, closed loop: every step the action with the lowest sum over the
     undelivered particles of the field's Bellman value of the move, its collisions (env.potential_collision_cost
-    each) plus the cost to the target after it (ties: lowest action index). MoveToExtremum's descent without its
-    tracking phase, so a swarm can stall where the particles pull apart. With `shield` (eval.shield) it chooses
+    each) plus the cost to the target after it (ties: lowest action index). Like MoveToExtremum's greedy phase, but
+    it also charges each move's collisions and never switches to tracking one particle, so a swarm can stall where
+    the particles pull apart. With `shield` (eval.shield) it chooses
     among the safe actions only (`safe_actions`): the classical controller to set beside a shielded policy
     (docs/baselines.md)."""
 
@@ -322,10 +314,7 @@ class PolicyController:
 
     @torch.no_grad()
     def __call__(self, env, obs: torch.Tensor) -> torch.Tensor:
-        if not self.shield:
-            return self.model.act(obs, greedy=self.greedy)[0]
-        logits = self.model(obs)[0].masked_fill(~safe_actions(env), -torch.inf)  # (B, A)
-        return logits.argmax(-1) if self.greedy else Categorical(logits=logits, validate_args=False).sample()
+        return self.model.act(obs, greedy=self.greedy, safe=safe_actions(env) if self.shield else None)[0]
 
 
 # The baselines by name; with "checkpoint" (a trained policy) they are config.CONTROLLERS, the values

@@ -19,6 +19,7 @@ from torch.distributions import Categorical
 
 from swarm_ppo import windows
 from swarm_ppo.config import ComputeConfig, EnvConfig, ModelConfig, obs_channels
+from swarm_ppo.shield import mask_unsafe
 
 
 def _init(layer: nn.Module, gain: float = math.sqrt(2)) -> nn.Module:
@@ -157,9 +158,12 @@ class ActorCritic(nn.Module):
     def value(self, obs: torch.Tensor) -> torch.Tensor:
         return self(obs)[1]  # the actor head costs < 1% of the convolutions it shares them with
 
-    def act(self, obs: torch.Tensor, greedy: bool = False):
-        """Sampled (or greedy) actions with their log-probabilities and the values, all (B,)."""
+    def act(self, obs: torch.Tensor, greedy: bool = False, safe: torch.Tensor | None = None):
+        """Sampled (or greedy) actions with their log-probabilities and the values, all (B,); with `safe` (B, A) bool,
+        among the safe actions only (the shield)."""
         logits, value = self(obs)
+        if safe is not None:
+            logits = mask_unsafe(logits, safe)
         dist = Categorical(logits=logits, validate_args=False)  # the argument checks are host syncs on CUDA
         action = logits.argmax(-1) if greedy else dist.sample()
         return action, dist.log_prob(action), value

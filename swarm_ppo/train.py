@@ -39,6 +39,7 @@ from swarm_ppo.config import Config, ConfigError, TrainingError, dotted_leaves, 
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.ppo import ReturnNormalizer, gae, normalize_advantages, ppo_loss
 from swarm_ppo.sections import Sections
+from swarm_ppo.shield import mask_unsafe, safe_actions
 
 log = logging.getLogger(__name__)
 EPISODE_FIELDS = ("reward", "reached_all", "collisions", "length")
@@ -85,18 +86,21 @@ class Rollout:
     positions: torch.Tensor | None  # (T, B, P, 3) int64
     map_index: torch.Tensor | None  # (T, B) int64
     init_log_probs: torch.Tensor | None  # (T, B, A): log pi_init(.|obs), where ppo.init_kl_coef > 0
+    safe: torch.Tensor | None  # (T, B, A) bool: the actions the shield allowed, where ppo.shield
 
     @classmethod
-    def allocate(cls, steps: int, env: SwarmEnv, storage: str, keep_init_log_probs: bool = False) -> Rollout:
+    def allocate(cls, steps: int, env: SwarmEnv, storage: str, keep_init_log_probs: bool = False,
+                 keep_safe: bool = False) -> Rollout:
         b, dev = env.num_envs, env.device
         zeros = lambda *shape, dtype=torch.float32: torch.zeros(steps, *shape, dtype=dtype, device=dev)  # noqa: E731
         per_step = (zeros(b, dtype=torch.long), zeros(b), zeros(b), zeros(b), zeros(b, dtype=torch.bool),
                     zeros(b, dtype=torch.bool), zeros(b))
         init_log_probs = zeros(b, env.num_actions) if keep_init_log_probs else None
+        safe = zeros(b, env.num_actions, dtype=torch.bool) if keep_safe else None
         if storage == "obs":
-            return cls(*per_step, zeros(b, *env.obs_shape, dtype=env.obs_dtype), None, None, init_log_probs)
+            return cls(*per_step, zeros(b, *env.obs_shape, dtype=env.obs_dtype), None, None, init_log_probs, safe)
         return cls(*per_step, None, zeros(b, env.num_particles, 3, dtype=torch.long), zeros(b, dtype=torch.long),
-                   init_log_probs)
+                   init_log_probs, safe)
 
     def store_observation(self, t: int, obs: torch.Tensor, env: SwarmEnv) -> None:
         """Record step t's observation `obs`, which the env rendered from its current state."""
@@ -135,7 +139,7 @@ class Trainer:
         # not a second build, draws no random numbers: the run samples as one with the coefficient 0 would.
         self.initial_model = copy.deepcopy(self.model).requires_grad_(False) if p.init_kl_coef > 0 else None
         self.rollout = Rollout.allocate(p.rollout_steps, self.env, config.compute.rollout_storage,
-                                        keep_init_log_probs=self.initial_model is not None)
+                                        keep_init_log_probs=self.initial_model is not None, keep_safe=p.shield)
         self.obs = self.env.reset()
         b = p.num_envs
         self.episode_acc = torch.zeros(b, 3, dtype=torch.float64, device=self.device)  # reward, collisions, length
@@ -195,9 +199,14 @@ class Trainer:
         for t in range(p.rollout_steps):
             ro.store_observation(t, self.obs, env)
             with section("forward"):
-                action, log_prob, value = self.model.act(self.obs)
+                safe = None
+                if ro.safe is not None:  # ppo.shield
+                    safe = ro.safe[t] = safe_actions(env)
+                action, log_prob, value = self.model.act(self.obs, safe=safe)
                 if self.initial_model is not None:  # the term's target, once per sample rather than per epoch
-                    ro.init_log_probs[t] = torch.log_softmax(self.initial_model(self.obs)[0], -1)
+                    initial = self.initial_model(self.obs)[0]
+                    initial = initial if safe is None else mask_unsafe(initial, safe)
+                    ro.init_log_probs[t] = torch.log_softmax(initial, -1)
             with section("env_step"):
                 self.obs, reward, terminated, truncated, info = env.step(action)
             ro.actions[t], ro.log_probs[t], ro.values[t] = action, log_prob, value
@@ -229,6 +238,7 @@ class Trainer:
         b_actions, b_log_probs = ro.actions.flatten(), ro.log_probs.flatten()
         b_values, b_adv, b_returns = ro.values.flatten(), advantages.flatten(), returns.flatten()
         b_init = None if ro.init_log_probs is None else ro.init_log_probs.flatten(0, 1)
+        b_safe = None if ro.safe is None else ro.safe.flatten(0, 1)
         critic_only = self.iteration < p.critic_warmup_iterations  # ppo.critic_warmup_iterations
         batch = b_actions.numel()
         minibatch = batch // p.minibatches
@@ -247,6 +257,8 @@ class Trainer:
                         obs = ro.observations(part, self.env)
                     with section("forward_loss"):
                         logits, values = self.model(obs)
+                        if b_safe is not None:  # the distribution the actions were sampled from
+                            logits = mask_unsafe(logits, b_safe[part])
                         part_terms = ppo_loss(logits, values, b_actions[part], b_log_probs[part], b_values[part],
                                               part_adv, b_returns[part], p,
                                               None if b_init is None else b_init[part])

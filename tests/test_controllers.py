@@ -17,13 +17,14 @@ from swarm_ppo.controllers import (
     RandomController,
     make_baseline,
     make_controller,
-    safe_actions,
 )
 from swarm_ppo.dataset import generate
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.gathering import corner_sequence
+from swarm_ppo.model import ActorCritic
 from swarm_ppo.moves import MOVES
 from swarm_ppo.reference import ReferenceSwarmEnv, grid_graph
+from swarm_ppo.shield import safe_actions
 from tests.conftest import make_mapset
 
 FACE6 = {"+x": 0, "-x": 1, "+y": 2, "-y": 3, "+z": 4, "-z": 5}
@@ -288,13 +289,11 @@ def test_safe_actions_are_the_moves_the_reference_env_counts_no_collision_for(mo
     for b in range(n_maps):
         refs.append(ReferenceSwarmEnv(obstacles[int(env.map_index[b])], np.zeros((0, 3)), moves, 100, mode))
         refs[b].reset(starts[int(env.map_index[b])])
-    seen_unsafe = seen_none_safe = 0
+    seen_unsafe = 0
     for _ in range(12):
         expected = np.array([[copy.deepcopy(ref).step(a)[4][2] == 0 for a in range(len(moves))] for ref in refs])
         seen_unsafe += int((~expected).sum())
-        none_safe = ~expected.any(1)
-        seen_none_safe += int(none_safe.sum())
-        expected[none_safe] = True
+        expected[~expected.any(1)] = True
         np.testing.assert_array_equal(safe_actions(env).numpy(), expected)
         row = rng.integers(len(moves), size=n_maps)
         _, _, term, trunc, _ = env.step(torch.from_numpy(row))
@@ -315,9 +314,7 @@ class FixedLogits(torch.nn.Module):
         b = obs.shape[0]
         return self.logits.expand(b, -1), torch.zeros(b)
 
-    def act(self, obs, greedy=False):
-        logits, value = self(obs)
-        return logits.argmax(-1), None, value
+    act = ActorCritic.act  # the real network's sampling and masking, over these logits
 
 
 def one_particle_env(obstacle_cells, start, num_envs=1):
@@ -379,6 +376,13 @@ def descend_trace(shield, steps):
         collisions += int(info.collisions[0])
         delivered |= bool(term[0])
     return actions, collisions, delivered
+
+
+def test_descend_pays_for_the_collisions_of_a_move():
+    # face6 on 3^3, one particle at (0,0,0), an obstacle at (1,0,0). After +x, +y or +z the cost to t is 5 alike,
+    # so only the collision the move itself costs (w) tells them apart: +y (the lowest-index free one), not +x.
+    env, obs = one_particle_env([(1, 0, 0)], [(0, 0, 0)])
+    assert make_baseline("descend")(env, obs).item() == FACE6["+y"]
 
 
 def test_descend_hand_trace_and_its_shield():

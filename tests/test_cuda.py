@@ -129,12 +129,15 @@ def test_short_exp1_run_learns_on_cuda(tmp_path):
 
 
 # ---------------------------------------------------------------- evaluation and the oracle
-@pytest.mark.parametrize("controller", ["oracle", "checkpoint"])
+@pytest.mark.parametrize("controller", ["oracle", "checkpoint", "checkpoint_shield", "descend_shield"])
 def test_evaluation_on_cuda_matches_cpu(controller, tmp_path, exact_fp32):
+    controller, _, shield = controller.partition("_")  # *_shield: under eval.shield
     extra = ["eval.oracle_budget=20000"] if controller == "oracle" else []
     if controller == "checkpoint":  # a CPU-trained policy, so this also loads a checkpoint CPU -> CUDA
         train(compose_config("experiment=exp1", *SMOKE, *QUIET), tmp_path / "run")
         extra = [f"eval.checkpoint={tmp_path / 'run'}", "eval.greedy=true"]  # argmax: no sampling generator
+    if shield:
+        extra.append("eval.shield=true")
     results = {device: evaluate(compose_config("experiment=exp1", f"eval.controller={controller}",
                                                "eval.num_maps=24", "eval.num_envs=8", f"device={device}", *extra),
                                 tmp_path / device)

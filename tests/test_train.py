@@ -114,10 +114,11 @@ def test_microbatches_give_the_minibatch_update(tmp_path):
         assert micro_stats[key] == pytest.approx(whole_stats[key], rel=1e-4, abs=1e-6), key
 
 
-def test_resume_gives_the_same_metrics(tmp_path):
+@pytest.mark.parametrize("lever", [[], ["ppo.shield=true"]])
+def test_resume_gives_the_same_metrics(tmp_path, lever):
     common = ["experiment=exp1", "ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.epochs=2", "ppo.minibatches=2",
               "env.max_steps=12", "data.num_maps=16", "logger.progress=false", "logger.log_every_episodes=5",
-              "logger.tensorboard=false", "logger.checkpoint_every_iterations=2"]
+              "logger.tensorboard=false", "logger.checkpoint_every_iterations=2", *lever]
     train(compose_config(*common, "ppo.total_episodes=60"), tmp_path / "whole")
     first = train(compose_config(*common, "ppo.total_episodes=25"), tmp_path / "split")
     assert 0 < first["episodes"] < 60
@@ -209,3 +210,18 @@ def test_a_checkpoint_without_env_state_is_refused_for_resume_in_one_line(tmp_pa
     checkpoint.export_policy(run, run / "checkpoints" / "policy.pt")
     with pytest.raises(checkpoint.CheckpointError, match=r"policy\.pt: holds no environment state .* not resumed"):
         train(compose_config("experiment=exp1", *SMOKE, f"resume={run / 'checkpoints' / 'policy.pt'}"))
+
+
+def test_training_under_the_shield_acts_safely_and_updates_the_distribution_that_acted(tmp_path):
+    """ppo.shield: every action of the rollout is one the shield allowed (and some steps had an unsafe one to
+    avoid); the update scores the actions under the same masks, so its one minibatch, taken before any optimiser
+    step, sees ratio 1 (unmasked, the unsafe actions' share would lower every new log-probability)."""
+    cfg = validate(compose_config("experiment=nav1", "ppo.shield=true", "ppo.num_envs=8", "ppo.rollout_steps=16",
+                                  "ppo.epochs=1", "ppo.minibatches=1", "data.num_maps=16", "logger.tensorboard=false"))
+    trainer = Trainer(cfg, tmp_path)
+    trainer.collect()
+    ro = trainer.rollout
+    assert ro.safe.gather(2, ro.actions[..., None]).all()
+    assert (~ro.safe).any()
+    stats = trainer.update()
+    assert abs(stats["approx_kl"]) < 1e-6 and stats["clip_fraction"] == 0.0, stats
