@@ -259,11 +259,12 @@ def episode_maps(config: Config, which: str = "heldout") -> MapSet:
 
 def controller_label(config: Config) -> str:
     ev = config.eval
+    shield = ", shielded" if ev.shield else ""
     if ev.controller != "checkpoint":
-        return f"controller {ev.controller}"
+        return f"controller {ev.controller}{shield}"
     path = Path(ev.checkpoint)
     run = path.parent.parent.name if path.parent.name == "checkpoints" else path.stem
-    return f"policy {run} ({'greedy' if ev.greedy else 'sampled'} actions)"
+    return f"policy {run} ({'greedy' if ev.greedy else 'sampled'} actions{shield})"
 
 
 # ---------------------------------------------------------------------------------------------- CLI

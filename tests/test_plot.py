@@ -6,11 +6,11 @@ import pytest
 import torch
 from PIL import Image
 
-from swarm_ppo.config import DataConfig, EnvConfig
+from swarm_ppo.config import Config, DataConfig, EnvConfig, EvalConfig
 from swarm_ppo.dataset import generate
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.moves import MOVES
-from swarm_ppo.plot import main, plot_episode, rollout_trajectory
+from swarm_ppo.plot import controller_label, main, plot_episode, rollout_trajectory
 from swarm_ppo.reference import ReferenceSwarmEnv
 from swarm_ppo.train import train
 from tests.conftest import make_mapset
@@ -152,3 +152,11 @@ def test_rollout_rejects_a_bad_map_index():
     maps = make_mapset(np.zeros((1, 3, 3, 3), dtype=bool), [[(0, 0, 0)]], [[(0, 0, 0)]])
     with pytest.raises(ValueError, match="out of range"):
         rollout_trajectory(maps, scripted([0]), 1, EnvConfig(num_particles=1, start_box=1))
+
+
+def test_the_figure_title_says_which_controller_acted_and_whether_shielded():
+    shielded_descent = Config(eval=EvalConfig(controller="descend", shield=True))
+    assert controller_label(shielded_descent) == "controller descend, shielded"
+    assert controller_label(Config(eval=EvalConfig(controller="corner"))) == "controller corner"
+    run = Config(eval=EvalConfig(checkpoint="outputs/nav5/checkpoints/latest.pt", greedy=True, shield=True))
+    assert controller_label(run) == "policy nav5 (greedy actions, shielded)"
