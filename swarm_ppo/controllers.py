@@ -21,17 +21,18 @@ from swarm_ppo.config import Config, ConfigError
 from swarm_ppo.cost_to_go import distances
 from swarm_ppo.gathering import collect_pairs_plan, compaction_plan, corner_sequence
 from swarm_ppo.oracle import OracleResult, solve
-from swarm_ppo.shield import safe_actions
+from swarm_ppo.shield import safe_actions, safe_given
 
 
 def _corner(env) -> torch.Tensor:
     return torch.from_numpy(corner_sequence(env.moves.cpu().numpy(), env.size)).to(env.device)
 
 
-def _successors(env, positions: torch.Tensor) -> torch.Tensor:
-    """(B, K, A) flat voxels of the particles `positions` (B, K, 3) after each action, by the env's own rule."""
-    dest, _ = env.successors(positions[:, :, None, :], env.map_index, env.moves)  # (B, K, A, 3)
-    return (dest * env.strides).sum(-1)
+def _successors(env, positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B, K, A) flat voxels of the particles `positions` (B, K, 3) after each action, by the env's own rule, and
+    (B, K, A) bool whether each of those moves collides."""
+    dest, hit = env.successors(positions[:, :, None, :], env.map_index, env.moves)  # (B, K, A, 3), (B, K, A)
+    return (dest * env.strides).sum(-1), hit
 
 
 class RandomController:
@@ -197,10 +198,13 @@ class _Gathering:
         tracked_done = ~active.gather(1, self.tracked.clamp(min=0)[:, None]).squeeze(1)
         self.tracked = torch.where(starting | ((self.tracked >= 0) & tracked_done), -1, self.tracked)
         b, p = flat.shape
-        succ = self.field.gather(1, _successors(env, env.positions).view(b, -1)).view(b, p, -1)  # (B, P, A)
-        return self.act(env, dist, active, succ)
+        after, hit = _successors(env, env.positions)
+        succ = self.field.gather(1, after.view(b, -1)).view(b, p, -1)  # (B, P, A) cost to the target after each
+        return self.act(env, dist, active, succ, hit)
 
-    def act(self, env, dist, active, succ) -> torch.Tensor:
+    def act(self, env, dist, active, succ, hit) -> torch.Tensor:
+        """dist (B, P): each particle's cost to the target; active (B, P); succ (B, P, A): the cost after each
+        action; hit (B, P, A): whether that move collides."""
         raise NotImplementedError
 
     def _follow(self, succ: torch.Tensor) -> torch.Tensor:
@@ -215,7 +219,7 @@ class StaticShortestPathController(_Gathering):
     Track the undelivered particle farthest from the target, move it along its shortest path until it is
     delivered, repeat. Delivers every particle that can reach the target within P * max distance steps."""
 
-    def act(self, env, dist, active, succ):
+    def act(self, env, dist, active, succ, hit):
         pick = torch.where(active, dist, -1).argmax(1)  # farthest; ties: lowest particle index
         self.tracked = torch.where(self.tracked < 0, pick, self.tracked)
         return self._follow(succ)
@@ -236,7 +240,7 @@ class MoveToExtremumController(_Gathering):
         super().__init__()
         self.greedy = greedy
 
-    def act(self, env, dist, active, succ):
+    def act(self, env, dist, active, succ, hit):
         idle = self.tracked < 0
         total = torch.where(active, dist, 0).sum(1)  # (B,)
         after = torch.where(active[..., None], succ, 0).sum(1)  # (B, A) the sum after each action
@@ -253,20 +257,18 @@ class DescendController(_Gathering):
     undelivered particles of the field's Bellman value of the move, its collisions (env.potential_collision_cost
     each) plus the cost to the target after it (ties: lowest action index). Like MoveToExtremum's greedy phase, but
     it also charges each move's collisions and never switches to tracking one particle, so a swarm can stall where
-    the particles pull apart. With `shield` (eval.shield) it chooses
-    among the safe actions only (`safe_actions`): the classical controller to set beside a shielded policy
-    (docs/baselines.md)."""
+    the particles pull apart. With `shield` (eval.shield) it chooses among the safe actions only: the classical
+    controller to set beside a shielded policy (docs/baselines.md)."""
 
     def __init__(self, shield: bool = False):
         super().__init__()
         self.shield = shield
 
-    def act(self, env, dist, active, succ):
-        _, hit = env.successors(env.positions[:, :, None, :], env.map_index, env.moves)  # (B, P, A)
+    def act(self, env, dist, active, succ, hit):
         value = succ + env.cfg.potential_collision_cost * hit  # the field's own step costs, as cost_to_go charges
         after = torch.where(active[..., None], value, 0).sum(1)  # (B, A)
         if self.shield:
-            after = after.masked_fill(~safe_actions(env), torch.inf)
+            after = after.masked_fill(~safe_given(hit, env.delivered), torch.inf)
         return after.argmin(1)
 
 

@@ -16,7 +16,12 @@ def safe_actions(env) -> torch.Tensor:
     mode, is refused by one in `block` mode); all True in an environment where no action is safe, so that the shield
     never leaves a controller without a move."""
     _, hit = env.successors(env.positions[:, :, None, :], env.map_index, env.moves)  # (B, P, A)
-    unsafe = (hit & ~env.delivered[..., None]).any(1)  # delivered particles do not move (env.step)
+    return safe_given(hit, env.delivered)
+
+
+def safe_given(hit: torch.Tensor, delivered: torch.Tensor) -> torch.Tensor:
+    """`safe_actions` from the collisions hit (B, P, A) a controller has already computed and delivered (B, P)."""
+    unsafe = (hit & ~delivered[..., None]).any(1)  # delivered particles do not move (env.step)
     return ~unsafe | unsafe.all(1, keepdim=True)
 
 
