@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Navigation at scale (issue 21): one ego policy, or the baselines, on held-out maps of every size and generator,
 # each result one JSON file in experiments/results/nav_scale/SETTING/ (a file already there is kept):
-#   bash experiments/nav_scale_eval.sh baselines [SETTING ...]           # follow_path, corner, descend, oracle
+#   bash experiments/nav_scale_eval.sh baselines [SETTING ...]           # follow_path, corner, descend, compaction, oracle
 #   bash experiments/nav_scale_eval.sh NAME CHECKPOINT [SETTING ...]     # the policy, sampled and greedy
 # A policy trained with other model keys needs them given, e.g.
 #   OVERRIDES="model.ego_actor=particle_min" bash experiments/nav_scale_eval.sh nav5_pmin outputs/nav/nav5_pmin_seed0
@@ -56,7 +56,7 @@ evaluate() {  # evaluate SETTING FILE OVERRIDE...
 for setting in "${settings[@]}"; do overrides "$setting" > /dev/null; done  # a typo fails before hours of work
 for setting in "${settings[@]}"; do
   if [[ -z $checkpoint ]]; then
-    for controller in follow_path corner descend oracle; do
+    for controller in follow_path corner descend compaction oracle; do
       evaluate "$setting" "$controller" eval.controller=$controller eval.oracle_budget=${ORACLE_BUDGET:-200000}
     done
     evaluate "$setting" descend_shield eval.controller=descend eval.shield=true

@@ -25,7 +25,14 @@ HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "nav_scale"
 REPORT = HERE / "nav_scale.md"
 SETTINGS = ("crowded10", "blobs20", "rooms20", "tunnels20", "blobs40", "rooms40", "tunnels40")
-BASELINES = ("follow_path", "corner", "descend", "descend_shield", "oracle")
+BASELINES = ("follow_path", "corner", "descend", "descend_shield", "compaction", "oracle")
+# The summary table's policies: one trained recipe each, its seeds' file stems in every setting folder
+FAMILIES = {
+    "nav5 (crowded 10³ only)": ("nav5", "nav5_amd_seed1", "nav5_amd_seed2"),
+    "nav5, `eval.shield`": ("nav5_shield", "nav5_amd_seed1_shield", "nav5_amd_seed2_shield"),
+    "nav_mixed + `ppo.shield`, `eval.shield`": ("nav_mixed_shield_seed0_shield", "nav_mixed_shield_seed1_shield",
+                                                "nav_mixed_shield_seed2_shield"),
+}
 
 
 def clean_delivery(row: dict) -> np.ndarray:
@@ -90,6 +97,73 @@ def setting_table(setting: str, out) -> None:
                   f"{row['summary']['collisions_per_episode']['mean']:.3f} | {extra} |", file=out)
 
 
+def seed_range(values: list[float], sign: str = "+") -> str:
+    """The value of every seed that ran, as `min … max (n seeds)`; sign "+" writes gaps with their sign."""
+    if not values:
+        return "—"
+    low, high = min(values), max(values)
+    seeds = f" ({len(values)} seed{'s' if len(values) > 1 else ''})"
+    return f"{low:{sign}.3f}{seeds}" if low == high else f"{low:{sign}.3f} … {high:{sign}.3f}{seeds}"
+
+
+def gaps(folder: Path, stem: str, oracle_row: dict) -> list[float]:
+    """The gap of file `stem` at the oracle row's particle count ([] where that file or count is missing)."""
+    result = load(folder / f"{stem}.json")
+    rows = [] if result is None else [r for r in result["rows"] if r["num_particles"] == oracle_row["num_particles"]]
+    return [oracle_gap(r, oracle_row)["mean"] for r in rows]
+
+
+def clean_rates(folder: Path, stem: str, particles: int) -> list[float]:
+    """Clean delivery over all maps of file `stem` at that particle count ([] where missing)."""
+    result = load(folder / f"{stem}.json")
+    rows = [] if result is None else [r for r in result["rows"] if r["num_particles"] == particles]
+    return [float(clean_delivery(r).mean()) for r in rows]
+
+
+def clean_table(out) -> None:
+    """Clean delivery on every map, for the settings where the oracle's search often does not finish: there the
+    issue asks for the policy beside the best baseline, with the oracle's budget stated."""
+    print("| setting | P | oracle (budget) | best baseline | " +
+          " | ".join(f"{family}: sampled / greedy" for family in FAMILIES) + " |", file=out)
+    print("|---|---|---|---|" + "---|" * len(FAMILIES), file=out)
+    for setting in SETTINGS:
+        folder = RESULTS / setting
+        oracle = load(folder / "oracle.json")
+        if oracle is None:
+            continue
+        for orow in oracle["rows"]:
+            p = orow["num_particles"]
+            best = max(((r, name) for name in BASELINES[:-1] for r in clean_rates(folder, name, p)), default=None)
+            cells = [" / ".join(seed_range([r for s in stems for r in clean_rates(folder, f"{s}_{mode}", p)], "")
+                                for mode in ("sampled", "greedy")) for stems in FAMILIES.values()]
+            best_cell = "—" if best is None else f"{best[0]:.3f} (`{best[1]}`)"
+            print(f"| {setting} | {p} | {float(clean_delivery(orow).mean()):.3f} ({result_budget(oracle)}) | "
+                  f"{best_cell} | " + " | ".join(cells) + " |", file=out)
+
+
+def summary_table(out) -> None:
+    """Per setting and particle count, on the maps where the oracle found its optimum: the best baseline's gap in
+    clean delivery and each family's, over its seeds (sampled / greedy), the numbers the issue's targets judge."""
+    print("| setting | P | oracle's optimum on | best baseline: gap | " +
+          " | ".join(f"{family}: sampled / greedy" for family in FAMILIES) + " |", file=out)
+    print("|---|---|---|---|" + "---|" * len(FAMILIES), file=out)
+    for setting in SETTINGS:
+        folder = RESULTS / setting
+        oracle = load(folder / "oracle.json")
+        if oracle is None or "oracle_planned" not in oracle["rows"][0]["episodes"]:
+            continue
+        for orow in oracle["rows"]:
+            p, ep = orow["num_particles"], orow["episodes"]
+            solved = np.mean((np.array(ep["oracle_optimal"]) > 0) & (np.array(ep["oracle_planned"]) > 0))
+
+            best = max(((g, name) for name in BASELINES[:-1] for g in gaps(folder, name, orow)), default=None)
+            cells = [f"{seed_range([g for s in stems for g in gaps(folder, f'{s}_sampled', orow)])} / "
+                     f"{seed_range([g for s in stems for g in gaps(folder, f'{s}_greedy', orow)])}"
+                     for stems in FAMILIES.values()]
+            best_cell = "—" if best is None else f"{best[0]:+.3f} (`{best[1]}`)"
+            print(f"| {setting} | {p} | {solved:.2f} of maps | {best_cell} | " + " | ".join(cells) + " |", file=out)
+
+
 def result_budget(result: dict) -> str:
     budget = result.get("eval", {}).get("oracle_budget")
     return "not recorded" if budget is None else f"{budget:,} states"
@@ -97,6 +171,11 @@ def result_budget(result: dict) -> str:
 
 def report() -> str:
     out = io.StringIO()
+    print("\n#### Against the targets: clean delivery minus the oracle's, per map, where it found its optimum\n",
+          file=out)
+    summary_table(out)
+    print("\n#### Clean delivery on every map (every particle delivered, no collision)\n", file=out)
+    clean_table(out)
     for setting in SETTINGS:
         setting_table(setting, out)
     return out.getvalue()

@@ -3,6 +3,7 @@
 #   bash experiments/run_160k.sh EXPERIMENT SEED [NAME KEY=VALUE ...]
 #   bash experiments/run_160k.sh exp2 0                                   # exp2, seed 0
 #   bash experiments/run_160k.sh exp3_p10_20 0 once env.delivered_reward=once
+#   bash experiments/run_160k.sh exp3_p5_20 0 rerun torch_threads=1         # resume it on one core
 # starts the run, or resumes it exactly where it stopped. The run lives in outputs/NAME_160k/seedSEED (NAME is
 # the experiment unless given; checkpoints stay out of git); its config, metrics and log are copied to
 # experiments/results/NAME_160k_seedSEED every minute, so a stopped session loses nothing a report quotes.
@@ -16,7 +17,7 @@ run=outputs/${name}_160k/seed$seed
 keep=experiments/results/${name}_160k_seed$seed
 mkdir -p "$keep"
 if [ -f "$run/checkpoints/latest.pt" ]; then
-  args=("resume=$run")
+  args=("resume=$run" "${extra[@]}")  # on a resume only what the run may change: torch_threads, compute.*, logger.*
 else
   args=("experiment=$experiment" compute=fast "seed=$seed" logger.progress=false "hydra.run.dir=$run" "${extra[@]}")
 fi

@@ -196,8 +196,12 @@ class ImitateConfig:
     batch_size: int = 256
     learning_rate: float = 1e-3
     oracle_budget: int = 200_000  # labels the oracle expands per plan (eval.oracle_budget's meaning)
+    # oracle: the exact joint-state search (fewest collisions, then steps; its budget limits the maps it solves) |
+    # compaction: gathering.compaction_plan (push into a corner, then one route; `pass` mode), cheap on any map size
+    expert: str = "oracle"
 
 
+IMITATION_EXPERTS = ("oracle", "compaction")
 CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "move_to_extremum",
                "static_shortest_path", "compaction", "collect_pairs", "descend")
 SHIELDED_CONTROLLERS = ("checkpoint", "descend")  # eval.shield needs a score for every action
@@ -367,6 +371,10 @@ def validate(cfg: Config | DictConfig) -> Config:
         _positive(f"imitate.{key}", getattr(cfg.imitate, key))
     if cfg.imitate.dagger_rounds < 0:
         raise ConfigError(f"imitate.dagger_rounds={cfg.imitate.dagger_rounds} must be >= 0")
+    _choice("imitate.expert", cfg.imitate.expert, IMITATION_EXPERTS)
+    if cfg.imitate.expert == "compaction" and e.obstacles != "pass":
+        raise ConfigError(f"imitate.expert=compaction needs env.obstacles=pass (the border stacks the swarm only "
+                          f"where particles pass obstacles), got env.obstacles={e.obstacles}")
     _choice("data.generator", d.generator, MAP_GENERATORS)
     voxels = d.size[0] * d.size[1] * d.size[2] if len(d.size) == 3 else 0
     if d.max_obstacle_size > voxels - 2:

@@ -87,18 +87,73 @@ def _apply(nxt: np.ndarray, hit: np.ndarray, at: np.ndarray, actions, goal: int)
     return at, collisions
 
 
+class _Key:
+    """An array by value, as a cache key (a map's obstacles, a move set)."""
+
+    __slots__ = ("array", "_value", "_hash")
+
+    def __init__(self, array: np.ndarray):
+        self.array = np.ascontiguousarray(array)
+        self._value = (self.array.shape, self.array.dtype.str, self.array.tobytes())
+        self._hash = hash(self._value)
+
+    def __hash__(self) -> int:
+        return self._hash
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, _Key) and self._value == other._value
+
+
+# (map, moves, mode, target) -> `transitions`, least recently used first; bounded in bytes, since a 40^3 map's
+# tables take 3.8 MB with 12 moves and a DAgger round keeps one map per environment in use (64 by default).
+_TABLES: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+_TABLES_BYTES = 256 << 20
+
+
+def _tables(obstacles: _Key, moves: _Key, mode: str, goal: int) -> tuple[np.ndarray, np.ndarray]:
+    """`transitions` of one map and target, kept: plans made from every state of an episode ask for the same ones."""
+    key = (obstacles, moves, mode, goal)
+    tables = _TABLES.pop(key, None)
+    if tables is None:
+        tables = transitions(obstacles.array, moves.array, mode, goal)
+    _TABLES[key] = tables  # now the most recently used
+    while len(_TABLES) > 1 and sum(a.nbytes + b.nbytes for a, b in _TABLES.values()) > _TABLES_BYTES:
+        del _TABLES[next(iter(_TABLES))]
+    return tables
+
+
+# (map, start, target, moves, mode) -> (horizon, route or None) of the last finished search; bounded by clearing.
+_ROUTES: dict[tuple, tuple[int, np.ndarray | None]] = {}
+_ROUTES_KEPT = 1 << 16  # a route is a few hundred bytes
+
+
 def _route(obstacles, start: np.ndarray, target, moves, mode, horizon) -> np.ndarray | None:
-    """One particle's fewest-collision, then fewest-step actions from `start` (3,) to the target, or None."""
-    result = solve(obstacles, start[None], moves, mode, max(horizon, 0), target=target)
-    return result.actions if result.delivered else None
+    """One particle's fewest-collision, then fewest-step actions from `start` (3,) to the target within `horizon`
+    actions, or None. Kept per map, start and target, because plans made from every state of an episode ask for
+    the same routes under shrinking horizons: an optimal route within a longer horizon that fits this one is
+    optimal within it too (a shorter horizon only removes candidates), and none within a longer horizon means none
+    within this one. Only finished searches are kept (a search cut by the oracle's budget proves nothing)."""
+    horizon = max(horizon, 0)
+    key = (_Key(obstacles), tuple(int(c) for c in start),
+           None if target is None else tuple(int(c) for c in np.asarray(target).reshape(3)), _Key(moves), mode)
+    known = _ROUTES.get(key)
+    if known is not None and known[0] >= horizon and (known[1] is None or len(known[1]) <= horizon):
+        return known[1]
+    result = solve(obstacles, start[None], moves, mode, horizon, target=target)
+    route = result.actions if result.delivered else None
+    if result.optimal and (known is None or horizon > known[0]):
+        if len(_ROUTES) >= _ROUTES_KEPT:
+            _ROUTES.clear()
+        _ROUTES[key] = (horizon, route)
+    return route
 
 
 def compaction_plan(obstacles: np.ndarray, starts: np.ndarray, target, moves: np.ndarray, horizon: int) -> np.ndarray:
     """`pass` mode: the best corner compaction followed by one route to the target (module doc), at most
     `horizon` actions."""
     shape, upper = obstacles.shape, np.array(obstacles.shape) - 1
-    nxt, hit = transitions(obstacles, moves, "pass", int(_flat(target, shape)[0]))
     goal, at = int(_flat(target, shape)[0]), _flat(starts, shape)
+    nxt, hit = _tables(_Key(obstacles), _Key(moves), "pass", goal)
     best = None
     for corner in itertools.product(*[(0, u) for u in upper]):
         signs = np.where(np.array(corner) > 0, 1, -1)
@@ -161,7 +216,7 @@ def collect_pairs_plan(obstacles: np.ndarray, starts: np.ndarray, target, moves:
     """Collect pairs, then move (module doc), at most `horizon` actions."""
     shape = obstacles.shape
     goal = int(_flat(target, shape)[0])
-    nxt, hit = transitions(obstacles, moves, mode, goal)
+    nxt, hit = _tables(_Key(obstacles), _Key(moves), mode, goal)
     at, plan = _flat(starts, shape), []
     while len(plan) < horizon:
         left = np.unique(at[at != goal])

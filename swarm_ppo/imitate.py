@@ -14,6 +14,9 @@ ends. That is the data set's memory: a grid observation is uint8, C * X * Y * Z 
 float32, 4 * P * C * (2r + 1)^3 bytes per label (C = 5, or 6 with env.ego_others): 25 KB at 10 particles and
 radius 2, 0.5 GB per 20,000 labels.
 The oracle plans toward each episode's own target, with the experiment's eval.oracle_objective.
+`imitate.expert=compaction` takes the corner-compaction plan (`gathering.compaction_plan`, `pass` mode) as the
+expert instead: not optimal, but it plans in milliseconds on maps where the oracle's search does not finish (40^3
+buildings), and on buildings and vessels it delivers as cleanly as the oracle (experiments/nav_scale.md).
 Only the actor is fitted; the critic keeps its initial weights (`ppo.init_policy` and
 `ppo.critic_warmup_iterations` then start PPO from the fitted actor).
 
@@ -37,8 +40,9 @@ from tqdm import tqdm
 from swarm_ppo import checkpoint, dataset, model
 from swarm_ppo.cli import hydra_entry
 from swarm_ppo.config import Config, validate
-from swarm_ppo.controllers import OracleController, PolicyController
+from swarm_ppo.controllers import CompactionController, OracleController, PolicyController
 from swarm_ppo.env import SwarmEnv
+from swarm_ppo.gathering import compaction_plan
 from swarm_ppo.oracle import solve
 
 log = logging.getLogger(__name__)
@@ -103,6 +107,14 @@ def oracle_labels_along_its_plans(oracle: OracleController):
     return label
 
 
+def labels_along_compaction_plans(expert: CompactionController):
+    """Label each state with the compaction plan's own action while the plan lasts (not the corner-push tail that
+    follows it; an empty plan, where no corner has a route within the steps, labels nothing)."""
+    def label(env: SwarmEnv, action: torch.Tensor) -> torch.Tensor:
+        return torch.where(env.steps < expert.lengths, action, -1)
+    return label
+
+
 def oracle_labels_from_here(budget: int, objective: str = "collisions"):
     """Label each state with the first action of the oracle's best plan from it to the episode's target, over the
     steps left."""
@@ -115,6 +127,21 @@ def oracle_labels_from_here(budget: int, objective: str = "collisions"):
                            env.cfg.obstacles, left, budget, env.target[b].numpy(), objective)
             if result.delivered and len(result.actions):
                 out[b] = int(result.actions[0])
+        return out
+    return label
+
+
+def compaction_labels_from_here():
+    """Label each state with the first action of the compaction plan from it to the episode's target, over the
+    steps left (none where no corner has a route within them)."""
+    def label(env: SwarmEnv, action: torch.Tensor) -> torch.Tensor:
+        moves = env.moves.numpy()
+        out = torch.full_like(action, -1)
+        for b in range(env.num_envs):
+            plan = compaction_plan(env.maps.obstacles[int(env.map_index[b])], env.positions[b].numpy(),
+                                   env.target[b].numpy(), moves, env.max_steps - int(env.steps[b]))
+            if len(plan):
+                out[b] = int(plan[0])
         return out
     return label
 
@@ -156,14 +183,19 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
     net = model.build(config.model, config.env, maps.size, env.num_actions, config.compute)
     generator = torch.Generator().manual_seed(config.seed)
 
-    objective = config.eval.oracle_objective  # the experiment's (steps: the block-mode target settings)
-    oracle = OracleController(im.oracle_budget, objective)
-    labels, outcome = drive(env, oracle, im.episodes, oracle_labels_along_its_plans(oracle), progress, "oracle")
+    if im.expert == "compaction":
+        expert = CompactionController()
+        along, from_here = labels_along_compaction_plans(expert), compaction_labels_from_here()
+    else:
+        objective = config.eval.oracle_objective  # the experiment's (steps: the block-mode target settings)
+        expert = OracleController(im.oracle_budget, objective)
+        along, from_here = oracle_labels_along_its_plans(expert), oracle_labels_from_here(im.oracle_budget, objective)
+    labels, outcome = drive(env, expert, im.episodes, along, progress, im.expert)
     rows = []
     for round_ in range(im.dagger_rounds + 1):
         if round_:
             more, outcome = drive(env, PolicyController(net, greedy=False), im.dagger_episodes,
-                                  oracle_labels_from_here(im.oracle_budget, objective), progress, f"dagger {round_}")
+                                  from_here, progress, f"dagger {round_}")
             labels = labels.join(more)
         row = {"round": round_, "labels": len(labels), **{f"rollout_{k}": v for k, v in outcome.items()},
                **fit(net, labels, config, generator)}

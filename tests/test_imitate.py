@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import torch
 
+import swarm_ppo.imitate as imitation
 from swarm_ppo.checkpoint import CheckpointError
 from swarm_ppo.config import ConfigError, validate
-from swarm_ppo.controllers import OracleController
+from swarm_ppo.controllers import CompactionController, OracleController
 from swarm_ppo.dataset import training_maps
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.evaluate import evaluate
@@ -83,7 +84,8 @@ def test_fitting_learns_the_labels(tmp_path):
 
 
 @pytest.mark.parametrize("override, needle", [("imitate.epochs=0", "imitate.epochs=0 must be"),
-                                              ("imitate.dagger_rounds=-1", "imitate.dagger_rounds=-1 must be >= 0")])
+                                              ("imitate.dagger_rounds=-1", "imitate.dagger_rounds=-1 must be >= 0"),
+                                              ("imitate.expert=astar", "imitate.expert='astar' is not allowed")])
 def test_bad_imitation_settings_fail_in_one_line(override, needle, tmp_path):
     with pytest.raises(ConfigError, match=needle):
         validate(compose_config(*TINY, override))
@@ -242,3 +244,48 @@ def test_the_init_kl_term_keeps_the_actor_near_the_initial_policy_and_resumes_ex
     anchored = kl_to_initial(straight["model"])
     print(f"KL to the initial policy: anchored {anchored:.5f}, free {free:.5f}")
     assert anchored < free / 2
+
+
+class FollowTheLabels:
+    """A controller that takes, in every state, the label `label` gives it (an expert's next action from there)."""
+
+    def __init__(self, label):
+        self.label = label
+
+    def __call__(self, env, obs):
+        action = self.label(env, torch.zeros(env.num_envs, dtype=torch.long))
+        assert (action >= 0).all()  # compaction has a plan from every state of these maps
+        return action
+
+
+@pytest.mark.parametrize("maps", ["empty", "nav1"])
+def test_compaction_expert_labels_bring_every_swarm_in(maps):
+    """imitate.expert=compaction. On empty maps with the corner target, every plan delivers with no collision: the
+    push toward t stacks every particle on t, and nothing on the way can collide. The labels along the plans are
+    the plans' own actions (one label per step until each episode ends), and a controller that always takes the
+    label from here (the first action of a fresh plan from the state it is in, over the steps left) delivers every
+    swarm too, on empty maps with no collision; on nav1's own maps (exp1's sparse blobs) it still delivers every
+    swarm, as the plans made at the start do."""
+    config = validate(compose_config(*TINY, *(["data.max_obstacles=0"] if maps == "empty" else [])))
+    env = SwarmEnv(config.env, training_maps(config), 8, seed=0)
+    expert = CompactionController()
+    labels, outcome = drive(env, expert, 8, imitation.labels_along_compaction_plans(expert), False, "")
+    assert outcome["reached_all_rate"] == 1.0
+    starts = int((labels.steps == 0).sum())
+    assert starts >= 8 and len(labels) > 2 * starts  # every episode labelled from its first state on
+    env = SwarmEnv(config.env, training_maps(config), 8, seed=1)
+    _, outcome = drive(env, FollowTheLabels(imitation.compaction_labels_from_here()), 8, lambda env, a: a, False, "")
+    assert outcome["reached_all_rate"] == 1.0
+    if maps == "empty":
+        assert outcome["collision_free_rate"] == 1.0
+
+
+def test_imitation_from_compaction_writes_a_policy_and_refuses_block_mode(tmp_path):
+    config = compose_config(*TINY, "imitate.expert=compaction", "imitate.episodes=8", "imitate.dagger_rounds=1",
+                            "imitate.dagger_episodes=8", "imitate.epochs=1")
+    rows = imitate(config, tmp_path)["rounds"]
+    assert [r["round"] for r in rows] == [0, 1] and rows[1]["labels"] > rows[0]["labels"] > 8
+    assert rows[0]["rollout_reached_all_rate"] == 1.0  # round 0's rollouts are the expert's own plans
+    assert (tmp_path / "policy.pt").is_file()
+    with pytest.raises(ConfigError, match="imitate.expert=compaction needs env.obstacles=pass"):
+        validate(compose_config(*TINY, "imitate.expert=compaction", "env.obstacles=block"))

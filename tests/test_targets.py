@@ -488,3 +488,57 @@ def test_ego_others_channel_counts_the_other_undelivered_particles():
                     q = pos[b, i] + torch.tensor(d) - 2
                     want = sum(int(active[b, j] and (pos[b, j] == q).all()) for j in range(3) if j != i)
                     assert seen[b, i][d] == want
+
+
+def test_kept_routes_give_the_plans_of_fresh_searches(monkeypatch):
+    """gathering keeps each map's transitions and single-particle routes between calls (a DAgger round plans from
+    every state). Plans made with the cache warmed by other start sets and longer, then shorter, horizons on the
+    same maps and targets must equal plans made with every cache emptied first, for compaction and collect-pairs,
+    on crowded 10^3 maps (where routes collide and the horizon binds)."""
+    from swarm_ppo import gathering
+
+    config = validate(compose_config("experiment=target5", "data.num_maps=6"))
+    maps = dataset.training_maps(config)
+    rng = np.random.default_rng(0)
+    moves = MOVES["paper12"]
+    cases = []
+    for m in range(6):
+        grid = maps.obstacles[m]
+        free = np.argwhere(~grid)
+        target = free[rng.integers(len(free))]
+        for horizon in (50, 30, 18, 12, 9):
+            starts = rng.integers(0, 4, (6, 3))
+            cases.append((grid, np.where(grid[tuple(starts.T)][:, None], 0, starts), target, horizon))
+
+    def plans():
+        out = []
+        for grid, starts, target, horizon in cases:
+            out.append(gathering.compaction_plan(grid, starts, target, moves, horizon).tolist())
+            out.append(gathering.collect_pairs_plan(grid, starts, target, moves, "pass", horizon).tolist())
+        return out
+
+    def fresh():
+        gathering._ROUTES.clear()
+        gathering._TABLES.clear()
+
+    calls = {"route": 0, "search": 0}
+    route, search = gathering._route, gathering.solve
+
+    def counted(counter, function):
+        def call(*args, **kwargs):
+            calls[counter] += 1
+            return function(*args, **kwargs)
+        return call
+    monkeypatch.setattr(gathering, "_route", counted("route", route))
+    monkeypatch.setattr(gathering, "solve", counted("search", search))
+    gathering._ROUTES.clear()
+    warmed = plans()  # each map's routes first asked for under the longest horizon, then under shorter ones
+    # both branches ran: kept routes answered some calls, and others (a kept route longer than the horizon) searched
+    assert len(gathering._ROUTES) < calls["search"] < calls["route"], (len(gathering._ROUTES), calls)
+    expected = []
+    for grid, starts, target, horizon in cases:
+        fresh()
+        expected.append(gathering.compaction_plan(grid, starts, target, moves, horizon).tolist())
+        fresh()
+        expected.append(gathering.collect_pairs_plan(grid, starts, target, moves, "pass", horizon).tolist())
+    assert warmed == expected
