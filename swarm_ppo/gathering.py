@@ -24,7 +24,7 @@ import itertools
 import numba
 import numpy as np
 
-from swarm_ppo.oracle import solve, transitions
+from swarm_ppo.oracle import prepare, search, transitions
 
 
 def corner_sequence(moves: np.ndarray, size) -> np.ndarray:
@@ -104,22 +104,30 @@ class _Key:
         return isinstance(other, _Key) and self._value == other._value
 
 
-# (map, moves, mode, target) -> `transitions`, least recently used first; bounded in bytes, since a 40^3 map's
-# tables take 3.8 MB with 12 moves and a DAgger round keeps one map per environment in use (64 by default).
-_TABLES: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
-_TABLES_BYTES = 256 << 20
+# Per-map tables (`transitions`, the oracle's search `Tables`), least recently used first; bounded in bytes, since
+# a 40^3 map's take 4-9 MB with 12 moves and a DAgger round keeps one map per environment in use (64 by default).
+_TABLES: dict[tuple, tuple[object, int]] = {}
+_TABLES_BYTES = 512 << 20
+
+
+def _kept(key: tuple, make):
+    """The value kept under `key`, or `make()` kept now: plans made from every state of an episode, and the eight
+    corners of one plan, ask for the same map's tables."""
+    value, size = _TABLES.pop(key, (None, 0))
+    if value is None:
+        value = make()
+        arrays = value if isinstance(value, tuple) else tuple(vars(value).values())
+        size = sum(a.nbytes for a in arrays if isinstance(a, np.ndarray))
+    _TABLES[key] = value, size  # now the most recently used
+    while len(_TABLES) > 1 and sum(size for _, size in _TABLES.values()) > _TABLES_BYTES:
+        del _TABLES[next(iter(_TABLES))]
+    return value
 
 
 def _tables(obstacles: _Key, moves: _Key, mode: str, goal: int) -> tuple[np.ndarray, np.ndarray]:
-    """`transitions` of one map and target, kept: plans made from every state of an episode ask for the same ones."""
-    key = (obstacles, moves, mode, goal)
-    tables = _TABLES.pop(key, None)
-    if tables is None:
-        tables = transitions(obstacles.array, moves.array, mode, goal)
-    _TABLES[key] = tables  # now the most recently used
-    while len(_TABLES) > 1 and sum(a.nbytes + b.nbytes for a, b in _TABLES.values()) > _TABLES_BYTES:
-        del _TABLES[next(iter(_TABLES))]
-    return tables
+    """`transitions` of one map and target (the target absorbing), kept."""
+    return _kept(("transitions", obstacles, moves, mode, goal),
+                 lambda: transitions(obstacles.array, moves.array, mode, goal))
 
 
 # (map, start, target, moves, mode) -> (horizon, route or None) of the last finished search; bounded by clearing.
@@ -132,14 +140,17 @@ def _route(obstacles, start: np.ndarray, target, moves, mode, horizon) -> np.nda
     actions, or None. Kept per map, start and target, because plans made from every state of an episode ask for
     the same routes under shrinking horizons: an optimal route within a longer horizon that fits this one is
     optimal within it too (a shorter horizon only removes candidates), and none within a longer horizon means none
-    within this one. Only finished searches are kept (a search cut by the oracle's budget proves nothing)."""
+    within this one. Only finished searches are kept (a search cut by the oracle's budget proves nothing); the
+    search tables of a map and target are shared by every start (`_kept`)."""
     horizon = max(horizon, 0)
-    key = (_Key(obstacles), tuple(int(c) for c in start),
-           None if target is None else tuple(int(c) for c in np.asarray(target).reshape(3)), _Key(moves), mode)
+    where = None if target is None else tuple(int(c) for c in np.asarray(target).reshape(3))
+    grid, move_set = _Key(obstacles), _Key(moves)
+    key = (grid, tuple(int(c) for c in start), where, move_set, mode)
     known = _ROUTES.get(key)
     if known is not None and known[0] >= horizon and (known[1] is None or len(known[1]) <= horizon):
         return known[1]
-    result = solve(obstacles, start[None], moves, mode, horizon, target=target)
+    tables = _kept(("search", grid, move_set, mode, where), lambda: prepare(obstacles, moves, mode, target))
+    result = search(tables, start[None], horizon)
     route = result.actions if result.delivered else None
     if result.optimal and (known is None or horizon > known[0]):
         if len(_ROUTES) >= _ROUTES_KEPT:

@@ -274,6 +274,72 @@ def _search(nxt, hit, min_steps, min_collisions, start, horizon, budget):
     return True, not exhausted, int(lab_c[goal]), int(lab_s[goal]), actions, expanded
 
 
+@dataclass(frozen=True)
+class Tables:
+    """One map and target, ready for `search`: the single-particle tables with the target's id swapped to the
+    largest (delivered particles sort last), and the distance fields the heuristic reads. They do not depend on the
+    start set, so plans from many start sets (a controller's eight corners, every state of a DAgger round) share
+    one."""
+
+    shape: tuple[int, int, int]
+    objective: str
+    nxt: np.ndarray  # (V, A) int32 next voxel, relabelled
+    hit: np.ndarray  # (V, A) int8 collisions under the env's rule, relabelled
+    searched: np.ndarray  # the collisions the search minimises: `hit`, or none for objective="steps"
+    min_steps: np.ndarray  # (V,) int32
+    min_collisions: np.ndarray  # (V,) int32
+    label: np.ndarray  # (V,) int32: new id of voxel i and voxel of new id i (the swap is its own inverse)
+
+
+def prepare(obstacles: np.ndarray, moves: np.ndarray, mode: str, target=None,
+            objective: str = "collisions") -> Tables:
+    """`Tables` of one map for plans to `target` (the voxel (x, y, z); default t); arguments as in `solve`."""
+    obstacles = np.asarray(obstacles, dtype=bool)
+    if obstacles.ndim != 3:
+        raise ValueError(f"obstacles must be one (X, Y, Z) map, got shape {obstacles.shape}")
+    if objective not in ORACLE_OBJECTIVES:
+        raise ValueError(f"objective={objective!r} is not allowed; choose one of {', '.join(ORACLE_OBJECTIVES)}")
+    voxels = obstacles.size
+    goal = voxels - 1
+    if target is not None:
+        target = np.asarray(target, dtype=np.int64).reshape(3)
+        if (target < 0).any() or (target >= np.array(obstacles.shape)).any():
+            raise ValueError(f"target must lie inside the map {obstacles.shape}, got {target.tolist()}")
+        goal = int(np.ravel_multi_index(tuple(target), obstacles.shape))
+    nxt, hit = transitions(obstacles, np.asarray(moves, dtype=np.int64), mode, goal)
+    # The search keeps the target at the largest voxel id (delivered particles sort last): swap the ids of the
+    # target and t. The swap is its own inverse, so new id i is old voxel label[i] and label[old] its new id.
+    label = np.arange(voxels, dtype=np.int32)
+    label[[goal, voxels - 1]] = label[[voxels - 1, goal]]
+    nxt, hit = label[nxt[label]], hit[label]
+    searched = hit if objective == "collisions" else np.zeros_like(hit)  # steps: every move costs the same
+    min_steps, min_collisions = distance_fields(nxt, searched)
+    return Tables(obstacles.shape, objective, nxt, hit, searched, min_steps, min_collisions, label)
+
+
+def search(tables: Tables, starts: np.ndarray, horizon: int, budget: int = 200_000) -> OracleResult:
+    """`solve` on prepared tables: the plan for the start set `starts` (P, 3) within `horizon` actions."""
+    starts = np.asarray(starts, dtype=np.int64).reshape(-1, 3)
+    if (starts < 0).any() or (starts >= np.array(tables.shape)).any():
+        raise ValueError(f"starts must lie inside the map {tables.shape}, got {starts.tolist()}")
+    if horizon < 0 or budget < 1:
+        raise ValueError(f"horizon={horizon} must be >= 0 and budget={budget} >= 1")
+    p = len(starts)
+    if (2 * p * horizon + 1) * (horizon + 1) >= 1 << _F_BITS:
+        raise ValueError(f"{p} particles with horizon={horizon} overflow the heap key; shorten the horizon")
+    nxt, hit, goal = tables.nxt, tables.hit, len(tables.nxt) - 1
+    start = tables.label[np.ravel_multi_index(tuple(starts.T), tables.shape).astype(np.int32)]
+    found, optimal, collisions, steps, actions, expanded = _search(nxt, tables.searched, tables.min_steps,
+                                                                   tables.min_collisions, start, horizon, budget)
+    if found and tables.objective == "steps":
+        at, collisions = start.copy(), 0
+        for a in actions:  # the plan's collisions under the real table; delivered particles are static
+            moving = at != goal
+            collisions += int(hit[at[moving], a].sum())
+            at = np.where(moving, nxt[at, a], at)
+    return OracleResult(bool(found), bool(optimal), collisions, steps, actions, int(expanded))
+
+
 def solve(obstacles: np.ndarray, starts: np.ndarray, moves: np.ndarray, mode: str, horizon: int,
           budget: int = 200_000, target=None, objective: str = "collisions") -> OracleResult:
     """Fewest collisions, then fewest steps, to deliver every particle within `horizon` actions; with
@@ -285,41 +351,4 @@ def solve(obstacles: np.ndarray, starts: np.ndarray, moves: np.ndarray, mode: st
     (then delivered=False and optimal=False: no plan was found, none was ruled out); target: the voxel
     (x, y, z) to deliver to, default t.
     """
-    obstacles = np.asarray(obstacles, dtype=bool)
-    starts = np.asarray(starts, dtype=np.int64).reshape(-1, 3)
-    if obstacles.ndim != 3:
-        raise ValueError(f"obstacles must be one (X, Y, Z) map, got shape {obstacles.shape}")
-    if (starts < 0).any() or (starts >= np.array(obstacles.shape)).any():
-        raise ValueError(f"starts must lie inside the map {obstacles.shape}, got {starts.tolist()}")
-    if horizon < 0 or budget < 1:
-        raise ValueError(f"horizon={horizon} must be >= 0 and budget={budget} >= 1")
-    if objective not in ORACLE_OBJECTIVES:
-        raise ValueError(f"objective={objective!r} is not allowed; choose one of {', '.join(ORACLE_OBJECTIVES)}")
-    p = len(starts)
-    if (2 * p * horizon + 1) * (horizon + 1) >= 1 << _F_BITS:
-        raise ValueError(f"{p} particles with horizon={horizon} overflow the heap key; shorten the horizon")
-    voxels = obstacles.size
-    goal = voxels - 1
-    if target is not None:
-        target = np.asarray(target, dtype=np.int64).reshape(3)
-        if (target < 0).any() or (target >= np.array(obstacles.shape)).any():
-            raise ValueError(f"target must lie inside the map {obstacles.shape}, got {target.tolist()}")
-        goal = int(np.ravel_multi_index(tuple(target), obstacles.shape))
-    nxt, hit = transitions(obstacles, np.asarray(moves, dtype=np.int64), mode, goal)
-    start = np.ravel_multi_index(tuple(starts.T), obstacles.shape).astype(np.int32)
-    # The search keeps the target at the largest voxel id (delivered particles sort last): swap the ids of the
-    # target and t. The swap is its own inverse, so new id i is old voxel label[i] and label[old] its new id.
-    label = np.arange(voxels, dtype=np.int32)
-    label[[goal, voxels - 1]] = label[[voxels - 1, goal]]
-    nxt, hit, start = label[nxt[label]], hit[label], label[start]
-    searched = hit if objective == "collisions" else np.zeros_like(hit)  # steps: every move costs the same
-    min_steps, min_collisions = distance_fields(nxt, searched)
-    found, optimal, collisions, steps, actions, expanded = _search(nxt, searched, min_steps, min_collisions, start,
-                                                                   horizon, budget)
-    if found and objective == "steps":
-        at, collisions = start.copy(), 0
-        for a in actions:  # the plan's collisions under the real table; delivered particles are static
-            moving = at != voxels - 1
-            collisions += int(hit[at[moving], a].sum())
-            at = np.where(moving, nxt[at, a], at)
-    return OracleResult(bool(found), bool(optimal), collisions, steps, actions, int(expanded))
+    return search(prepare(obstacles, moves, mode, target, objective), starts, horizon, budget)

@@ -522,7 +522,7 @@ def test_kept_routes_give_the_plans_of_fresh_searches(monkeypatch):
         gathering._TABLES.clear()
 
     calls = {"route": 0, "search": 0}
-    route, search = gathering._route, gathering.solve
+    route, search = gathering._route, gathering.search
 
     def counted(counter, function):
         def call(*args, **kwargs):
@@ -530,7 +530,7 @@ def test_kept_routes_give_the_plans_of_fresh_searches(monkeypatch):
             return function(*args, **kwargs)
         return call
     monkeypatch.setattr(gathering, "_route", counted("route", route))
-    monkeypatch.setattr(gathering, "solve", counted("search", search))
+    monkeypatch.setattr(gathering, "search", counted("search", search))
     gathering._ROUTES.clear()
     warmed = plans()  # each map's routes first asked for under the longest horizon, then under shorter ones
     # both branches ran: kept routes answered some calls, and others (a kept route longer than the horizon) searched

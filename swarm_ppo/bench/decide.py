@@ -1,7 +1,8 @@
 """`python -m swarm_ppo.bench decide`: what one decision costs as the map grows (issue 21). Per map size: an ego
 policy's time per step for one swarm (its views rendered and the network run, greedy), the per-map cost-to-go
-field the views read (computed once per map), the same policy's time under eval.shield on the same states, and the
-exact oracle's planning time per episode with its budget, on the same maps and start sets. An ego network runs on
+field the views read (computed once per map), the same policy's time under eval.shield on the same states, the
+exact oracle's planning time per episode with its budget, and the corner-compaction plan's (the strongest classical
+baseline, `pass` mode), on the same maps and start sets. An ego network runs on
 any map size, so one checkpoint serves every row."""
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from swarm_ppo.bench import variants
 from swarm_ppo.checkpoint import load_policy
 from swarm_ppo.controllers import PolicyController
 from swarm_ppo.env import SwarmEnv
+from swarm_ppo.gathering import compaction_plan
 from swarm_ppo.timing import machine
 
 DEFAULT_CHECKPOINT = "experiments/models/nav5.pt"
@@ -64,7 +66,7 @@ def _row(config, generator: str, side: int, args) -> dict:
     policy = PolicyController(load_policy(config.eval.checkpoint, dataclasses.asdict(config)), greedy=True)
     shielded = PolicyController(policy.model, greedy=True, shield=True)  # eval.shield: timed on the same states
     prepare_s, step_s, shielded_s, oracle_s, steps, delivered = [], [], [], [], [], []
-    planned, optimal, oracle_steps = [], [], []
+    planned, optimal, oracle_steps, compaction_s = [], [], [], []
     for m in range(maps.num_maps):
         t0 = time.perf_counter()  # the per-map work an ego policy needs: its cost-to-go field and view table
         env = SwarmEnv(env_cfg, maps.subset(slice(m, m + 1)), 1, seed=config.seed)
@@ -91,6 +93,11 @@ def _row(config, generator: str, side: int, args) -> dict:
         optimal.append(result.optimal)
         if result.delivered:
             oracle_steps.append(result.steps)
+        if config.env.obstacles == "pass":  # every map is new, so none of its tables or routes is kept yet
+            t0 = time.perf_counter()
+            compaction_plan(maps.obstacles[m], maps.starts[m, :count], env.upper.numpy(), env.moves.numpy(),
+                            env.max_steps)
+            compaction_s.append(time.perf_counter() - t0)
     med = statistics.median
     return {"generator": generator, "size": side, "episodes": maps.num_maps, "max_steps": env.max_steps,
             "policy_ms_per_step": round(1e3 * med(step_s), 3),
@@ -100,4 +107,5 @@ def _row(config, generator: str, side: int, args) -> dict:
             "policy_delivered": sum(delivered), "policy_steps_median": med(steps),
             "oracle_s_per_episode": round(med(oracle_s), 4), "oracle_s_max": round(max(oracle_s), 4),
             "oracle_delivered": sum(planned), "oracle_optimal": sum(optimal),
-            "oracle_steps_median": med(oracle_steps) if oracle_steps else None}
+            "oracle_steps_median": med(oracle_steps) if oracle_steps else None,
+            "compaction_s_per_episode": round(med(compaction_s), 4) if compaction_s else None}
