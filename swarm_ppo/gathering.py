@@ -47,28 +47,48 @@ def push_sequence(moves: np.ndarray, need) -> np.ndarray:
     return np.array(_cover(moves, tuple(int(n) for n in need)), dtype=np.int64)
 
 
-@functools.lru_cache(maxsize=256)
+def _pushes(moves: tuple) -> list[tuple[int, tuple]]:
+    return [(a, m) for a, m in enumerate(moves) if min(m) >= 0]
+
+
+def _rest(r: tuple, m: tuple) -> tuple:
+    return tuple(max(x - y, 0) for x, y in zip(r, m, strict=True))
+
+
+def _progress(r: tuple, m: tuple) -> bool:  # the move pushes an axis that is still short of its need
+    return any(x and y for x, y in zip(r, m, strict=True))
+
+
+# moves -> (box, fewest): fewest[r], the fewest non-negative moves covering the residual requirement r, for every
+# r in the box. It does not depend on the requirement a push starts from, so one table per move set serves every
+# push; it grows to the largest requirement asked (plans from a DAgger round's scattered swarms ask many).
+_FEWEST: dict[tuple, tuple[tuple, np.ndarray]] = {}
+
+
+def _fewest(moves: tuple, need: tuple) -> np.ndarray:
+    box, fewest = _FEWEST.get(moves, ((-1,) * len(need), None))
+    if fewest is not None and all(n <= b for n, b in zip(need, box, strict=True)):
+        return fewest
+    box = tuple(max(n, b) for n, b in zip(need, box, strict=True))
+    pushes = _pushes(moves)
+    fewest = np.zeros([b + 1 for b in box], dtype=np.int64)
+    for r in itertools.product(*(range(b + 1) for b in box)):  # lexicographic order visits _rest(r, m) before r
+        if any(r):
+            fewest[r] = 1 + min(fewest[_rest(r, m)] for _, m in pushes if _progress(r, m))
+    _FEWEST[moves] = box, fewest
+    return fewest
+
+
+@functools.lru_cache(maxsize=4096)
 def _cover(moves: tuple, need: tuple) -> tuple:
-    pushes = [(a, m) for a, m in enumerate(moves) if min(m) >= 0]
-
-    def rest(r, m):
-        return tuple(max(x - y, 0) for x, y in zip(r, m, strict=True))
-
-    def progress(r, m):  # the move pushes an axis that is still short of its need
-        return any(x and y for x, y in zip(r, m, strict=True))
-
-    # fewest[r]: fewest non-negative moves covering the residual requirement r. Lexicographic order
-    # visits rest(r, m) before r.
-    fewest = {}
-    for r in itertools.product(*(range(k + 1) for k in need)):
-        fewest[r] = 1 + min(fewest[rest(r, m)] for _, m in pushes if progress(r, m)) if any(r) else 0
+    fewest, pushes = _fewest(moves, need), _pushes(moves)
     sequence, r = [], need
     while any(r):
-        best = [(a, m) for a, m in pushes if progress(r, m) and fewest[rest(r, m)] == fewest[r] - 1]
+        best = [(a, m) for a, m in pushes if _progress(r, m) and fewest[_rest(r, m)] == fewest[r] - 1]
         # among optimal moves, push the axes with the most left to go: the swarm travels near the diagonal
         a, m = max(best, key=lambda am: (sum(x * y for x, y in zip(r, am[1], strict=True)), -am[0]))
         sequence.append(a)
-        r = rest(r, m)
+        r = _rest(r, m)
     return tuple(sequence)
 
 

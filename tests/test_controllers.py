@@ -70,6 +70,25 @@ def test_corner_sequence_is_the_shortest_of_all_sequences(moves_name, size):
     assert len(corner_sequence(MOVES[moves_name], size)) == shortest_synchronizing_length(MOVES[moves_name], size)
 
 
+@pytest.mark.parametrize("moves_name", list(MOVES))
+def test_push_sequences_do_not_depend_on_what_was_asked_before(moves_name):
+    """gathering keeps one table of fewest pushes per move set and grows it to the largest requirement asked; the
+    sequence for a requirement must be the one computed with every cache emptied, whatever came before it."""
+    from swarm_ppo import gathering
+
+    needs = [tuple(int(n) for n in need) for need in np.random.default_rng(0).integers(0, 7, (12, 3))]
+
+    def fresh(need):
+        gathering._FEWEST.clear()
+        gathering._cover.cache_clear()
+        return gathering.push_sequence(MOVES[moves_name], need).tolist()
+    expected = [fresh(need) for need in needs]
+    gathering._FEWEST.clear()
+    gathering._cover.cache_clear()
+    assert [gathering.push_sequence(MOVES[moves_name], need).tolist() for need in needs] == expected  # growing
+    assert [gathering.push_sequence(MOVES[moves_name], need).tolist() for need in needs[::-1]] == expected[::-1]
+
+
 def run(env, controller, max_steps):
     """Step from reset for up to `max_steps`: per env the step of its first termination (0: none) and the
     collisions up to it."""
