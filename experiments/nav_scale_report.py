@@ -32,6 +32,8 @@ FAMILIES = {
     "nav5, `eval.shield`": ("nav5_shield", "nav5_amd_seed1_shield", "nav5_amd_seed2_shield"),
     "nav_mixed + `ppo.shield`, `eval.shield`": ("nav_mixed_shield_seed0_shield", "nav_mixed_shield_seed1_shield",
                                                 "nav_mixed_shield_seed2_shield"),
+    "compaction's clone (nav_mixed maps)": ("nav_mixed_compaction2",),
+    "compaction's clone, `eval.shield`": ("nav_mixed_compaction2_shield",),
 }
 
 

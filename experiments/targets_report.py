@@ -27,9 +27,12 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
           "target1_block": {"120k": "120,000 episodes instead of 30,000"},
           "target5": {"dagger1": "no PPO: cloned from 2,000 oracle episodes, then 1 DAgger round of 500",
                       "dagger1ft": "dagger1, then 30,000 PPO episodes from it, the critic warmed up for 10 "
-                                   "iterations"}}
+                                   "iterations",
+                      "compaction2": "no PPO: cloned from corner compaction's plans (imitate.expert=compaction, "
+                                     "2,000 episodes), then 2 DAgger rounds of 500",
+                      "compaction2_shield": "the compaction2 clone evaluated under eval.shield"}}
 # A lever measured on another lever's run is shown beside that run instead of the setting's own
-LEVER_BASES = {"120k_shield": "120k"}
+LEVER_BASES = {"120k_shield": "120k", "compaction2_shield": "compaction2"}
 # the columns `row` fills, after the first one (the controller or run), with the Markdown rule under them
 COLUMNS = ("| all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps (delivered) | "
            "steps / oracle's (per map, both delivered) |\n|---|---|---|---|---|---|")
