@@ -14,6 +14,8 @@
 #   rooms20      20^3 buildings (data.generator=rooms), 3 and 10 particles
 #   tunnels20    20^3 vessel networks (data.generator=tunnels), 3 and 10 particles
 #   blobs40, rooms40, tunnels40: the same at 40^3 (blobs: up to 500), 100 maps
+#   rooms40long  rooms40 with env.max_steps=400: the free path (0,0,0) -> t of a 40^3 building is a median of 199
+#                moves and fits the n + m + l + 20 = 140 of rooms40 on 4 maps in 100 (experiments/nav_scale.md)
 # The oracle plans within eval.oracle_budget expanded joint states per map (200,000 unless ORACLE_BUDGET is set);
 # where the budget runs out it has no plan and plays the corner push; the JSON records per map whether its search
 # finished (oracle_optimal) and found a plan (oracle_planned).
@@ -26,7 +28,7 @@ fi
 name=$1; shift
 checkpoint=
 if [[ $name != baselines ]]; then checkpoint=$1; shift; fi
-all=(crowded10 blobs20 rooms20 tunnels20 blobs40 rooms40 tunnels40)
+all=(crowded10 blobs20 rooms20 tunnels20 blobs40 rooms40 tunnels40 rooms40long)
 if [[ $# -gt 0 ]]; then settings=("$@"); else settings=("${all[@]}"); fi
 
 # nav5 fixes env.max_steps=50 for its 10^3 maps; the larger maps get the paper's n + m + l + 20 (80, 140)
@@ -38,6 +40,7 @@ overrides() {  # overrides SETTING: the data, particle counts and map count of a
     rooms20 | tunnels20) echo "data.generator=${1%20} data.size=[20,20,20] $larger eval.num_maps=200" ;;
     blobs40) echo "data.size=[40,40,40] data.max_obstacles=500 $larger eval.num_maps=100" ;;
     rooms40 | tunnels40) echo "data.generator=${1%40} data.size=[40,40,40] $larger eval.num_maps=100" ;;
+    rooms40long) echo "data.generator=rooms data.size=[40,40,40] env.max_steps=400 eval.particles=[3,10] eval.num_maps=100" ;;
     *) echo "unknown setting '$1' (known: ${all[*]})" >&2; return 2 ;;
   esac
 }

@@ -24,7 +24,7 @@ from swarm_ppo.stats import mean_normal_ci
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "nav_scale"
 REPORT = HERE / "nav_scale.md"
-SETTINGS = ("crowded10", "blobs20", "rooms20", "tunnels20", "blobs40", "rooms40", "tunnels40")
+SETTINGS = ("crowded10", "blobs20", "rooms20", "tunnels20", "blobs40", "rooms40", "tunnels40", "rooms40long")
 BASELINES = ("follow_path", "corner", "descend", "descend_shield", "compaction", "oracle")
 # The summary table's policies: one trained recipe each, its seeds' file stems in every setting folder
 FAMILIES = {
