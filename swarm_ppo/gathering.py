@@ -19,6 +19,7 @@ the horizon:
 from __future__ import annotations
 
 import functools
+import hashlib
 import itertools
 
 import numba
@@ -108,13 +109,15 @@ def _apply(nxt: np.ndarray, hit: np.ndarray, at: np.ndarray, actions, goal: int)
 
 
 class _Key:
-    """An array by value, as a cache key (a map's obstacles, a move set)."""
+    """An array by value, as a cache key (a map's obstacles, a move set): equal by shape, dtype and a 128-bit digest
+    of the contents, so the thousands of kept routes of a map do not each hold a copy of it."""
 
     __slots__ = ("array", "_value", "_hash")
 
     def __init__(self, array: np.ndarray):
         self.array = np.ascontiguousarray(array)
-        self._value = (self.array.shape, self.array.dtype.str, self.array.tobytes())
+        digest = hashlib.blake2b(self.array.tobytes(), digest_size=16).digest()
+        self._value = (self.array.shape, self.array.dtype.str, digest)
         self._hash = hash(self._value)
 
     def __hash__(self) -> int:
