@@ -108,62 +108,59 @@ def seed_range(values: list[float], sign: str = "+") -> str:
     return f"{low:{sign}.3f}{seeds}" if low == high else f"{low:{sign}.3f} … {high:{sign}.3f}{seeds}"
 
 
-def gaps(folder: Path, stem: str, oracle_row: dict) -> list[float]:
-    """The gap of file `stem` at the oracle row's particle count ([] where that file or count is missing)."""
+def measured(folder: Path, stem: str, oracle_row: dict, measure) -> list[float]:
+    """`measure(row, oracle_row)` of file `stem`'s row at the oracle row's particle count ([] where that file or
+    count is missing)."""
     result = load(folder / f"{stem}.json")
     rows = [] if result is None else [r for r in result["rows"] if r["num_particles"] == oracle_row["num_particles"]]
-    return [oracle_gap(r, oracle_row)["mean"] for r in rows]
+    return [measure(r, oracle_row) for r in rows]
 
 
-def clean_rates(folder: Path, stem: str, particles: int) -> list[float]:
-    """Clean delivery over all maps of file `stem` at that particle count ([] where missing)."""
-    result = load(folder / f"{stem}.json")
-    rows = [] if result is None else [r for r in result["rows"] if r["num_particles"] == particles]
-    return [float(clean_delivery(r).mean()) for r in rows]
+def gap_to_oracle(row: dict, oracle_row: dict) -> float:
+    return oracle_gap(row, oracle_row)["mean"]
+
+
+def clean_rate(row: dict, oracle_row: dict) -> float:
+    return float(clean_delivery(row).mean())
+
+
+def family_table(out, oracle_column: str, oracle_cell, measure, sign: str, needs_records: bool) -> None:
+    """One row per setting and particle count: `oracle_cell(oracle, oracle_row)`, then the best baseline's
+    `measure` and each family's over its seeds (sampled / greedy). `needs_records`: skip settings whose oracle file
+    predates the per-map search records."""
+    print(f"| setting | P | {oracle_column} | best baseline | " +
+          " | ".join(f"{family}: sampled / greedy" for family in FAMILIES) + " |", file=out)
+    print("|---|---|---|---|" + "---|" * len(FAMILIES), file=out)
+    for setting in SETTINGS:
+        folder = RESULTS / setting
+        oracle = load(folder / "oracle.json")
+        if oracle is None or (needs_records and "oracle_planned" not in oracle["rows"][0]["episodes"]):
+            continue
+        for orow in oracle["rows"]:
+            best = max(((v, name) for name in BASELINES[:-1] for v in measured(folder, name, orow, measure)),
+                       default=None)
+            best_cell = "—" if best is None else f"{best[0]:{sign}.3f} (`{best[1]}`)"
+            cells = [" / ".join(seed_range([v for s in stems for v in measured(folder, f"{s}_{mode}", orow, measure)],
+                                           sign) for mode in ("sampled", "greedy")) for stems in FAMILIES.values()]
+            print(f"| {setting} | {orow['num_particles']} | {oracle_cell(oracle, orow)} | {best_cell} | " +
+                  " | ".join(cells) + " |", file=out)
+
+
+def summary_table(out) -> None:
+    """On the maps where the oracle found its optimum: clean delivery minus the oracle's, the numbers the issue's
+    targets judge."""
+    def solved(oracle, orow):
+        ep = orow["episodes"]
+        return f"{np.mean((np.array(ep['oracle_optimal']) > 0) & (np.array(ep['oracle_planned']) > 0)):.2f} of maps"
+    family_table(out, "oracle's optimum on", solved, gap_to_oracle, "+", needs_records=True)
 
 
 def clean_table(out) -> None:
     """Clean delivery on every map, for the settings where the oracle's search often does not finish: there the
     issue asks for the policy beside the best baseline, with the oracle's budget stated."""
-    print("| setting | P | oracle (budget) | best baseline | " +
-          " | ".join(f"{family}: sampled / greedy" for family in FAMILIES) + " |", file=out)
-    print("|---|---|---|---|" + "---|" * len(FAMILIES), file=out)
-    for setting in SETTINGS:
-        folder = RESULTS / setting
-        oracle = load(folder / "oracle.json")
-        if oracle is None:
-            continue
-        for orow in oracle["rows"]:
-            p = orow["num_particles"]
-            best = max(((r, name) for name in BASELINES[:-1] for r in clean_rates(folder, name, p)), default=None)
-            cells = [" / ".join(seed_range([r for s in stems for r in clean_rates(folder, f"{s}_{mode}", p)], "")
-                                for mode in ("sampled", "greedy")) for stems in FAMILIES.values()]
-            best_cell = "—" if best is None else f"{best[0]:.3f} (`{best[1]}`)"
-            print(f"| {setting} | {p} | {float(clean_delivery(orow).mean()):.3f} ({result_budget(oracle)}) | "
-                  f"{best_cell} | " + " | ".join(cells) + " |", file=out)
-
-
-def summary_table(out) -> None:
-    """Per setting and particle count, on the maps where the oracle found its optimum: the best baseline's gap in
-    clean delivery and each family's, over its seeds (sampled / greedy), the numbers the issue's targets judge."""
-    print("| setting | P | oracle's optimum on | best baseline: gap | " +
-          " | ".join(f"{family}: sampled / greedy" for family in FAMILIES) + " |", file=out)
-    print("|---|---|---|---|" + "---|" * len(FAMILIES), file=out)
-    for setting in SETTINGS:
-        folder = RESULTS / setting
-        oracle = load(folder / "oracle.json")
-        if oracle is None or "oracle_planned" not in oracle["rows"][0]["episodes"]:
-            continue
-        for orow in oracle["rows"]:
-            p, ep = orow["num_particles"], orow["episodes"]
-            solved = np.mean((np.array(ep["oracle_optimal"]) > 0) & (np.array(ep["oracle_planned"]) > 0))
-
-            best = max(((g, name) for name in BASELINES[:-1] for g in gaps(folder, name, orow)), default=None)
-            cells = [f"{seed_range([g for s in stems for g in gaps(folder, f'{s}_sampled', orow)])} / "
-                     f"{seed_range([g for s in stems for g in gaps(folder, f'{s}_greedy', orow)])}"
-                     for stems in FAMILIES.values()]
-            best_cell = "—" if best is None else f"{best[0]:+.3f} (`{best[1]}`)"
-            print(f"| {setting} | {p} | {solved:.2f} of maps | {best_cell} | " + " | ".join(cells) + " |", file=out)
+    def oracle_clean(oracle, orow):
+        return f"{float(clean_delivery(orow).mean()):.3f} ({result_budget(oracle)})"
+    family_table(out, "oracle (budget)", oracle_clean, clean_rate, "", needs_records=False)
 
 
 def result_budget(result: dict) -> str:

@@ -25,7 +25,7 @@ import itertools
 import numba
 import numpy as np
 
-from swarm_ppo.oracle import prepare, search, transitions
+from swarm_ppo.oracle import Tables, prepare, search
 
 
 def corner_sequence(moves: np.ndarray, size) -> np.ndarray:
@@ -147,10 +147,23 @@ def _kept(key: tuple, make):
     return value
 
 
-def _tables(obstacles: _Key, moves: _Key, mode: str, goal: int) -> tuple[np.ndarray, np.ndarray]:
-    """`transitions` of one map and target (the target absorbing), kept."""
-    return _kept(("transitions", obstacles, moves, mode, goal),
-                 lambda: transitions(obstacles.array, moves.array, mode, goal))
+def _where(target) -> tuple[int, int, int]:
+    return tuple(int(c) for c in np.asarray(target).reshape(3))
+
+
+def _search_tables(obstacles: _Key, moves: _Key, mode: str, target: tuple) -> Tables:
+    """The oracle's search tables of one map and target, kept: every route to that target shares them."""
+    return _kept(("search", obstacles, moves, mode, target),
+                 lambda: prepare(obstacles.array, moves.array, mode, target))
+
+
+def _tables(obstacles: _Key, moves: _Key, mode: str, target: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """`transitions` of one map and target (the target absorbing), kept: the search tables' own with the ids of
+    the target and t swapped back (the swap is its own inverse), so a map's tables are built once."""
+    def unswap():
+        t = _search_tables(obstacles, moves, mode, target)
+        return t.label[t.nxt[t.label]], t.hit[t.label]
+    return _kept(("transitions", obstacles, moves, mode, target), unswap)
 
 
 # (map, start, target, moves, mode) -> (horizon, route or None) of the last finished search; bounded by clearing.
@@ -166,14 +179,12 @@ def _route(obstacles, start: np.ndarray, target, moves, mode, horizon) -> np.nda
     within this one. Only finished searches are kept (a search cut by the oracle's budget proves nothing); the
     search tables of a map and target are shared by every start (`_kept`)."""
     horizon = max(horizon, 0)
-    where = None if target is None else tuple(int(c) for c in np.asarray(target).reshape(3))
-    grid, move_set = _Key(obstacles), _Key(moves)
+    grid, move_set, where = _Key(obstacles), _Key(moves), _where(target)
     key = (grid, tuple(int(c) for c in start), where, move_set, mode)
     known = _ROUTES.get(key)
     if known is not None and known[0] >= horizon and (known[1] is None or len(known[1]) <= horizon):
         return known[1]
-    tables = _kept(("search", grid, move_set, mode, where), lambda: prepare(obstacles, moves, mode, target))
-    result = search(tables, start[None], horizon)
+    result = search(_search_tables(grid, move_set, mode, where), start[None], horizon)
     route = result.actions if result.delivered else None
     if result.optimal and (known is None or horizon > known[0]):
         if len(_ROUTES) >= _ROUTES_KEPT:
@@ -187,7 +198,7 @@ def compaction_plan(obstacles: np.ndarray, starts: np.ndarray, target, moves: np
     `horizon` actions."""
     shape, upper = obstacles.shape, np.array(obstacles.shape) - 1
     goal, at = int(_flat(target, shape)[0]), _flat(starts, shape)
-    nxt, hit = _tables(_Key(obstacles), _Key(moves), "pass", goal)
+    nxt, hit = _tables(_Key(obstacles), _Key(moves), "pass", _where(target))
     best = None
     for corner in itertools.product(*[(0, u) for u in upper]):
         signs = np.where(np.array(corner) > 0, 1, -1)
@@ -250,7 +261,7 @@ def collect_pairs_plan(obstacles: np.ndarray, starts: np.ndarray, target, moves:
     """Collect pairs, then move (module doc), at most `horizon` actions."""
     shape = obstacles.shape
     goal = int(_flat(target, shape)[0])
-    nxt, hit = _tables(_Key(obstacles), _Key(moves), mode, goal)
+    nxt, hit = _tables(_Key(obstacles), _Key(moves), mode, _where(target))
     at, plan = _flat(starts, shape), []
     while len(plan) < horizon:
         left = np.unique(at[at != goal])

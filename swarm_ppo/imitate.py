@@ -15,8 +15,9 @@ float32, 4 * P * C * (2r + 1)^3 bytes per label (C = 5, or 6 with env.ego_others
 radius 2, 0.5 GB per 20,000 labels.
 The oracle plans toward each episode's own target, with the experiment's eval.oracle_objective.
 `imitate.expert=compaction` takes the corner-compaction plan (`gathering.compaction_plan`, `pass` mode) as the
-expert instead: not optimal, but it plans in milliseconds on maps where the oracle's search does not finish (40^3
-buildings), and on buildings and vessels it delivers as cleanly as the oracle (experiments/nav_scale.md).
+expert instead: not optimal, but it plans without a joint search (one single-particle route per corner), also on
+maps where the oracle's search does not finish (40^3 buildings), and on 20^3 buildings and vessels it delivers
+about as cleanly as the oracle (experiments/nav_scale.md).
 Only the actor is fitted; the critic keeps its initial weights (`ppo.init_policy` and
 `ppo.critic_warmup_iterations` then start PPO from the fitted actor).
 
