@@ -30,9 +30,10 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                                    "iterations",
                       "compaction2": "no PPO: cloned from corner compaction's plans (imitate.expert=compaction, "
                                      "2,000 episodes), then 2 DAgger rounds of 500",
+                      "dagger1_shield": "the dagger1 clone evaluated under eval.shield",
                       "compaction2_shield": "the compaction2 clone evaluated under eval.shield"}}
 # A lever measured on another lever's run is shown beside that run instead of the setting's own
-LEVER_BASES = {"120k_shield": "120k", "compaction2_shield": "compaction2"}
+LEVER_BASES = {"120k_shield": "120k", "dagger1_shield": "dagger1", "compaction2_shield": "compaction2"}
 # the columns `row` fills, after the first one (the controller or run), with the Markdown rule under them
 COLUMNS = ("| all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps (delivered) | "
            "steps / oracle's (per map, both delivered) |\n|---|---|---|---|---|---|")
@@ -77,9 +78,13 @@ def setting_tables(setting: str, out) -> None:
         base = load(RESULTS / "baselines" / f"{setting}_{name}.json")
         if base is not None:
             print(row(f"`{name}`", base, oracle), file=out)
-    if not seeds:
-        return
-    print("\nAcross seeds, against the issue's targets:\n", file=out)
+    if seeds:
+        print("\nAcross seeds, against the issue's targets:\n", file=out)
+        target_summary(setting, seeds, oracle, out)
+
+
+def target_summary(setting: str, seeds: list[Path], oracle: dict | None, out) -> None:
+    """One row per action mode: the runs `seeds` (one per training seed) against the issue's targets."""
     print("| actions | all delivered (≥ 0.98) | steps / oracle's (≤ 1.2) | median steps, policy vs best classical "
           "baseline that delivers ≥ 0.98 | collision-free vs that best baseline |", file=out)
     print("|---|---|---|---|---|", file=out)
@@ -123,6 +128,10 @@ def lever_table(setting: str, out) -> None:
                     for mode in ("sampled", "greedy"):
                         print(row(f"{seed_label(run)}, {label}, {mode}", load(source / f"eval_{mode}.json"), oracle),
                               file=out)
+    for name, _what, runs in levers:
+        if len(runs) > 1:  # a lever with several seeds is a recipe of its own: measured against the targets too
+            print(f"\nLever `{name}` across its seeds, against the issue's targets:\n", file=out)
+            target_summary(setting, runs, oracle, out)
 
 
 def tables() -> str:

@@ -107,6 +107,10 @@ class EnvConfig:
     # obs=ego: a sixth channel, how many other undelivered particles stand on each voxel of the view (ours, issue 22:
     # a swarm straddling the target looks the same to every particle without it)
     ego_others: bool = False
+    # obs=ego: three more channels, the particle's voxel divided by (size - 1) per axis, constant over the view (ours,
+    # issues 21-22: a size-free sense of where the particle is in the whole map, which a 5^3 view shows only near a
+    # border and which corner compaction's moves depend on)
+    ego_position: bool = False
 
 
 @dataclass
@@ -199,6 +203,9 @@ class ImitateConfig:
     # oracle: the exact joint-state search (fewest collisions, then steps; its budget limits the maps it solves) |
     # compaction: gathering.compaction_plan (push into a corner, then one route; `pass` mode), cheap on any map size
     expert: str = "oracle"
+    # DAgger rollouts under the one-step shield (eval.shield's rule): the labelled states are those the policy visits
+    # when it is deployed shielded, not those of its unshielded mistakes (ours, issue 22)
+    shield: bool = False
 
 
 IMITATION_EXPERTS = ("oracle", "compaction")
@@ -338,6 +345,9 @@ def validate_env(e: EnvConfig, size: list[int] | tuple[int, ...]) -> None:
         raise ConfigError(f"env.ego_radius={e.ego_radius} must be >= 1")
     if e.ego_others and e.obs != "ego":
         raise ConfigError(f"env.ego_others=true needs env.obs=ego (got {e.obs}): the grids already show every particle")
+    if e.ego_position and e.obs != "ego":
+        raise ConfigError(f"env.ego_position=true needs env.obs=ego (got {e.obs}): the grids already show where every "
+                          "particle is")
     if e.obs == "ego" and e.ego_radius > max(size) - 1:
         # a larger view shows only more of the outside: its tables would grow as (2r+1)^3 for nothing
         raise ConfigError(f"env.ego_radius={e.ego_radius} exceeds what maps of size {list(size)} can show: at most "
@@ -483,10 +493,12 @@ EGO_CHANNELS = 5  # obs=ego, per voxel of a particle's view: obstacle, outside, 
 
 
 def obs_channels(env: EnvConfig) -> int:
-    """Observation channels: 1 for the paper's single grid, 3 for obstacle/count/path, 5 per view for ego (6 with
-    env.ego_others); the grids get one more, the target voxel, when the target is not the paper's fixed corner."""
+    """Observation channels: 1 for the paper's single grid, 3 for obstacle/count/path, 5 per view for ego (+1 with
+    env.ego_others, +3 with env.ego_position); the grids get one more, the target voxel, when the target is not the
+    paper's fixed corner."""
     marked = env.target != "corner" and env.obs != "ego"
-    return {"paper": 1, "channels": 3, "ego": EGO_CHANNELS + env.ego_others}[env.obs] + marked
+    ego = EGO_CHANNELS + env.ego_others + 3 * env.ego_position
+    return {"paper": 1, "channels": 3, "ego": ego}[env.obs] + marked
 
 
 def max_steps(env: EnvConfig, size: list[int] | tuple[int, ...]) -> int:

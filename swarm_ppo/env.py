@@ -103,6 +103,7 @@ class SwarmEnv:
             self.obs_shape = (self.num_particles, self.obs_channels, k, k, k)
             self.obs_dtype = torch.float32
             self.view_centre, self.view_offsets = self._view_index(cfg.ego_radius)
+            self.position_scale = (torch.tensor(self.size, device=dev) - 1).clamp(min=1).float()  # env.ego_position
             # one row per map, or per env (filled at the episode's start)
             rows = torch.zeros(num_envs, dtype=torch.long, device=dev) if self.per_episode else \
                 torch.arange(self.num_maps, device=dev)
@@ -179,7 +180,7 @@ class SwarmEnv:
         paper: one channel, obstacle voxels 1 plus 2 per particle in the voxel (§3.2).
         channels: obstacles, particle counts, optimal-path voxels as separate channels.
         A target other than the paper's corner adds a channel: 1 on the target voxel.
-        ego: (B, P, 5, k, k, k) float32 views, see `_ego_views`.
+        ego: (B, P, C, k, k, k) float32 views (C = obs_channels), see `_ego_views`.
         """
         with self.sections("render"):
             return self._render(positions, map_index, self.table_rows(map_index, rows))
@@ -206,12 +207,13 @@ class SwarmEnv:
         return torch.stack(grids, dim=1)
 
     def _ego_views(self, positions: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
-        """(B, P, 5, k, k, k) float32: each particle's view of the box of radius r around it (ours).
+        """(B, P, C, k, k, k) float32: each particle's view of the box of radius r around it (ours).
 
         Channels: obstacle; outside the map (a move there is clamped); the cost-to-go step D(q) - D(p) from the
         particle's voxel p, clipped to [-3, 3] (0 outside); active (not yet delivered), constant over the view;
         the particle's own D(p) / max_steps, constant over the view; with env.ego_others, the other undelivered
-        particles on each voxel. Delivered particles sit on t with D = 0.
+        particles on each voxel; with env.ego_position, the particle's x, y, z divided by (size - 1) on that axis,
+        three channels constant over the view. Delivered particles sit on t with D = 0.
         env.ego_field=false zeroes the two cost-to-go channels. rows (B,): the view table's rows (`table_rows`)."""
         b, p = positions.shape[:2]
         k = 2 * self.cfg.ego_radius + 1
@@ -228,6 +230,9 @@ class SwarmEnv:
                      (own / self.max_steps)[..., None].expand_as(step)]
         if self.cfg.ego_others:
             channels.append(self._others_in_view(positions, active))
+        if self.cfg.ego_position:
+            where = positions / self.position_scale  # (B, P, 3) in [0, 1] on every map size
+            channels += [axis[..., None].expand_as(step) for axis in where.unbind(-1)]
         return torch.stack(channels, dim=2).view(b, p, len(channels), k, k, k)  # (B, P, C, k, k, k)
 
     def _others_in_view(self, positions: torch.Tensor, active: torch.Tensor) -> torch.Tensor:

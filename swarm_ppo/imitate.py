@@ -11,13 +11,15 @@ plans the fewest collisions, then the fewest steps, for each start set. So
 Each labelled state is kept with the observation the policy saw there, as rendered at the time, because with a
 per-episode target (env.target=random) that observation depends on a target the env forgets when the episode
 ends. That is the data set's memory: a grid observation is uint8, C * X * Y * Z bytes per label; ego views are
-float32, 4 * P * C * (2r + 1)^3 bytes per label (C = 5, or 6 with env.ego_others): 25 KB at 10 particles and
-radius 2, 0.5 GB per 20,000 labels.
+float32, 4 * P * C * (2r + 1)^3 bytes per label (C = 5, + 1 with env.ego_others, + 3 with env.ego_position): 25 KB
+at 10 particles, radius 2 and C = 5, 0.5 GB per 20,000 labels.
 The oracle plans toward each episode's own target, with the experiment's eval.oracle_objective.
 `imitate.expert=compaction` takes the corner-compaction plan (`gathering.compaction_plan`, `pass` mode) as the
 expert instead: not optimal, but it plans without a joint search (one single-particle route per corner), also on
 maps where the oracle's search does not finish (40^3 buildings), and on 20^3 buildings and vessels it delivers
 about as cleanly as the oracle (experiments/nav_scale.md).
+With `imitate.shield` the DAgger rollouts run under the one-step shield, as a policy evaluated with eval.shield
+drives: the states it visits there are the ones worth labelling.
 Only the actor is fitted; the critic keeps its initial weights (`ppo.init_policy` and
 `ppo.critic_warmup_iterations` then start PPO from the fitted actor).
 
@@ -195,7 +197,7 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
     rows = []
     for round_ in range(im.dagger_rounds + 1):
         if round_:
-            more, outcome = drive(env, PolicyController(net, greedy=False), im.dagger_episodes,
+            more, outcome = drive(env, PolicyController(net, greedy=False, shield=im.shield), im.dagger_episodes,
                                   from_here, progress, f"dagger {round_}")
             labels = labels.join(more)
         row = {"round": round_, "labels": len(labels), **{f"rollout_{k}": v for k, v in outcome.items()},

@@ -42,16 +42,18 @@ def _conv_stack(cfg: ModelConfig, in_channels: int, extent: list[int]) -> tuple[
 class EgoEncoder(nn.Module):
     """obs=ego (ours): one Conv3d encoder shared by every particle's view, pooled over the active particles.
 
-    (B, P, 5 or 6, k, k, k) -> (B, 2 * feature_dim + 1): the max and the mean of the per-particle features over
+    (B, P, C, k, k, k) -> (B, 2 * feature_dim + 1): the max and the mean of the per-particle features over
     the particles not yet delivered, and the active fraction. Max pooling lets one particle's obstacle veto a
-    move for the whole swarm; pooling makes the network independent of the particle count and map size."""
+    move for the whole swarm; pooling makes the network independent of the particle count and map size.
+    C = 5, + 1 with env.ego_others (channel 5), + 3 with env.ego_position (the last three)."""
 
-    def __init__(self, cfg: ModelConfig, view: int, others: bool = False):
+    def __init__(self, cfg: ModelConfig, view: int, others: bool = False, position: bool = False):
         super().__init__()
-        # obstacle, outside, cost-to-go step (and with env.ego_others the other particles, channel 5)
-        self.others = others
+        # convolved: obstacle, outside, cost-to-go step (and the other particles); the constant channels (active,
+        # own distance, and the position) enter once each, read at the view's centre
+        self.others, self.position = others, position
         self.convs, width = _conv_stack(cfg, 3 + others, [view] * 3)
-        self.particle = nn.Sequential(_init(nn.Linear(width + 2, cfg.feature_dim)), nn.ReLU())
+        self.particle = nn.Sequential(_init(nn.Linear(width + 2 + 3 * position, cfg.feature_dim)), nn.ReLU())
         self.out_dim = 2 * cfg.feature_dim + 1
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -61,9 +63,12 @@ class EgoEncoder(nn.Module):
         """Per-particle features (B, P, F) and which particles are still active (B, P) bool."""
         b, p, _, k = obs.shape[:4]
         r = k // 2
-        grids = torch.cat([obs[:, :, :3], obs[:, :, 5:]], 2) if self.others else obs[:, :, :3]
+        grids = torch.cat([obs[:, :, :3], obs[:, :, 5:6]], 2) if self.others else obs[:, :, :3]
         grids = self.convs(grids.reshape(b * p, 3 + self.others, k, k, k))  # (B*P, width)
-        scalars = obs[:, :, 3:5, r, r, r].reshape(b * p, 2)  # active, own distance
+        scalars = obs[:, :, 3:5, r, r, r]  # (B, P, 2) active, own distance
+        if self.position:
+            scalars = torch.cat([scalars, obs[:, :, -3:, r, r, r]], 2)  # (B, P, 5) and x, y, z / (size - 1)
+        scalars = scalars.reshape(b * p, -1)
         h = self.particle(torch.cat([grids, scalars], 1)).view(b, p, -1)  # (B, P, F)
         return h, obs[:, :, 3, r, r, r] > 0.5
 
@@ -76,7 +81,8 @@ class EgoEncoder(nn.Module):
 
 class ActorCritic(nn.Module):
     def __init__(self, cfg: ModelConfig, in_channels: int, map_size: tuple[int, int, int], num_actions: int,
-                 ego_view: int = 0, compute: ComputeConfig | None = None, obs_mode: str = "paper"):
+                 ego_view: int = 0, compute: ComputeConfig | None = None, obs_mode: str = "paper",
+                 ego_others: bool = False, ego_position: bool = False):
         super().__init__()
         compute = compute or ComputeConfig()  # how it computes; `cfg` says what
         self.precision = compute.precision
@@ -91,7 +97,7 @@ class ActorCritic(nn.Module):
                                  and windows.applies(map_size, cfg.kernel_size))
         self.obs_mode, self.kernel_size = obs_mode, cfg.kernel_size
         if ego_view:  # obs=ego: views of side ego_view around each particle
-            self.features = EgoEncoder(cfg, ego_view, others=in_channels > 5)
+            self.features = EgoEncoder(cfg, ego_view, others=ego_others, position=ego_position)
             width = self.features.out_dim
         else:
             convs, conv_width = _conv_stack(cfg, in_channels, list(map_size))
@@ -173,4 +179,5 @@ def build(cfg: ModelConfig, env: EnvConfig, map_size: tuple[int, int, int], num_
           compute: ComputeConfig | None = None) -> ActorCritic:
     """The actor-critic that reads the observations of `env` (`env.obs` picks the feature network)."""
     view = 2 * env.ego_radius + 1 if env.obs == "ego" else 0
-    return ActorCritic(cfg, obs_channels(env), map_size, num_actions, ego_view=view, compute=compute, obs_mode=env.obs)
+    return ActorCritic(cfg, obs_channels(env), map_size, num_actions, ego_view=view, compute=compute, obs_mode=env.obs,
+                       ego_others=env.ego_others, ego_position=env.ego_position)

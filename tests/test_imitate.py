@@ -289,3 +289,28 @@ def test_imitation_from_compaction_writes_a_policy_and_refuses_block_mode(tmp_pa
     assert (tmp_path / "policy.pt").is_file()
     with pytest.raises(ConfigError, match="imitate.expert=compaction needs env.obstacles=pass"):
         validate(compose_config(*TINY, "imitate.expert=compaction", "env.obstacles=block"))
+
+
+def test_shielded_dagger_rollouts_take_only_safe_actions(tmp_path, monkeypatch):
+    """imitate.shield: every action of a DAgger rollout is one that `safe_actions` allows (where any is safe), and
+    the rollouts did run; without the key the same check finds unsafe actions taken, so it can fail."""
+    from swarm_ppo.controllers import PolicyController
+    from swarm_ppo.shield import safe_actions
+
+    seen = {"steps": 0, "unsafe": 0}
+
+    class Checked(PolicyController):
+        def __call__(self, env, obs):
+            action = super().__call__(env, obs)
+            safe = safe_actions(env)
+            seen["steps"] += len(action)
+            seen["unsafe"] += int((~safe.gather(1, action[:, None])[:, 0]).sum())
+            return action
+
+    monkeypatch.setattr(imitation, "PolicyController", Checked)
+    rounds = ["imitate.episodes=8", "imitate.dagger_rounds=1", "imitate.dagger_episodes=24", "imitate.epochs=1"]
+    imitate(compose_config(*TINY, *rounds, "imitate.shield=true"), tmp_path / "shielded")
+    assert seen["steps"] > 0 and seen["unsafe"] == 0, seen
+    seen.update(steps=0, unsafe=0)
+    imitate(compose_config(*TINY, *rounds), tmp_path / "plain")  # a barely fitted policy bumps into obstacles
+    assert seen["steps"] > 0 and seen["unsafe"] > 0, seen

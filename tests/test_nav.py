@@ -96,6 +96,41 @@ def test_ego_view_hand_computed():
     assert blind[:, :, [2, 4]].eq(0).all() and torch.equal(blind[:, :, [0, 1, 3]], views[:, :, [0, 1, 3]])
 
 
+def test_ego_position_channels_hand_computed_and_read_by_the_network(tmp_path):
+    """env.ego_position: three channels after the others' channel, each particle's x, y, z over (size - 1), constant
+    over its view, on a map that is not a cube (so an axis mix-up shows); the network reads them (changing only them
+    changes the logits) and still ignores particle order; a policy trained without them refuses a run with them."""
+    grid = np.zeros((1, 7, 5, 3), dtype=bool)
+    starts = [[(0, 0, 0), (6, 1, 2), (3, 4, 1)]]
+    env = ego_env(grid, starts, ego_others=True, ego_position=True)
+    views = env.reset()  # (1, 3, 9, 3, 3, 3)
+    assert views.shape == (1, 3, 9, 3, 3, 3)
+    want = torch.tensor([[0, 0, 0], [1, 0.25, 1], [0.5, 1, 0.5]])  # (x/6, y/4, z/2)
+    torch.testing.assert_close(views[0, :, 6:9], want[:, :, None, None, None].expand(3, 3, 3, 3, 3), rtol=0, atol=0)
+    plain = ego_env(grid, starts, ego_others=True).reset()
+    torch.testing.assert_close(views[:, :, :6], plain, rtol=0, atol=0)  # the other channels are unchanged
+
+    torch.manual_seed(0)
+    env_cfg = EnvConfig(obs="ego", ego_radius=2, ego_position=True)
+    net = model.build(ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16), env_cfg, (7, 5, 3), 12)
+    obs = torch.rand(4, 3, 8, 5, 5, 5)
+    obs[:, :, 3] = 1.0  # every particle active
+    logits, _ = net(obs)
+    moved = obs.clone()
+    moved[:, :, 5:] = torch.rand(4, 3, 3, 1, 1, 1).expand(-1, -1, -1, 5, 5, 5)
+    assert not torch.allclose(net(moved)[0], logits)
+    torch.testing.assert_close(net(obs[:, [2, 0, 1]])[0], logits)
+
+    config = dataclasses.asdict(validate(compose_config("experiment=nav1")))
+    checkpoint.save_policy(config, model.build(ModelConfig(**config["model"]), EnvConfig(**config["env"]),
+                                               (10, 10, 10), 12).state_dict(), None, tmp_path / "plain.pt")
+    with_position = dataclasses.asdict(validate(compose_config("experiment=nav1", "env.ego_position=true")))
+    with pytest.raises(checkpoint.CheckpointError, match=r"env.ego_position: checkpoint False vs run True"):
+        checkpoint.load_policy(tmp_path / "plain.pt", with_position)
+    with pytest.raises(ConfigError, match=r"env.ego_position=true needs env.obs=ego"):
+        validate(compose_config("experiment=exp1", "env.ego_position=true"))
+
+
 def test_shaping_telescopes_to_the_potential_difference():
     """sum_t gamma^t F_t = gamma^T Phi(s_T) - Phi(s_0) along any trajectory (Ng et al. 1999)."""
     rng = np.random.default_rng(3)
@@ -254,6 +289,9 @@ def test_gymnasium_env_with_ego_views():
         gymnasium.make("SwarmNav-v0", render_mode="rgb_array", **kwargs)
     vector = gymnasium.make_vec("SwarmNav-v0", num_envs=3, **kwargs)
     assert vector.reset(seed=0)[0].shape == (3, 2, 5, 5, 5, 5)
+    placed = gymnasium.make("SwarmNav-v0", ego_others=True, ego_position=True, **kwargs)
+    check_env(placed.unwrapped, skip_render_check=True)  # each channel within its bounds, the position's [0, 1]
+    assert placed.reset(seed=0)[0].shape == (2, 9, 5, 5, 5)
 
 
 SHIPPED_NAV1 = Path(__file__).resolve().parents[1] / "experiments" / "models" / "nav1.pt"

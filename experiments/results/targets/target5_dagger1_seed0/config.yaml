@@ -51,6 +51,7 @@ model:
   feature_dim: 64
   head_dim: 64
   value_head: linear
+  ego_actor: pooled
 ppo:
   total_episodes: 60000
   num_envs: 64
@@ -69,6 +70,8 @@ ppo:
   normalize_rewards: true
   init_policy: null
   critic_warmup_iterations: 0
+  init_kl_coef: 0.0
+  shield: false
 compute:
   precision: fp32
   channels_last: false
@@ -85,6 +88,7 @@ eval:
   controller: checkpoint
   checkpoint: null
   greedy: false
+  shield: false
   num_maps: 100
   data_seed: 1000003
   particles: []
@@ -98,12 +102,13 @@ eval:
   allow_training_maps: false
 imitate:
   episodes: 2000
-  dagger_rounds: 2
+  dagger_rounds: 1
   dagger_episodes: 500
   epochs: 10
   batch_size: 256
   learning_rate: 0.001
   oracle_budget: 200000
+  expert: oracle
 experiment_name: target5
 seed: 0
 device: cpu
