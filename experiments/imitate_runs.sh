@@ -3,6 +3,7 @@
 #   [GROUP=targets] [FINETUNE="override ..." | FINETUNE=none] bash experiments/imitate_runs.sh SETTING LEVER SEED [imitate override ...]
 #   GROUP=targets bash experiments/imitate_runs.sh target5 dagger2 0 imitate.dagger_rounds=2
 #   FINETUNE=none bash experiments/imitate_runs.sh nav_mixed compaction2 0 imitate.expert=compaction imitate.dagger_rounds=2
+# (env.* and model.* overrides are passed on to the evaluation too: the policy's inputs depend on them)
 # 1. `python -m swarm_ppo.imitate experiment=SETTING` into outputs/GROUP/SETTING_LEVER_seedSEED; its policy is
 #    evaluated on the 200 held-out maps (sampled and greedy) into experiments/results/GROUP/SETTING_LEVER_seedSEED;
 # 2. PPO from that policy (ppo.init_policy, plus FINETUNE's overrides) through experiments/nav_runs.sh, as the run
@@ -18,6 +19,8 @@ run=outputs/$GROUP/$name
 out=experiments/results/$GROUP/$name
 mkdir -p "$out"
 threads=(torch_threads=${THREADS:-1})
+network=()  # the env.* and model.* overrides: what the policy reads and is, which its evaluation must repeat
+for arg in "$@"; do [[ $arg == env.* || $arg == model.* ]] && network+=("$arg"); done
 if [[ ! -f $out/metrics.jsonl ]]; then
   start=$(date +%s)
   rm -rf "$run"  # imitate keeps no checkpoint between rounds
@@ -29,7 +32,7 @@ fi
 for mode in sampled greedy; do
   greedy=false; [[ $mode == greedy ]] && greedy=true
   [[ -f $out/eval_$mode.json ]] && continue
-  $PY -m swarm_ppo.evaluate experiment="$setting" "${threads[@]}" eval.checkpoint="$run/policy.pt" \
+  $PY -m swarm_ppo.evaluate experiment="$setting" "${threads[@]}" "${network[@]}" eval.checkpoint="$run/policy.pt" \
     eval.num_maps=200 eval.greedy=$greedy eval.out="$PWD/$out/eval_$mode.json" \
     hydra.run.dir="outputs/$GROUP/eval/$name/$mode" | tail -n +3
 done

@@ -25,6 +25,8 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                        "others": "env.ego_others=true: views show the other particles",
                        "120k_shield": "the 120k run (experiments/models/target1.pt) evaluated under eval.shield"},
           "target1_block": {"120k": "120,000 episodes instead of 30,000"},
+          "target5_block": {"dagger1": "no PPO: cloned from 2,000 episodes of the oracle's fewest-steps plans, then 1 "
+                                       "DAgger round of 500"},
           "target5": {"dagger1": "no PPO: cloned from 2,000 oracle episodes, then 1 DAgger round of 500",
                       "dagger1ft": "dagger1, then 30,000 PPO episodes from it, the critic warmed up for 10 "
                                    "iterations",
