@@ -366,6 +366,8 @@ def validate(cfg: Config | DictConfig) -> Config:
         raise ConfigError(f"data.footprint={list(d.footprint)} must be three box extents, each >= 1")
     if d.max_obstacles < 0:
         raise ConfigError(f"data.max_obstacles={d.max_obstacles} must be >= 0")
+    if cfg.torch_threads < 0:
+        raise ConfigError(f"torch_threads={cfg.torch_threads} must be >= 0 (0: PyTorch's default)")
     _positive("data.min_obstacle_size", d.min_obstacle_size)
     if d.min_obstacle_size > d.max_obstacle_size:
         raise ConfigError(f"data.min_obstacle_size={d.min_obstacle_size} must be <= "
