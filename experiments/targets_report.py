@@ -33,9 +33,13 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                       "compaction2": "no PPO: cloned from corner compaction's plans (imitate.expert=compaction, "
                                      "2,000 episodes), then 2 DAgger rounds of 500",
                       "dagger1_shield": "the dagger1 clone evaluated under eval.shield",
+                      "dagger3s": "no PPO: cloned as dagger1, then 3 DAgger rounds of 500 whose rollouts run under "
+                                  "the shield (imitate.shield)",
+                      "dagger3s_shield": "the dagger3s clone evaluated under eval.shield",
                       "compaction2_shield": "the compaction2 clone evaluated under eval.shield"}}
 # A lever measured on another lever's run is shown beside that run instead of the setting's own
-LEVER_BASES = {"120k_shield": "120k", "dagger1_shield": "dagger1", "compaction2_shield": "compaction2"}
+LEVER_BASES = {"120k_shield": "120k", "dagger1_shield": "dagger1", "dagger3s_shield": "dagger3s",
+               "compaction2_shield": "compaction2"}
 # the columns `row` fills, after the first one (the controller or run), with the Markdown rule under them
 COLUMNS = ("| all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps (delivered) | "
            "steps / oracle's (per map, both delivered) |\n|---|---|---|---|---|---|")
