@@ -1,6 +1,10 @@
 #!/usr/bin/env bash
-# bash experiments/shield_eval.sh GROUP SETTING RUN [override ...]: (the *_shield_seedS result directories) evaluate outputs/GROUP/RUN/policy.pt under eval.shield into
-# experiments/results/GROUP/<RUN without _seedS>_shield_seedS (sampled and greedy), with README.txt and config.yaml
+# A trained policy under the one-step shield (eval.shield=true), nothing retrained:
+#   bash experiments/shield_eval.sh GROUP SETTING RUN [override ...]
+#   bash experiments/shield_eval.sh targets target5 target5_dagger1_seed0
+# evaluates outputs/GROUP/RUN/policy.pt on the setting's 200 held-out maps, sampled and greedy, into
+# experiments/results/GROUP/<RUN without _seedS>_shield_seedS, with README.txt (the command) and the run's config.yaml.
+# Overrides are passed to evaluate (the env.* keys the policy was trained with, e.g. env.ego_position=true).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 group=$1 setting=$2 run=$3; shift 3
