@@ -7,6 +7,7 @@
 # Overrides are passed to evaluate (the env.* keys the policy was trained with, e.g. env.ego_position=true).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+PY=${PY:-.venv/bin/python}
 group=$1 setting=$2 run=$3; shift 3
 base=${run%_seed*} seed=${run##*_seed}
 out=experiments/results/$group/${base}_shield_seed$seed
@@ -21,7 +22,7 @@ TXT
 for mode in sampled greedy; do
   greedy=false; [[ $mode == greedy ]] && greedy=true
   [[ -f $out/eval_$mode.json ]] && continue
-  .venv/bin/python -m swarm_ppo.evaluate experiment="$setting" torch_threads=1 "$@" eval.checkpoint="outputs/$group/$run/policy.pt" \
+  $PY -m swarm_ppo.evaluate experiment="$setting" torch_threads=1 "$@" eval.checkpoint="outputs/$group/$run/policy.pt" \
     eval.shield=true eval.num_maps=200 eval.greedy=$greedy eval.out="$PWD/$out/eval_$mode.json" \
     hydra.run.dir="outputs/$group/eval/${base}_shield_seed$seed/$mode" | tail -n 3
 done

@@ -173,7 +173,7 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
     # How the network computes (compute.*) is the caller's choice; what it computes is saved. A key
     # missing from the caller's config (one from before the key existed) takes the dataclass default.
     compute = ComputeConfig(**config.get("compute", {}))
-    env_cfg = EnvConfig(obs=saved["env"]["obs"], ego_radius=saved["env"].get("ego_radius", EnvConfig.ego_radius),
+    env_cfg = EnvConfig(obs=saved["env"]["obs"], ego_radius=saved["env"]["ego_radius"],
                         target=trained_target, ego_others=saved["env"]["ego_others"],
                         ego_position=saved["env"]["ego_position"])
     model = network.build(ModelConfig(**saved["model"]), env_cfg, tuple(saved["data"]["size"]),

@@ -293,7 +293,9 @@ def test_imitation_from_compaction_writes_a_policy_and_refuses_block_mode(tmp_pa
 
 def test_shielded_dagger_rollouts_take_only_safe_actions(tmp_path, monkeypatch):
     """imitate.shield: every action of a DAgger rollout is one that `safe_actions` allows (where any is safe), and
-    the rollouts did run; without the key the same check finds unsafe actions taken, so it can fail."""
+    the rollouts did run; without the key the same check finds unsafe actions taken, so it can fail. Measured
+    without the key: 10-25 unsafe actions in 1,200 steps over seeds 0-4, 13 for seed 0 also with one thread and
+    with bf16, against the bound > 0."""
     from swarm_ppo.controllers import PolicyController
     from swarm_ppo.shield import safe_actions
 
