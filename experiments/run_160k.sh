@@ -4,6 +4,7 @@
 #   bash experiments/run_160k.sh exp2 0                                   # exp2, seed 0
 #   bash experiments/run_160k.sh exp3_p10_20 0 once env.delivered_reward=once
 #   bash experiments/run_160k.sh exp3_p5_20 0 rerun torch_threads=1         # resume it on one core
+#   bash experiments/run_160k.sh exp2 1 - torch_threads=1                   # NAME "-": the experiment's own name
 # starts the run, or resumes it exactly where it stopped. The run lives in outputs/NAME_160k/seedSEED (NAME is
 # the experiment unless given; checkpoints stay out of git); its config, metrics and log are copied to
 # experiments/results/NAME_160k_seedSEED every minute, so a stopped session loses nothing a report quotes.
@@ -11,7 +12,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 experiment=$1 seed=$2
 name=$experiment
-if [ $# -gt 2 ]; then name=${experiment}_$3; fi
+if [ $# -gt 2 ] && [ "$3" != - ]; then name=${experiment}_$3; fi
 extra=("${@:4}")
 run=outputs/${name}_160k/seed$seed
 keep=experiments/results/${name}_160k_seed$seed
@@ -25,6 +26,8 @@ fi
 copier=$!
 trap 'kill $copier' EXIT
 echo "start $(date -u +%FT%TZ) ${args[*]}" >> "$keep/legs.txt"
-/usr/bin/time -v .venv/bin/python -m swarm_ppo.train "${args[@]}" 2>&1 | tee -a "$keep/train.log"
-echo "end $(date -u +%FT%TZ)" >> "$keep/legs.txt"
+status=0
+/usr/bin/time -v .venv/bin/python -m swarm_ppo.train "${args[@]}" 2>&1 | tee -a "$keep/train.log" || status=$?
+echo "end $(date -u +%FT%TZ) exit $status" >> "$keep/legs.txt"  # 130: stopped by SIGINT, resumable
 cp "$run/config.yaml" "$run/metrics.jsonl" "$keep/"
+exit $status
