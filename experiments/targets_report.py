@@ -23,10 +23,13 @@ CLASSICAL = BASELINES[:-1]  # the planning baselines; random is the floor
 # Levers: runs named SETTING_LEVER_seedN, shown beside the setting's own run of each seed (experiments/targets.md)
 LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                        "others": "env.ego_others=true: views show the other particles",
-                       "120k_shield": "the 120k run (experiments/models/target1.pt) evaluated under eval.shield"},
+                       "120k_shield": "the 120k run (experiments/models/target1.pt) evaluated under eval.shield",
+                       "120k_norevisit": "the 120k run evaluated under eval.avoid_revisits",
+                       "120k_shield_norevisit": "the 120k run evaluated under eval.shield and eval.avoid_revisits"},
           "target1_block": {"120k": "120,000 episodes instead of 30,000"},
           "target5_block": {"dagger1": "no PPO: cloned from 2,000 episodes of the oracle's fewest-steps plans, then 1 "
-                                       "DAgger round of 500"},
+                                       "DAgger round of 500",
+                            "dagger1_norevisit": "the dagger1 clone evaluated under eval.avoid_revisits"},
           "target5": {"dagger1": "no PPO: cloned from 2,000 oracle episodes, then 1 DAgger round of 500",
                       "dagger1ft": "dagger1, then 30,000 PPO episodes from it, the critic warmed up for 10 "
                                    "iterations",
@@ -36,9 +39,13 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                       "dagger3s": "no PPO: cloned as dagger1, then 3 DAgger rounds of 500 whose rollouts run under "
                                   "the shield (imitate.shield)",
                       "dagger3s_shield": "the dagger3s clone evaluated under eval.shield",
+                      "dagger3s_shield_norevisit": "the dagger3s clone evaluated under eval.shield and "
+                                                   "eval.avoid_revisits",
                       "compaction2_shield": "the compaction2 clone evaluated under eval.shield"}}
 # A lever measured on another lever's run is shown beside that run instead of the setting's own
-LEVER_BASES = {"120k_shield": "120k", "dagger1_shield": "dagger1", "dagger3s_shield": "dagger3s",
+LEVER_BASES = {"120k_shield": "120k", "120k_norevisit": "120k", "120k_shield_norevisit": "120k",
+               "dagger1_shield": "dagger1", "dagger1_norevisit": "dagger1", "dagger3s_shield": "dagger3s",
+               "dagger3s_shield_norevisit": "dagger3s",
                "compaction2_shield": "compaction2"}
 # the columns `row` fills, after the first one (the controller or run), with the Markdown rule under them
 COLUMNS = ("| all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps (delivered) | "

@@ -211,7 +211,7 @@ class ImitateConfig:
 IMITATION_EXPERTS = ("oracle", "compaction")
 CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "move_to_extremum",
                "static_shortest_path", "compaction", "collect_pairs", "descend")
-SHIELDED_CONTROLLERS = ("checkpoint", "descend")  # eval.shield needs a score for every action
+SHIELDED_CONTROLLERS = ("checkpoint", "descend")  # eval.shield, eval.avoid_revisits need a score for every action
 CORNER_CONTROLLERS = ("corner", "follow_path")  # they steer toward t only
 
 
@@ -225,6 +225,9 @@ class EvalConfig:
     # checkpoint, descend: rule out every action under which an undelivered particle would collide, wherever one is
     # safe (a one-step shield at decision time; docs/baselines.md). ppo.shield trains under it.
     shield: bool = False
+    # checkpoint, descend: rule out every action that leads back to a state of the episode, wherever one leads to a
+    # new state, so a greedy controller cannot loop until the time limit (ours, issue 22; swarm_ppo/revisits.py)
+    avoid_revisits: bool = False
     num_maps: int = 100  # held-out maps per setting; each is run once from its data-set start set
     data_seed: int = 1_000_003  # generator seed of the held-out maps; training uses data.seed
     particles: list[int] = field(default_factory=list)  # particle counts to evaluate; empty: env.num_particles
@@ -468,10 +471,11 @@ def validate(cfg: Config | DictConfig) -> Config:
     if ev.controller == "compaction" and e.obstacles != "pass":
         raise ConfigError("eval.controller=compaction stacks the swarm in a corner, which obstacles can prevent; it "
                           f"needs env.obstacles=pass (got {e.obstacles!r})")
-    if ev.shield and ev.controller not in SHIELDED_CONTROLLERS:
-        allowed = ", ".join(SHIELDED_CONTROLLERS)
-        raise ConfigError(f"eval.shield=true needs a controller that scores every action ({allowed}); "
-                          f"eval.controller={ev.controller} does not")
+    for key in ("shield", "avoid_revisits"):
+        if getattr(ev, key) and ev.controller not in SHIELDED_CONTROLLERS:
+            allowed = ", ".join(SHIELDED_CONTROLLERS)
+            raise ConfigError(f"eval.{key}=true needs a controller that scores every action ({allowed}); "
+                              f"eval.controller={ev.controller} does not")
     if e.target != "corner" and ev.controller in CORNER_CONTROLLERS:
         others = ", ".join(c for c in CONTROLLERS if c not in CORNER_CONTROLLERS)
         raise ConfigError(f"eval.controller={ev.controller} steers toward the paper's corner t; with env.target="

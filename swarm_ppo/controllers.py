@@ -21,6 +21,7 @@ from swarm_ppo.config import Config, ConfigError
 from swarm_ppo.cost_to_go import distances
 from swarm_ppo.gathering import collect_pairs_plan, compaction_plan, corner_sequence
 from swarm_ppo.oracle import OracleResult, solve
+from swarm_ppo.revisits import RevisitGuard
 from swarm_ppo.shield import safe_actions, safe_given
 
 
@@ -258,17 +259,22 @@ class DescendController(_Gathering):
     each) plus the cost to the target after it (ties: lowest action index). Like MoveToExtremum's greedy phase, but
     it also charges each move's collisions and never switches to tracking one particle, so a swarm can stall where
     the particles pull apart. With `shield` (eval.shield) it chooses among the safe actions only: the classical
-    controller to set beside a shielded policy (docs/baselines.md)."""
+    controller to set beside a shielded policy (docs/baselines.md). With `avoid_revisits` (eval.avoid_revisits)
+    it never returns to a state of its episode where a move to a new one exists (`revisits.RevisitGuard`)."""
 
-    def __init__(self, shield: bool = False):
+    def __init__(self, shield: bool = False, avoid_revisits: bool = False):
         super().__init__()
         self.shield = shield
+        self.guard = RevisitGuard() if avoid_revisits else None
 
     def act(self, env, dist, active, succ, hit):
         value = succ + env.cfg.potential_collision_cost * hit  # the field's own step costs, as cost_to_go charges
         after = torch.where(active[..., None], value, 0).sum(1)  # (B, A)
-        if self.shield:
-            after = after.masked_fill(~safe_given(hit, env.delivered), torch.inf)
+        allowed = safe_given(hit, env.delivered) if self.shield else None
+        if self.guard is not None:
+            allowed = self.guard.restrict(env, allowed)
+        if allowed is not None:
+            after = after.masked_fill(~allowed, torch.inf)
         return after.argmin(1)
 
 
@@ -309,14 +315,19 @@ def _plans(env, idx: torch.Tensor, planner) -> tuple[torch.Tensor, torch.Tensor]
 class PolicyController:
     """A trained network as a controller: greedy (argmax) or sampled actions. With `shield` (eval.shield) the
     actions that `safe_actions` rules out get probability 0 and the rest keep their ratios: the policy's own
-    choice among the safe moves."""
+    choice among the safe moves. With `avoid_revisits` (eval.avoid_revisits) the actions that lead back to a state of
+    the episode are ruled out the same way, wherever another action leads to a new one (`revisits.RevisitGuard`)."""
 
-    def __init__(self, model: torch.nn.Module, greedy: bool, shield: bool = False):
+    def __init__(self, model: torch.nn.Module, greedy: bool, shield: bool = False, avoid_revisits: bool = False):
         self.model, self.greedy, self.shield = model, greedy, shield
+        self.guard = RevisitGuard() if avoid_revisits else None
 
     @torch.no_grad()
     def __call__(self, env, obs: torch.Tensor) -> torch.Tensor:
-        return self.model.act(obs, greedy=self.greedy, safe=safe_actions(env) if self.shield else None)[0]
+        allowed = safe_actions(env) if self.shield else None
+        if self.guard is not None:
+            allowed = self.guard.restrict(env, allowed)
+        return self.model.act(obs, greedy=self.greedy, safe=allowed)[0]
 
 
 # The baselines by name; with "checkpoint" (a trained policy) they are config.CONTROLLERS, the values
@@ -350,7 +361,8 @@ def make_controller(config: Config):
         if not ev.checkpoint:
             raise ConfigError("eval.controller=checkpoint needs eval.checkpoint=RUN_DIR_OR_FILE")
         model = checkpoint.load_policy(ev.checkpoint, dataclasses.asdict(config), torch.device(config.device))
-        return PolicyController(model, ev.greedy, ev.shield)
+        return PolicyController(model, ev.greedy, ev.shield, ev.avoid_revisits)
     kwargs = {"oracle": {"budget": ev.oracle_budget, "objective": ev.oracle_objective},
-              "random": {"seed": config.seed}, "descend": {"shield": ev.shield}}.get(ev.controller, {})
+              "random": {"seed": config.seed},
+              "descend": {"shield": ev.shield, "avoid_revisits": ev.avoid_revisits}}.get(ev.controller, {})
     return make_baseline(ev.controller, **kwargs)

@@ -259,7 +259,7 @@ def episode_maps(config: Config, which: str = "heldout") -> MapSet:
 
 def controller_label(config: Config) -> str:
     ev = config.eval
-    shield = ", shielded" if ev.shield else ""
+    shield = (", shielded" if ev.shield else "") + (", no revisits" if ev.avoid_revisits else "")
     if ev.controller != "checkpoint":
         return f"controller {ev.controller}{shield}"
     path = Path(ev.checkpoint)

@@ -380,6 +380,87 @@ def test_the_shield_needs_a_controller_that_scores_every_action():
         validate(Config(eval=EvalConfig(controller="follow_path", shield=True)))
 
 
+class XFlipper(torch.nn.Module):
+    """A stand-in policy that reads the (paper) observation: +x from x = 0, -x from anywhere else, then +y. Greedy, it
+    2-cycles between x = 0 and x = 1 forever: the loop `eval.avoid_revisits` exists to break."""
+
+    def forward(self, obs):
+        x = (obs[:, 0] >= 2).any(3).any(2).float().argmax(1)  # (B,) the particle's x
+        logits = torch.zeros(obs.shape[0], 6)
+        logits[:, FACE6["+y"]] = 1.0
+        logits[:, FACE6["+x"]] = torch.where(x == 0, 3.0, 0.0)
+        logits[:, FACE6["-x"]] = torch.where(x == 0, 0.0, 3.0)
+        return logits, torch.zeros(obs.shape[0])
+
+    act = ActorCritic.act
+
+
+def greedy_trace(controller, steps):
+    env, obs = one_particle_env([], [(0, 0, 0)])
+    trace = [tuple(env.positions[0, 0].tolist())]
+    for _ in range(steps):
+        obs, *_ = env.step(controller(env, obs))
+        trace.append(tuple(env.positions[0, 0].tolist()))
+    return trace
+
+
+def test_avoid_revisits_breaks_a_greedy_two_cycle_by_hand():
+    # Unguarded: (0,0,0) <-> (1,0,0). Guarded, traced by hand (face6 order +x, -x, +y, -y, +z, -z; ties: lowest index):
+    # at (1,0,0) -x returns to (0,0,0), so +y; at (0,1,0) +x returns to (1,1,0), so +y; at (1,2,0) -x returns and +y is
+    # clamped in place (a revisit too), so the first 0-logit action, +x; at (2,2,0) -x and +y revisit and +x is
+    # clamped, so -y; at (2,1,0) -x, +y, +x revisit, -y leads on to (2,0,0).
+    assert greedy_trace(PolicyController(XFlipper(), greedy=True), 4) == [(0, 0, 0), (1, 0, 0)] * 2 + [(0, 0, 0)]
+    assert greedy_trace(PolicyController(XFlipper(), greedy=True, avoid_revisits=True), 8) == [
+        (0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 2, 0), (1, 2, 0), (2, 2, 0), (2, 1, 0), (2, 0, 0)]
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 2**16), mode=st.sampled_from(["pass", "block"]), shield=st.booleans(),
+       controller=st.sampled_from(["policy", "descend"]))
+def test_avoid_revisits_returns_to_a_state_only_where_every_move_does(seed, mode, shield, controller):
+    """Greedy controllers under the guard on random maps: each step leads to a state the episode has not seen, unless
+    every action's successor (stepped in the plain reference env) is one it has seen; with the shield, among the safe
+    actions where one is safe. A fixed-logits greedy policy is the hardest case: it repeats one push into a face."""
+    data = DataConfig(size=[5, 5, 5], max_obstacles=10, max_obstacle_size=3, num_maps=4)
+    cfg = EnvConfig(num_particles=3, start_box=2, obstacles=mode, target="random", max_steps=25)
+    maps = generate(data, cfg, seed=seed)
+    env = SwarmEnv(cfg, maps, num_envs=maps.num_maps, seed=seed)
+    obs = env.reset()
+    logits = torch.randn(len(env.moves), generator=torch.Generator().manual_seed(seed)).tolist()
+    act = (PolicyController(FixedLogits(logits), greedy=True, shield=shield, avoid_revisits=True)
+           if controller == "policy" else make_baseline("descend", shield=shield, avoid_revisits=True))
+    moves = env.moves.numpy()
+    history = [{env.positions[b].numpy().tobytes()} for b in range(env.num_envs)]
+    for _ in range(cfg.max_steps):
+        before = env.positions.clone()
+        targets = env.target.numpy().copy()
+        actions = act(env, obs)
+        for b in range(env.num_envs):
+            ref = ReferenceSwarmEnv(maps.obstacles[env.map_index[b]], [], moves, cfg.max_steps, mode,
+                                    target=targets[b])
+            successors, safe = [], []
+            for a in range(len(moves)):
+                ref.reset(before[b].numpy())
+                *_, terms = ref.step(a)
+                successors.append(np.array(ref.positions, dtype=np.int64).tobytes())
+                safe.append(terms[2] == 0 or not shield)  # terms[2]: the step's collisions of undelivered particles
+            candidates = [a for a in range(len(moves)) if safe[a]] if any(safe) else list(range(len(moves)))
+            chosen = successors[int(actions[b])]
+            assert int(actions[b]) in candidates
+            if chosen in history[b]:
+                assert all(successors[a] in history[b] for a in candidates), (b, int(actions[b]))
+            history[b].add(chosen)
+        obs, _, term, trunc, _ = env.step(actions)
+        for b in torch.nonzero(term | trunc).flatten().tolist():  # a new episode: a new history
+            history[b] = {env.positions[b].numpy().tobytes()}
+
+
+def test_avoid_revisits_needs_a_controller_that_scores_every_action():
+    assert validate(Config(eval=EvalConfig(controller="descend", avoid_revisits=True))).eval.avoid_revisits
+    with pytest.raises(ConfigError, match=r"^eval.avoid_revisits=true needs .*checkpoint, descend.*compaction"):
+        validate(Config(eval=EvalConfig(controller="compaction", avoid_revisits=True)))
+
+
 def descend_trace(shield, steps):
     # face6 on a 3x2x2 map in pass mode, a wall filling x = 1, one particle at (0,0,0), t = (2,1,1). Every path
     # crosses the wall once: D(0,0,0) = 4 + w with w = potential_collision_cost.
