@@ -18,7 +18,10 @@ from nav_report import load, per_count, rate, replace_generated, seed_label, spr
 RESULTS = Path(__file__).resolve().parent / "results" / "targets"
 REPORT = Path(__file__).resolve().parent / "targets.md"
 SETTINGS = ("target1", "target1_block", "target5", "target5_block")
-BASELINES = ("compaction", "collect_pairs", "static_shortest_path", "move_to_extremum", "descend", "random")
+# descend_*: descend under the decision-time rules the policies get (eval.shield, eval.avoid_revisits), so that a rule's
+# gain is measured on the classical controller too
+BASELINES = ("compaction", "collect_pairs", "static_shortest_path", "move_to_extremum", "descend", "descend_shield",
+             "descend_norevisit", "descend_shield_norevisit", "random")
 CLASSICAL = BASELINES[:-1]  # the planning baselines; random is the floor
 # Levers: runs named SETTING_LEVER_seedN, shown beside the setting's own run of each seed (experiments/targets.md)
 LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",

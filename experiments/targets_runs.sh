@@ -14,6 +14,18 @@ for setting in "${settings[@]}"; do
   baselines=(oracle collect_pairs static_shortest_path move_to_extremum random)
   [[ $setting == *_block ]] || baselines+=(compaction)  # compaction needs pass mode
   bash experiments/nav_baselines.sh "$setting" "${baselines[@]}" -- "${extra[@]}"
+  # descend under the policies' decision-time rules, into baselines/SETTING_descend_RULE.json
+  rules=("norevisit eval.avoid_revisits=true")
+  [[ $setting == *_block ]] || rules+=("shield eval.shield=true" "shield_norevisit eval.shield=true eval.avoid_revisits=true")
+  for rule in "${rules[@]}"; do
+    read -r name overrides <<< "$rule"
+    read -r -a overrides <<< "$overrides"
+    file=experiments/results/targets/baselines/${setting}_descend_$name.json
+    [[ -f $file ]] && continue
+    ${PY:-.venv/bin/python} -m swarm_ppo.evaluate experiment="$setting" eval.controller=descend eval.num_maps=200 \
+      "${overrides[@]}" "${extra[@]}" eval.out="$PWD/$file" \
+      hydra.run.dir="outputs/targets/eval/baselines/${setting}_descend_$name" | tail -n +3
+  done
   for seed in 0 1 2; do
     bash experiments/nav_runs.sh "${setting}_seed$seed" "$setting" "$seed" "${extra[@]}"
   done
