@@ -3,6 +3,7 @@
     python experiments/learning_margins.py nav1 --seeds 0 1 2 3 4 --perturb none
     python experiments/learning_margins.py nav1 --seeds 0 1 2 --perturb mkldnn_off threads1 bf16
     python experiments/learning_margins.py target1_model --perturb none mkldnn_off threads1 bf16  # the shipped model
+    python experiments/learning_margins.py target5_block_model --perturb none mkldnn_off threads1 bf16
     python experiments/learning_margins.py summary   # the table of docs/reliability.md
 
 Each run appends one JSON line {test, seed, perturb, outcome, seconds} to
@@ -23,22 +24,28 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from swarm_ppo.config import validate  # noqa: E402
+from swarm_ppo.timing import cpu_model  # noqa: E402
 from tests.learning import (  # noqa: E402
     EXP1,
     EXP2,
     NAV1,
     TARGET1,
+    TARGET5_BLOCK,
     compose_config,
     exp1_outcome,
     exp2_outcome,
     nav1_outcome,
     target1_model_outcome,
+    target5_block_model_outcome,
 )
 
-# target1_model trains nothing: it evaluates the shipped experiments/models/target1.pt (120,000 episodes)
-OUTCOMES = {"nav1": nav1_outcome, "exp1": exp1_outcome, "exp2": exp2_outcome, "target1_model": target1_model_outcome}
-TEST_OVERRIDES = {"nav1": NAV1, "exp1": EXP1, "exp2": EXP2, "target1_model": TARGET1}
-TRAINED_EPISODES = {"target1_model": 120_000}
+# *_model trains nothing: it evaluates a shipped model (experiments/models/target1.pt: 120,000 episodes;
+# target5_block.pt: the oracle clone, no PPO episodes)
+OUTCOMES = {"nav1": nav1_outcome, "exp1": exp1_outcome, "exp2": exp2_outcome, "target1_model": target1_model_outcome,
+            "target5_block_model": target5_block_model_outcome}
+TEST_OVERRIDES = {"nav1": NAV1, "exp1": EXP1, "exp2": EXP2, "target1_model": TARGET1,
+                  "target5_block_model": TARGET5_BLOCK}
+TRAINED_EPISODES = {"target1_model": 120_000, "target5_block_model": 0}
 PERTURB = {"none": (), "mkldnn_off": (), "threads1": ("torch_threads=1",), "bf16": ("compute.precision=bf16",),
            "fast": ("compute=fast",)}  # fast: the test's other lever, itself another rounding
 OUT = Path(__file__).resolve().parent / "results" / "learning_margins"
@@ -83,21 +90,14 @@ def main() -> None:
             episodes = (f"ppo.total_episodes={args.episodes}",) if args.episodes else ()
             with tempfile.TemporaryDirectory() as run_dir:
                 outcome = OUTCOMES[args.test](Path(run_dir) / "run", f"seed={seed}", *PERTURB[perturb], *episodes)
-            default = TRAINED_EPISODES.get(args.test) or \
-                validate(compose_config(*TEST_OVERRIDES[args.test])).ppo.total_episodes
+            default = (TRAINED_EPISODES[args.test] if args.test in TRAINED_EPISODES else
+                       validate(compose_config(*TEST_OVERRIDES[args.test])).ppo.total_episodes)
             line = {"test": args.test, "episodes": args.episodes or default, "seed": seed,
                     "perturb": perturb, "outcome": outcome,
                     "seconds": round(time.perf_counter() - start, 1), "cpu": cpu_model()}
             print(json.dumps(line), flush=True)
             with open(OUT / f"{args.test}.jsonl", "a") as f:
                 f.write(json.dumps(line) + "\n")
-
-
-def cpu_model() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return "unknown"
 
 
 if __name__ == "__main__":

@@ -28,7 +28,12 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                        "others": "env.ego_others=true: views show the other particles",
                        "120k_shield": "the 120k run (experiments/models/target1.pt) evaluated under eval.shield",
                        "120k_norevisit": "the 120k run evaluated under eval.avoid_revisits",
-                       "120k_shield_norevisit": "the 120k run evaluated under eval.shield and eval.avoid_revisits"},
+                       "120k_shield_norevisit": "the 120k run evaluated under eval.shield and eval.avoid_revisits",
+                       "120k_rerun": "120k again, on this machine (AMD EPYC), 2026-12-20: the first runs' checkpoints "
+                                     "were lost",
+                       "120k_rerun_norevisit": "the 120k_rerun run evaluated under eval.avoid_revisits",
+                       "120k_rerun_shield_norevisit": "the 120k_rerun run evaluated under eval.shield and "
+                                                      "eval.avoid_revisits"},
           "target1_block": {"120k": "120,000 episodes instead of 30,000"},
           "target5_block": {"dagger1": "no PPO: cloned from 2,000 episodes of the oracle's fewest-steps plans, then 1 "
                                        "DAgger round of 500",
@@ -47,6 +52,7 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                       "compaction2_shield": "the compaction2 clone evaluated under eval.shield"}}
 # A lever measured on another lever's run is shown beside that run instead of the setting's own
 LEVER_BASES = {"120k_shield": "120k", "120k_norevisit": "120k", "120k_shield_norevisit": "120k",
+               "120k_rerun_norevisit": "120k_rerun", "120k_rerun_shield_norevisit": "120k_rerun",
                "dagger1_shield": "dagger1", "dagger1_norevisit": "dagger1", "dagger3s_shield": "dagger3s",
                "dagger3s_shield_norevisit": "dagger3s",
                "compaction2_shield": "compaction2"}

@@ -23,6 +23,10 @@ EXP1 = ("experiment=exp1", "ppo.total_episodes=2000", *QUIET)
 EXP2 = ("experiment=exp2", "compute=fast", "ppo.total_episodes=2000", *QUIET)
 TARGET1_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "target1.pt"  # 120,000 episodes
 TARGET1 = ("experiment=target1", f"eval.checkpoint={TARGET1_MODEL}", "eval.num_maps=60", *QUIET)
+# the oracle clone (no PPO; experiments/targets.md), evaluated as shipped: greedy loops broken by eval.avoid_revisits
+TARGET5_BLOCK_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "target5_block.pt"
+TARGET5_BLOCK = ("experiment=target5_block", f"eval.checkpoint={TARGET5_BLOCK_MODEL}", "eval.num_maps=60",
+                 "eval.avoid_revisits=true", *QUIET)
 
 
 def compose_config(*overrides):
@@ -86,9 +90,20 @@ def exp2_outcome(run_dir, *overrides) -> dict:
 def target1_model_outcome(run_dir, *overrides) -> dict:
     """The shipped target1.pt on 60 held-out maps and their targets (no training): sampled reached-all and
     collision-free, greedy reached-all."""
+    return shipped_model_outcome(run_dir, TARGET1, *overrides)
+
+
+def target5_block_model_outcome(run_dir, *overrides) -> dict:
+    """The shipped target5_block.pt under eval.avoid_revisits on 60 held-out maps and their targets (no training)."""
+    return shipped_model_outcome(run_dir, TARGET5_BLOCK, *overrides)
+
+
+def shipped_model_outcome(run_dir, setting, *overrides) -> dict:
+    """A shipped model evaluated on `setting`'s held-out maps: sampled reached-all and collision-free, greedy
+    reached-all."""
     rates = {}
     for mode in ("sampled", "greedy"):
-        config = compose_config(*TARGET1, *overrides, f"eval.greedy={mode == 'greedy'}",
+        config = compose_config(*setting, *overrides, f"eval.greedy={mode == 'greedy'}",
                                 f"eval.out={Path(run_dir).absolute()}/{mode}.json")
         summary = evaluate.evaluate(config, run_dir)["rows"][0]["summary"]
         rates[f"reached_{mode}"] = summary["reached_all_rate"]["mean"]

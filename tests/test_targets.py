@@ -459,6 +459,20 @@ def test_shipped_target1_policy_delivers_anywhere(tmp_path):
     assert outcome["reached_greedy"] >= 0.85, outcome
 
 
+def test_shipped_target5_block_policy_delivers_anywhere(tmp_path):
+    """experiments/models/target5_block.pt (the block-mode oracle clone; experiments/targets.md) under
+    eval.avoid_revisits on 60 held-out maps and their targets, env seed 1. Measured (docs/reliability.md, `python
+    experiments/learning_margins.py target5_block_model`): over seeds 0-4 and seed 0 with oneDNN off, one thread and
+    bf16, every swarm delivered on 1.000 of the maps, sampled and greedy, each time; refused-move-free on
+    0.550-0.633 (block mode: a refused move is how a swarm gathers, so only a floor far below). The bounds leave
+    0.05 / 0.05 / 0.15 of room; 200 maps without the rule deliver 0.925 greedy."""
+    from tests.learning import target5_block_model_outcome
+
+    outcome = target5_block_model_outcome(tmp_path, "seed=1")
+    assert outcome["reached"] >= 0.95 and outcome["reached_greedy"] >= 0.95, outcome
+    assert outcome["free_learned"] >= 0.40, outcome
+
+
 def test_ego_others_channel_counts_the_other_undelivered_particles():
     """env.ego_others: a hand-checked case and a brute-force count. Three particles on a 6^3 map, two stacked
     on (2,2,2) and one at (3,2,2); the view of radius 2 around (3,2,2) sees 2 others at offset (-1,0,0), and each
