@@ -34,6 +34,7 @@ FAMILIES = {
                                                 "nav_mixed_shield_seed2_shield"),
     "compaction's clone (nav_mixed maps)": ("nav_mixed_compaction2",),
     "compaction's clone, `eval.shield`": ("nav_mixed_compaction2_shield",),
+    "compaction's clone with `env.ego_position`, `eval.shield`": ("nav_mixed_compaction2pos_shield",),
 }
 
 
@@ -52,11 +53,15 @@ def oracle_gap(row: dict, oracle: dict) -> dict | None:
     return mean_normal_ci((clean_delivery(row).astype(float) - clean_delivery(oracle))[solved])
 
 
+OBSERVATION_KEYS = ("ego_others", "ego_position")  # env keys of what an ego network sees (checkpoint.POLICY_KEYS)
+
+
 def check_same_maps(setting: str, results: dict[str, dict]) -> None:
     """Every file of a setting must come from the same maps, start seed, env and data settings: a file kept from an
     earlier version of nav_scale_eval.sh would otherwise be paired with the others."""
     def key(result):
-        env = {k: v for k, v in result["env"].items() if k != "num_particles"}  # evaluate sets it per row
+        # num_particles: evaluate sets it per row; the observation keys change what a policy reads, not the task
+        env = {k: v for k, v in result["env"].items() if k != "num_particles" and k not in OBSERVATION_KEYS}
         return json.dumps([result["maps"], env, result["data"]], sort_keys=True)
     reference_name, reference = next(iter(results.items()))
     for name, result in results.items():
