@@ -46,6 +46,9 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                       "dagger1_shield": "the dagger1 clone evaluated under eval.shield",
                       "dagger3s": "no PPO: cloned as dagger1, then 3 DAgger rounds of 500 whose rollouts run under "
                                   "the shield (imitate.shield)",
+                      "dagger3": "no PPO: cloned as dagger1, then 3 DAgger rounds of 500 without the shield (the "
+                                 "ablation of dagger3s' shielded rollouts)",
+                      "dagger3_shield": "the dagger3 clone evaluated under eval.shield",
                       "dagger3s_shield": "the dagger3s clone evaluated under eval.shield",
                       "dagger3s_shield_norevisit": "the dagger3s clone evaluated under eval.shield and "
                                                    "eval.avoid_revisits",
@@ -54,6 +57,7 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
 LEVER_BASES = {"120k_shield": "120k", "120k_norevisit": "120k", "120k_shield_norevisit": "120k",
                "120k_rerun_norevisit": "120k_rerun", "120k_rerun_shield_norevisit": "120k_rerun",
                "dagger1_shield": "dagger1", "dagger1_norevisit": "dagger1", "dagger3s_shield": "dagger3s",
+               "dagger3_shield": "dagger3",
                "dagger3s_shield_norevisit": "dagger3s",
                "compaction2_shield": "compaction2"}
 # the columns `row` fills, after the first one (the controller or run), with the Markdown rule under them
