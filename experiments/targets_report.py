@@ -34,7 +34,10 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                        "120k_rerun_norevisit": "the 120k_rerun run evaluated under eval.avoid_revisits",
                        "120k_rerun_shield_norevisit": "the 120k_rerun run evaluated under eval.shield and "
                                                       "eval.avoid_revisits"},
-          "target1_block": {"120k": "120,000 episodes instead of 30,000"},
+          "target1_block": {"120k": "120,000 episodes instead of 30,000",
+                            "120k_rerun": "120k again, on this machine (AMD EPYC), 2026-12-20: the first runs' "
+                                          "checkpoints were lost",
+                            "120k_rerun_norevisit": "the 120k_rerun run evaluated under eval.avoid_revisits"},
           "target5_block": {"dagger1": "no PPO: cloned from 2,000 episodes of the oracle's fewest-steps plans, then 1 "
                                        "DAgger round of 500",
                             "dagger1_norevisit": "the dagger1 clone evaluated under eval.avoid_revisits"},
