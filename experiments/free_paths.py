@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent.parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from swarm_ppo import evaluate  # noqa: E402
 from swarm_ppo.config import validate  # noqa: E402
 from tests.learning import compose_config  # noqa: E402
