@@ -8,6 +8,7 @@
 # starts the run, or resumes it exactly where it stopped. The run lives in outputs/NAME_160k/seedSEED (NAME is
 # the experiment unless given; checkpoints stay out of git); its config, metrics and log are copied to
 # experiments/results/NAME_160k_seedSEED every minute, so a stopped session loses nothing a report quotes.
+# A start from scratch where that folder already has a log keeps the old one as metrics_before_<time>.jsonl.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 experiment=$1 seed=$2
@@ -20,6 +21,9 @@ mkdir -p "$keep"
 if [ -f "$run/checkpoints/latest.pt" ]; then
   args=("resume=$run" "${extra[@]}")  # on a resume only what the run may change: torch_threads, compute.*, logger.*
 else
+  if [ -s "$keep/metrics.jsonl" ]; then  # a restart from scratch: keep the earlier run's log beside the new one
+    mv "$keep/metrics.jsonl" "$keep/metrics_before_$(date -u +%Y%m%dT%H%M%SZ).jsonl"
+  fi
   args=("experiment=$experiment" compute=fast "seed=$seed" logger.progress=false "hydra.run.dir=$run" "${extra[@]}")
 fi
 ( while sleep 60; do cp "$run/config.yaml" "$run/metrics.jsonl" "$keep/" 2>/dev/null || true; done ) &

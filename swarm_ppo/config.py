@@ -26,7 +26,7 @@ EGO_ACTORS = ("pooled", "particle_min")
 DELIVERED_REWARDS = ("every_step", "once")
 TARGETS = ("corner", "random", "point")
 ROLLOUT_STORAGE = ("obs", "state")
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16", "auto")  # auto: bf16 where the hardware has it (precision.py)
 ORACLE_OBJECTIVES = ("collisions", "steps")  # fewest collisions then steps | fewest steps (Min-Gathering)
 MAX_PARTICLES = 127  # observations are uint8: 1 (obstacle) + 2 per particle must fit in 255
 
@@ -165,7 +165,8 @@ class ComputeConfig:
     """How the network and the update compute, not what: the same algorithm up to float rounding
     (docs/performance.md). A resume or an evaluation may change any of these keys."""
 
-    precision: str = "fp32"  # fp32 | bf16: autocast the network's forward and backward
+    # fp32 | bf16: autocast the network's forward and backward | auto: bf16 where the device runs it natively
+    precision: str = "fp32"
     channels_last: bool = False  # run the Conv3d layers in channels-last-3d layout
     inference_chunk: int = 0  # 0: one pass | N: forwards without gradients (rollout, evaluation) in N-sample pieces
     # 0: forward and backward each minibatch at once. N: in microbatches of N samples, gradients summed

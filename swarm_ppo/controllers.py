@@ -22,7 +22,7 @@ from swarm_ppo.cost_to_go import distances
 from swarm_ppo.gathering import collect_pairs_plan, compaction_plan, corner_sequence
 from swarm_ppo.oracle import OracleResult, solve
 from swarm_ppo.revisits import RevisitGuard
-from swarm_ppo.shield import safe_actions, safe_given
+from swarm_ppo.shield import safe_given
 
 
 def _corner(env) -> torch.Tensor:
@@ -34,6 +34,19 @@ def _successors(env, positions: torch.Tensor) -> tuple[torch.Tensor, torch.Tenso
     (B, K, A) bool whether each of those moves collides."""
     dest, hit = env.successors(positions[:, :, None, :], env.map_index, env.moves)  # (B, K, A, 3), (B, K, A)
     return (dest * env.strides).sum(-1), hit
+
+
+def _allowed(env, shield: bool, guard: RevisitGuard | None, after: torch.Tensor | None = None,
+             hit: torch.Tensor | None = None) -> torch.Tensor | None:
+    """(B, A) bool: the actions the decision-time rules leave, the shield's safe ones (eval.shield) and of those the
+    ones to a new state (eval.avoid_revisits), or None when neither rule is on. `after`, `hit` (B, P, A): the
+    particles' successors by `_successors`, where the controller has them already; both rules read the same ones."""
+    if not shield and guard is None:
+        return None
+    if after is None:
+        after, hit = _successors(env, env.positions)
+    allowed = safe_given(hit, env.delivered) if shield else None
+    return allowed if guard is None else guard.restrict(env, after, allowed)
 
 
 class RandomController:
@@ -201,11 +214,11 @@ class _Gathering:
         b, p = flat.shape
         after, hit = _successors(env, env.positions)
         succ = self.field.gather(1, after.view(b, -1)).view(b, p, -1)  # (B, P, A) cost to the target after each
-        return self.act(env, dist, active, succ, hit)
+        return self.act(env, dist, active, succ, hit, after)
 
-    def act(self, env, dist, active, succ, hit) -> torch.Tensor:
+    def act(self, env, dist, active, succ, hit, after) -> torch.Tensor:
         """dist (B, P): each particle's cost to the target; active (B, P); succ (B, P, A): the cost after each
-        action; hit (B, P, A): whether that move collides."""
+        action; hit (B, P, A): whether that move collides; after (B, P, A): the flat voxel it moves to."""
         raise NotImplementedError
 
     def _follow(self, succ: torch.Tensor) -> torch.Tensor:
@@ -220,7 +233,7 @@ class StaticShortestPathController(_Gathering):
     Track the undelivered particle farthest from the target, move it along its shortest path until it is
     delivered, repeat. Delivers every particle that can reach the target within P * max distance steps."""
 
-    def act(self, env, dist, active, succ, hit):
+    def act(self, env, dist, active, succ, hit, after):
         pick = torch.where(active, dist, -1).argmax(1)  # farthest; ties: lowest particle index
         self.tracked = torch.where(self.tracked < 0, pick, self.tracked)
         return self._follow(succ)
@@ -241,12 +254,12 @@ class MoveToExtremumController(_Gathering):
         super().__init__()
         self.greedy = greedy
 
-    def act(self, env, dist, active, succ, hit):
+    def act(self, env, dist, active, succ, hit, after):
         idle = self.tracked < 0
         total = torch.where(active, dist, 0).sum(1)  # (B,)
-        after = torch.where(active[..., None], succ, 0).sum(1)  # (B, A) the sum after each action
-        best = after.argmin(1)  # ties: lowest action index
-        descend = idle & (after.gather(1, best[:, None]).squeeze(1) < total) & self.greedy
+        total_after = torch.where(active[..., None], succ, 0).sum(1)  # (B, A) the sum after each action
+        best = total_after.argmin(1)  # ties: lowest action index
+        descend = idle & (total_after.gather(1, best[:, None]).squeeze(1) < total) & self.greedy
         gap = (env.target[:, None] - env.positions).abs().sum(-1)  # (B, P) L1 gap to the target
         pick = torch.where(active, gap, -1).argmax(1)
         self.tracked = torch.where(idle & ~descend, pick, self.tracked)
@@ -267,15 +280,13 @@ class DescendController(_Gathering):
         self.shield = shield
         self.guard = RevisitGuard() if avoid_revisits else None
 
-    def act(self, env, dist, active, succ, hit):
+    def act(self, env, dist, active, succ, hit, after):
         value = succ + env.cfg.potential_collision_cost * hit  # the field's own step costs, as cost_to_go charges
-        after = torch.where(active[..., None], value, 0).sum(1)  # (B, A)
-        allowed = safe_given(hit, env.delivered) if self.shield else None
-        if self.guard is not None:
-            allowed = self.guard.restrict(env, allowed)
+        cost = torch.where(active[..., None], value, 0).sum(1)  # (B, A)
+        allowed = _allowed(env, self.shield, self.guard, after, hit)
         if allowed is not None:
-            after = after.masked_fill(~allowed, torch.inf)
-        return after.argmin(1)
+            cost = cost.masked_fill(~allowed, torch.inf)
+        return cost.argmin(1)
 
 
 class CompactionController(PlanReplay):
@@ -324,9 +335,7 @@ class PolicyController:
 
     @torch.no_grad()
     def __call__(self, env, obs: torch.Tensor) -> torch.Tensor:
-        allowed = safe_actions(env) if self.shield else None
-        if self.guard is not None:
-            allowed = self.guard.restrict(env, allowed)
+        allowed = _allowed(env, self.shield, self.guard)
         return self.model.act(obs, greedy=self.greedy, safe=allowed)[0]
 
 

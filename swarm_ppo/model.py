@@ -19,6 +19,7 @@ from torch.distributions import Categorical
 
 from swarm_ppo import windows
 from swarm_ppo.config import ComputeConfig, EnvConfig, ModelConfig, obs_channels
+from swarm_ppo.precision import uses_bf16
 from swarm_ppo.shield import mask_unsafe
 
 
@@ -117,7 +118,8 @@ class ActorCritic(nn.Module):
     def _autocast(self, obs: torch.Tensor):
         # bf16 runs the convolutions on AMX/AVX-512-BF16 (CPU) or tensor cores (CUDA); weights, the
         # optimiser and the returned logits and values stay fp32.
-        return torch.autocast(obs.device.type, dtype=torch.bfloat16, enabled=self.precision == "bf16")
+        bf16 = uses_bf16(self.precision, obs.device.type)  # auto: only where the device has bf16 instructions
+        return torch.autocast(obs.device.type, dtype=torch.bfloat16, enabled=bf16)
 
     def _input(self, obs: torch.Tensor) -> torch.Tensor:
         if obs.dim() != 5:  # ego views (B, P, C, k, k, k)

@@ -26,23 +26,24 @@ class RevisitGuard:
                                   device=env.device)
         self.rows = torch.arange(env.num_envs, device=env.device)
 
-    def revisits(self, env) -> torch.Tensor:
-        """(B, A) bool: the actions whose successor state the environment has been in during this episode. Call once
-        per decision, before the step: it records the current state."""
+    def revisits(self, env, after: torch.Tensor) -> torch.Tensor:
+        """(B, A) bool: the actions whose successor state the environment has been in during this episode; `after`
+        (B, P, A): each particle's flat voxel after each action, as `env.successors` gives it (the caller has it
+        already). Call once per decision, before the step: it records the current state."""
         if self.env is not env:
             self._bind(env)
         starting = env.steps == 0
         self.history.masked_fill_(starting[:, None, None], -1)  # a new episode forgets the last one
-        self.history[self.rows, env.steps] = (env.positions * env.strides).sum(-1)
-        after, _ = env.successors(env.positions[:, :, None, :], env.map_index, env.moves)  # (B, P, A, 3)
-        after = torch.where(env.delivered[..., None, None], env.positions[:, :, None, :], after)  # delivered stay
-        cells = (after * env.strides).sum(-1).transpose(1, 2)  # (B, A, P)
+        current = (env.positions * env.strides).sum(-1)  # (B, P)
+        self.history[self.rows, env.steps] = current
+        after = torch.where(env.delivered[..., None], current[..., None], after)  # delivered particles stay
+        cells = after.transpose(1, 2)  # (B, A, P)
         return (cells[:, :, None, :] == self.history[:, None, :, :]).all(-1).any(-1)  # (B, A, T, P) -> (B, A)
 
-    def restrict(self, env, allowed: torch.Tensor | None) -> torch.Tensor:
+    def restrict(self, env, after: torch.Tensor, allowed: torch.Tensor | None) -> torch.Tensor:
         """(B, A) bool: the `allowed` actions (all when None) that lead to a new state, or all of `allowed` where
-        none of them does."""
+        none of them does; `after` as for `revisits`."""
         if allowed is None:
             allowed = torch.ones(env.num_envs, len(env.moves), dtype=torch.bool, device=env.device)
-        fresh = allowed & ~self.revisits(env)
+        fresh = allowed & ~self.revisits(env, after)
         return torch.where(fresh.any(1, keepdim=True), fresh, allowed)

@@ -32,7 +32,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from swarm_ppo import checkpoint, dataset, model
+from swarm_ppo import checkpoint, dataset, model, precision
 from swarm_ppo.atomic import LockedError, atomic_write, exclusive_lock, strict_json
 from swarm_ppo.cli import CONFIG_DIR, Stopped, compose_config, given_keys, hydra_entry, hydra_value, unwritable
 from swarm_ppo.config import Config, ConfigError, TrainingError, dotted_leaves, validate
@@ -116,6 +116,14 @@ class Rollout:
         return env.observe(self.positions.flatten(0, 1)[index], self.map_index.flatten(0, 1)[index])
 
 
+def _log_precision(asked: str, device_type: str) -> None:
+    computed_in = precision.resolved(asked, device_type)
+    log.info("precision: %s%s", computed_in, " (compute.precision=auto)" if asked == "auto" else "")
+    if computed_in == "bf16" and not precision.native_bf16(device_type):
+        log.warning("compute.precision=bf16 on a %s without bf16 instructions: emulated, several times slower than "
+                    "fp32 (docs/performance.md); compute.precision=auto runs fp32 here", device_type)
+
+
 class Trainer:
     def __init__(self, config: Config, run_dir: Path):
         self.config = config
@@ -123,6 +131,7 @@ class Trainer:
         self.device = torch.device(config.device)
         torch.set_num_threads(config.torch_threads or default_threads())
         log.info("torch threads: %d", torch.get_num_threads())
+        _log_precision(config.compute.precision, self.device.type)
         torch.manual_seed(config.seed)
         p = config.ppo
         self.maps = dataset.training_maps(config)

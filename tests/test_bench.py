@@ -7,6 +7,7 @@ import json
 import pytest
 import torch
 
+from swarm_ppo import precision
 from swarm_ppo.bench import env, train, variants
 from swarm_ppo.bench.__main__ import main
 from swarm_ppo.config import ModelConfig
@@ -25,13 +26,17 @@ def test_bench_env_json(capsys, tmp_path):
 
 
 def test_bench_train_json_with_profile(capsys):
+    # precision=auto: bf16 only where the CPU has it, so the test costs the same everywhere (emulated bf16 on an AVX2
+    # CPU multiplies ~500x slower than fp32)
     main(["train", "--experiments", "exp1", "--iterations", "1", "--repeats", "1", "--profile",
-          "--variants", "compute=paper", "compute.precision=bf16 compute.rollout_storage=state"])
+          "--variants", "compute=paper", "compute.precision=auto compute.rollout_storage=state"])
     result = json.loads(capsys.readouterr().out)
     rows = result["results"]
     assert [(r["experiment"], r["variant"]) for r in rows] == [
-        ("exp1", "compute=paper"), ("exp1", "compute.precision=bf16 compute.rollout_storage=state")]
-    assert rows[1]["overrides"] == ["compute.precision=bf16", "compute.rollout_storage=state"]
+        ("exp1", "compute=paper"), ("exp1", "compute.precision=auto compute.rollout_storage=state")]
+    assert rows[1]["overrides"] == ["compute.precision=auto", "compute.rollout_storage=state"]
+    assert [r["precision"] for r in rows] == ["fp32", precision.resolved("auto", "cpu")]
+    assert set(result["matmul_peak_gflops"]) == {r["precision"] for r in rows}  # no probe of an unused precision
     for r in rows:
         assert r["train_env_steps_per_s"] > 0 and r["network_share_of_update"] > 0
         own = r["profile_own_share"]
@@ -39,8 +44,7 @@ def test_bench_train_json_with_profile(capsys):
         assert abs(sum(own.values()) - 1) < 0.02 and min(own.values()) >= 0
         assert {"rollout/env_step/render", "rollout/forward", "update/gae", "update/backward", "update/optimizer",
                 "logging"} <= own.keys()
-        precision = "bf16" if "bf16" in r["variant"] else "fp32"
-        assert r["matmul_peak_gflops"] == result["matmul_peak_gflops"][precision]
+        assert r["matmul_peak_gflops"] == result["matmul_peak_gflops"][r["precision"]]
     assert "update/observations/render" in rows[1]["profile_own_share"]  # state storage renders per minibatch
     assert "update/observations/render" not in rows[0]["profile_own_share"]
 
@@ -129,12 +133,12 @@ def test_variants_are_the_compute_presets_overrides():
     """A variant composes exactly as the same overrides on the training command line: `compute=fast` is the
     preset's keys, and a variant of single keys spelling them out gives the same config."""
     fast = variants.compose("exp2", "compute=fast", [])
-    spelled = variants.compose("exp2", "compute.precision=bf16 compute.inference_chunk=256 "
+    spelled = variants.compose("exp2", "compute.precision=auto compute.inference_chunk=256 "
                                        "compute.microbatch_size=0 compute.rollout_storage=state "
                                        "compute.particle_windows=true", [])
     assert fast == spelled
     assert (fast.compute.precision, fast.compute.microbatch_size, fast.compute.rollout_storage,
-            fast.compute.particle_windows) == ("bf16", 0, "state", True)
+            fast.compute.particle_windows) == ("auto", 0, "state", True)
     paper = variants.compose("exp2", variants.BASELINE, [])
     assert dataclasses.replace(paper, compute=fast.compute) == fast  # nothing but compute.* differs
 

@@ -10,7 +10,7 @@ import time
 import torch
 
 from swarm_ppo.cli import compose_config
-from swarm_ppo.config import PRECISIONS, obs_channels
+from swarm_ppo.config import obs_channels
 from swarm_ppo.model import ActorCritic
 from swarm_ppo.moves import move_set
 from swarm_ppo.timing import machine, median_rate
@@ -32,7 +32,7 @@ def bench(args) -> dict:
         size = tuple(config.data.size)
         channels = obs_channels(config.env)
         obs = (torch.rand(args.samples, channels, *size) < 0.1).to(torch.uint8)
-        for precision in PRECISIONS:
+        for precision in ("fp32", "bf16"):  # auto is one of them
             for micro in args.microbatches:
                 for compiled in (False, True):
                     torch.manual_seed(0)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import torch
 
+from swarm_ppo import precision
 from swarm_ppo.bench import variants
 from swarm_ppo.sections import exclusive
 from swarm_ppo.timing import machine, median_rate
@@ -64,13 +65,21 @@ def training_flops(model: torch.nn.Module, obs: torch.Tensor, epochs: int, rollo
 def bench(args) -> dict:
     """End-to-end PPO iterations in exp1 and exp2 settings for each variant, interleaved iteration by
     iteration so that machine noise falls on all alike; the network alone; FLOPs against the matmul peak."""
-    peaks = {"fp32": round(matmul_peak_gflops(torch.float32, args.device), 1),
-             "bf16": round(matmul_peak_gflops(torch.bfloat16, args.device), 1)}
+    peaks = {}  # GFLOP/s per precision, measured only for those some variant computes in: emulated bf16 (an
+    # AVX2 CPU) multiplies at 0.3 GFLOP/s, so its probe alone would take minutes
+
+    def peak_of(computed_in: str) -> float:
+        if computed_in not in peaks:
+            dtype = torch.bfloat16 if computed_in == "bf16" else torch.float32
+            peaks[computed_in] = round(matmul_peak_gflops(dtype, args.device), 1)
+        return peaks[computed_in]
+
+    rows = [row for experiment in args.experiments for row in _time_training(experiment, args, peak_of)]
     return {"benchmark": "train", "machine": machine(), "device": args.device, "matmul_peak_gflops": peaks,
-            "results": [row for experiment in args.experiments for row in _time_training(experiment, args, peaks)]}
+            "results": rows}
 
 
-def _time_training(experiment: str, args, peaks: dict) -> list[dict]:
+def _time_training(experiment: str, args, peak_of) -> list[dict]:
     extra = [f"device={args.device}", "data.num_maps=256", "logger.progress=false", "logger.tensorboard=false"]
     with tempfile.TemporaryDirectory() as tmp:
         trainers = {}
@@ -95,11 +104,11 @@ def _time_training(experiment: str, args, peaks: dict) -> list[dict]:
         rows = []
         for variant, trainer in trainers.items():
             trainer.sections.enabled = False
-            rows.append(_training_row(experiment, variant, trainer, seconds[variant], splits[variant], peaks, args))
+            rows.append(_training_row(experiment, variant, trainer, seconds[variant], splits[variant], peak_of, args))
     return rows
 
 
-def _training_row(experiment, variant, trainer, seconds, splits, peaks, args) -> dict:
+def _training_row(experiment, variant, trainer, seconds, splits, peak_of, args) -> dict:
     config, p = trainer.config, trainer.config.ppo
     steps = p.num_envs * p.rollout_steps
     model = trainer.model
@@ -121,9 +130,11 @@ def _training_row(experiment, variant, trainer, seconds, splits, peaks, args) ->
     rate = steps / med(seconds)
     update_s = med(s["update"] for s in splits)
     achieved = flops["train_flops_per_env_step"] * rate / 1e9
-    peak = peaks[config.compute.precision]
+    computed_in = precision.resolved(config.compute.precision, trainer.device.type)  # auto: fp32 or bf16 here
+    peak = peak_of(computed_in)
     row = {
         "experiment": experiment, "variant": variant, "overrides": variants.overrides(variant),
+        "precision": computed_in,
         "num_envs": p.num_envs, "rollout_steps": p.rollout_steps, "epochs": p.epochs, "minibatches": p.minibatches,
         "iterations_timed": args.iterations, "train_env_steps_per_s": round(rate),
         "network_fwd_bwd_samples_per_s": round(net_rate),
