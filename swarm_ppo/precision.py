@@ -1,7 +1,8 @@
 """`compute.precision`: fp32, bf16, or auto, which is bf16 only where the hardware runs it natively.
 
 bf16 autocast paid 1.75-2.8x on a CPU with AVX-512-BF16 and AMX, but a CPU without bf16 instructions emulates it:
-on an AVX2-only AMD EPYC the paper network's conv stack ran 8.5x slower in bf16 than in fp32 (docs/performance.md).
+on an AVX2-only AMD EPYC the paper network's forward+backward ran 4.9x slower in bf16 than in fp32, and exp1
+trained 4.3x slower (docs/performance.md).
 So the fast preset asks for `auto`, and an explicit bf16 on such a CPU is warned about at the start of training.
 """
 
