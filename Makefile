@@ -5,6 +5,9 @@ VENV        ?= .venv
 #   make test TORCH_SPEC="torch==2.13.0 --index-url https://download.pytorch.org/whl/cu128"
 TORCH_SPEC  ?= torch==2.13.0
 BIN         := $(VENV)/bin
+# pytest-xdist workers: one per core (at most 8), each pinned to its share of the cores (tests/conftest.py);
+# `make test WORKERS=0` runs the suite in one process.
+WORKERS     ?= auto
 ARGS        ?=
 
 .PHONY: venv test test-slow train lint bench clean
@@ -20,10 +23,10 @@ $(VENV)/.installed: pyproject.toml Makefile
 	touch $@
 
 test: venv
-	$(BIN)/python -m pytest $(ARGS)
+	$(BIN)/python -m pytest -n $(WORKERS) --maxprocesses=8 $(ARGS)
 
 test-slow: venv
-	$(BIN)/python -m pytest -m slow $(ARGS)
+	$(BIN)/python -m pytest -n $(WORKERS) --maxprocesses=8 -m slow $(ARGS)
 
 train: venv
 	$(BIN)/python -m swarm_ppo.train experiment=exp1 $(ARGS)

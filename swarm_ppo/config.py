@@ -259,7 +259,7 @@ class Config:
     experiment_name: str = "default"
     seed: int = 0
     device: str = "cpu"
-    torch_threads: int = 0  # 0: leave PyTorch's default
+    torch_threads: int = 0  # 0: every core this process may use (a launcher job: its share; swarm_ppo/process.py)
     resume: str | None = None
     experiment: Any = None  # filled by Hydra's experiment group selection; unused at run time
 
@@ -371,7 +371,7 @@ def validate(cfg: Config | DictConfig) -> Config:
     if d.max_obstacles < 0:
         raise ConfigError(f"data.max_obstacles={d.max_obstacles} must be >= 0")
     if cfg.torch_threads < 0:
-        raise ConfigError(f"torch_threads={cfg.torch_threads} must be >= 0 (0: PyTorch's default)")
+        raise ConfigError(f"torch_threads={cfg.torch_threads} must be >= 0 (0: every core this process may use)")
     _positive("data.min_obstacle_size", d.min_obstacle_size)
     if d.min_obstacle_size > d.max_obstacle_size:
         raise ConfigError(f"data.min_obstacle_size={d.min_obstacle_size} must be <= "

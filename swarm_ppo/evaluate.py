@@ -22,7 +22,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig
 
-from swarm_ppo import checkpoint, dataset
+from swarm_ppo import checkpoint, dataset, process
 from swarm_ppo.atomic import atomic_write, strict_json
 from swarm_ppo.cli import hydra_entry
 from swarm_ppo.config import Config, ConfigError, EnvConfig, validate
@@ -213,6 +213,7 @@ def setting_name(config: Config, maps: dataset.MapSet | None = None) -> str:
 
 def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
     config = validate(cfg)
+    process.apply(config)
     if run_dir is None:
         from hydra.core.hydra_config import HydraConfig
 

@@ -40,7 +40,7 @@ import torch
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from swarm_ppo import checkpoint, dataset, model
+from swarm_ppo import checkpoint, dataset, model, process
 from swarm_ppo.cli import hydra_entry
 from swarm_ppo.config import Config, validate
 from swarm_ppo.controllers import CompactionController, OracleController, PolicyController
@@ -179,6 +179,7 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
         run_dir = HydraConfig.get().runtime.output_dir
     run_dir = Path(run_dir)
     im, progress = config.imitate, config.logger.progress
+    process.apply(config)
     torch.manual_seed(config.seed)
     maps = dataset.training_maps(config)
     fingerprint = dataset.training_fingerprint(maps, config)

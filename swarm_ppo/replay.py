@@ -19,7 +19,7 @@ from pathlib import Path
 import torch
 from omegaconf import DictConfig
 
-from swarm_ppo import checkpoint
+from swarm_ppo import checkpoint, process
 from swarm_ppo.atomic import atomic_write, strict_json
 from swarm_ppo.cli import hydra_entry
 from swarm_ppo.config import Config, ConfigError, validate
@@ -86,6 +86,7 @@ def replay(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
         from hydra.core.hydra_config import HydraConfig
 
         run_dir = HydraConfig.get().runtime.output_dir
+    process.apply(config)
     device = torch.device(config.device)
     model = checkpoint.load_policy(config.eval.checkpoint, dataclasses.asdict(config), device)
     count = config.env.num_particles

@@ -19,7 +19,6 @@ import hashlib
 import json
 import logging
 import math
-import os
 import shlex
 import signal
 import threading
@@ -32,7 +31,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from swarm_ppo import checkpoint, dataset, model, precision
+from swarm_ppo import checkpoint, dataset, model, precision, process
 from swarm_ppo.atomic import LockedError, atomic_write, exclusive_lock, strict_json
 from swarm_ppo.cli import CONFIG_DIR, Stopped, compose_config, given_keys, hydra_entry, hydra_value, unwritable
 from swarm_ppo.config import Config, ConfigError, TrainingError, dotted_leaves, validate
@@ -48,23 +47,6 @@ SUMMARY_EPISODES = 1000  # the final rates of the end-of-training summary are ov
 # compute.*, is not a data, env or model key, so evaluation picks it afresh anyway).
 EVALUATION_IGNORES = ("data.num_maps", "data.out", "data.overwrite", "data.path", "data.source", "data.crop",
                       "data.clear_corners")
-
-
-def default_threads() -> int:
-    """All cores for a single run; under a Hydra launcher, the cores given to each job: submitit's
-    `cpus_per_task`, or an equal share per job for joblib, so parallel jobs do not oversubscribe."""
-    cores = os.cpu_count() or 1
-    try:
-        from hydra.core.hydra_config import HydraConfig
-
-        launcher = HydraConfig.get().launcher
-    except ValueError:  # not running under Hydra
-        return cores
-    if launcher.get("cpus_per_task"):
-        return int(launcher.cpus_per_task)
-    n_jobs = launcher.get("n_jobs") or 1
-    n_jobs = cores if n_jobs < 0 else n_jobs  # joblib's -1 means one job per core
-    return max(1, cores // n_jobs)
 
 
 @dataclass
@@ -129,8 +111,7 @@ class Trainer:
         self.config = config
         self.run_dir = run_dir
         self.device = torch.device(config.device)
-        torch.set_num_threads(config.torch_threads or default_threads())
-        log.info("torch threads: %d", torch.get_num_threads())
+        process.apply(config)
         _log_precision(config.compute.precision, self.device.type)
         torch.manual_seed(config.seed)
         p = config.ppo

@@ -1,7 +1,27 @@
+import os
+
 import numpy as np
 import pytest
+import torch
 
 from swarm_ppo.dataset import MapSet
+
+
+def pytest_configure(config):
+    """Under pytest-xdist (`make test` runs one worker per core), each worker gets its own share of the cores,
+    so that workers do not oversubscribe them: it is pinned to that share (Linux), which the CLI runs it starts
+    inherit and `process.default_threads` reads, and its own torch computes with that many threads."""
+    workers, worker = os.environ.get("PYTEST_XDIST_WORKER_COUNT"), os.environ.get("PYTEST_XDIST_WORKER")
+    if not workers or not worker:
+        return
+    workers, index = int(workers), int(worker.removeprefix("gw"))
+    if hasattr(os, "sched_setaffinity"):
+        cores = sorted(os.sched_getaffinity(0))
+        share = cores[index::workers] if len(cores) >= workers else cores
+        os.sched_setaffinity(0, share)
+        torch.set_num_threads(len(share))
+    else:
+        torch.set_num_threads(max(1, (os.cpu_count() or 1) // workers))
 
 
 def make_mapset(obstacles, paths, starts) -> MapSet:

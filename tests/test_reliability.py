@@ -506,7 +506,7 @@ CLI_CASES = {
                               "env.ego_radius=50 exceeds what maps of size [10, 10, 10] can show: at most 9"),
     # found by the fuzzed-overrides test: a negative thread count was a RuntimeError traceback from torch
     "negative_torch_threads": ("train", ["experiment=exp1", "torch_threads=-1"], 2,
-                               "torch_threads=-1 must be >= 0 (0: PyTorch's default)"),
+                               "torch_threads=-1 must be >= 0 (0: every core this process may use)"),
     # issue 20: training maps named for an evaluation are refused, not silently replaced by generated ones
     "evaluate_data_path": ("evaluate", [*EVAL_SMOKE, "eval.checkpoint={run}", "data.path={maps}"], 2,
                            "data.path={maps} names training maps, which evaluation never reads; evaluate on them "
