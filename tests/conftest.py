@@ -7,6 +7,15 @@ import torch
 from swarm_ppo.dataset import MapSet
 
 
+def pytest_xdist_auto_num_workers(config):
+    """`-n auto`: one worker per core this process may use. xdist itself counts the machine's physical cores
+    (psutil), which a container's cpuset or `taskset` may not give: eight workers on two allowed cores would each
+    get both (below) and oversubscribe them four times."""
+    if hasattr(os, "sched_getaffinity"):
+        return len(os.sched_getaffinity(0))
+    return None  # xdist's own count
+
+
 def pytest_configure(config):
     """Under pytest-xdist (`make test` runs one worker per core), each worker gets its own share of the cores,
     so that workers do not oversubscribe them: it is pinned to that share (Linux), which the CLI runs it starts
