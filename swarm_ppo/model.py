@@ -97,6 +97,7 @@ class ActorCritic(nn.Module):
         self.particle_windows = (compute.particle_windows and not ego_view
                                  and windows.applies(map_size, cfg.kernel_size))
         self.obs_mode, self.kernel_size = obs_mode, cfg.kernel_size
+        self.windows_workspace = windows.Workspace()  # buffers the windowed Linear keeps between minibatches
         if ego_view:  # obs=ego: views of side ego_view around each particle
             self.features = EgoEncoder(cfg, ego_view, others=ego_others, position=ego_position)
             width = self.features.out_dim
@@ -154,7 +155,7 @@ class ActorCritic(nn.Module):
         # dense stack (docs/performance.md): forwards without gradients run densely.
         if self.particle_windows and torch.is_grad_enabled():
             return windows.features(self.features[:4], self.features[5], self.features[6:], obs, self.obs_mode,
-                                    self.kernel_size, self._input)
+                                    self.kernel_size, self._input, self.windows_workspace)
         return self.features(self._input(obs))
 
     def _veto(self, per_particle: torch.Tensor, active: torch.Tensor) -> torch.Tensor:

@@ -139,14 +139,54 @@ def _window_values(stack, obs, to_input, sample, start, extra: int, r: int, size
     return values, keys.reshape(-1)
 
 
+class Workspace:
+    """Tensors kept from one minibatch to the next. The Linear's per-sample input and its gradient are (B, c2 O^3)
+    floats, 134 MB for exp2's 1,024-sample minibatch: a fresh one costs about as much in page faults as the product
+    that fills it (on a 2-core EPYC, 54 ms to allocate and zero against 50 ms for the product into a kept buffer)."""
+
+    def __init__(self):
+        self._tensors: dict[str, torch.Tensor] = {}
+
+    def get(self, name: str, shape: tuple[int, ...], dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+        kept = self._tensors.get(name)
+        if kept is None or kept.shape != shape or kept.dtype != dtype or kept.device != device:
+            kept = self._tensors[name] = torch.empty(shape, dtype=dtype, device=device)
+        return kept
+
+
+class ScatteredLinear(torch.autograd.Function):
+    """x W^T for x (B, C, T) that is zero except `change` (N, C) at (row, :, voxel), both in buffers of a
+    Workspace. The same products autograd runs for `linear(x)`; the backward's gradient of x is written into a kept
+    buffer and only its (row, :, voxel) entries are read. A kept x saved for one backward and overwritten by the
+    next forward before it ran would be caught by autograd's version check, not used."""
+
+    @staticmethod
+    def forward(ctx, change, weight, row, voxel, workspace: Workspace, shape):
+        x = workspace.get("x", shape, change.dtype, change.device)
+        x.zero_()
+        x[row, :, voxel] = change
+        ctx.save_for_backward(weight, row, voxel, x)
+        ctx.workspace = workspace
+        return x.flatten(1) @ weight.t()
+
+    @staticmethod
+    def backward(ctx, grad):
+        weight, row, voxel, x = ctx.saved_tensors
+        grad = grad.to(x.dtype)
+        grad_weight = grad.t() @ x.flatten(1) if ctx.needs_input_grad[1] else None
+        grad_x = ctx.workspace.get("grad_x", (x.shape[0], weight.shape[1]), x.dtype, x.device)
+        torch.mm(grad, weight, out=grad_x)
+        return grad_x.view(x.shape)[row, :, voxel], grad_weight, None, None, None, None
+
+
 def features(stack: nn.Sequential, linear: nn.Linear, after: nn.Module, obs: torch.Tensor, obs_mode: str,
-             kernel_size: int, to_input) -> torch.Tensor:
+             kernel_size: int, to_input, workspace: Workspace | None = None) -> torch.Tensor:
     """The dense `after(linear(flatten(stack(to_input(obs)))))`, computed per map and in windows around the
     particles (or densely, where that reads fewer input voxels).
 
     stack: the conv layers with their ReLUs, (B, C, X, Y, Z) -> (B, c2, O, O, O) with O = X - r + 1.
     linear, after: the Linear over the flattened output and what follows it. to_input: the dtype and
-    memory-format conversion."""
+    memory-format conversion. workspace: the buffers kept between calls (a fresh one when not given)."""
     b, c, *size = obs.shape
     r = reach(kernel_size)
     out = [s - r + 1 for s in size]  # valid output extents
@@ -184,7 +224,6 @@ def features(stack: nn.Sequential, linear: nn.Linear, after: nn.Module, obs: tor
     # output there). The first product runs once per map; only the second is per sample, over a tensor that is
     # zero outside the windows (the dense gather of every sample's map output, and its backward, are saved).
     change = values - per_map[inverse[row], :, voxel].to(values.dtype)
-    delta = torch.zeros(b, channels, total, dtype=change.dtype, device=obs.device)
-    delta[row, :, voxel] = change
-    pre = linear(per_map.flatten(1))[inverse] + nn.functional.linear(delta.flatten(1), linear.weight)
-    return after(pre)
+    per_sample = ScatteredLinear.apply(change, linear.weight.to(change.dtype), row, voxel, workspace or Workspace(),
+                                       (b, channels, total))
+    return after(linear(per_map.flatten(1))[inverse] + per_sample)

@@ -121,6 +121,46 @@ def test_windows_give_the_dense_network_in_bf16_and_channels_last(always_windows
         torch.testing.assert_close(v1, v0, rtol=tol, atol=tol)
 
 
+def test_the_kept_buffers_carry_nothing_from_one_minibatch_to_the_next(always_windows):
+    """The windowed Linear writes its input and its gradient into buffers the model keeps (windows.Workspace): a
+    minibatch after another gives the dense network's function as a first one does; and a kept input overwritten by
+    a second forward before the first one's backward ran fails autograd's version check, not silently."""
+    size = (20, 20, 20)
+    g = torch.Generator().manual_seed(3)
+    first, second = ((torch.rand(3, *size, generator=g) < 0.12).long()[torch.arange(16) % 3] for _ in range(2))
+    obs_first = paper_obs(first, hard_cases(size, 3, g), "paper")
+    obs_second = paper_obs(second, hard_cases(size, 3, g), "paper")
+    dense, windowed = pair(size, 1, "paper", feature_dim=64, head_dim=32)
+    forward_backward(windowed, obs_first)  # fills the kept buffers
+    assert_same_function(dense, windowed, obs_second)
+    windowed.zero_grad()
+    pending = windowed(obs_first)[0].square().sum()
+    windowed(obs_second)  # overwrites the kept input `pending` still needs
+    with pytest.raises(RuntimeError, match="modified by an inplace operation"):
+        pending.backward()
+
+
+def test_windows_give_the_dense_bf16_gradients(always_windows):
+    """bf16 autocast through the windowed Linear's own backward: the weight gradients of dense and windowed bf16
+    agree to bf16 rounding: 8 bits of mantissa, and the windowed features sum two bf16 products where the dense
+    network rounds one, so 6e-2 of each gradient's scale (measured: at most 3.1e-2, the critic's first layer)."""
+    size = (20, 20, 20)
+    g = torch.Generator().manual_seed(4)
+    obstacles = (torch.rand(2, *size, generator=g) < 0.1).long()[torch.arange(16) % 2]
+    obs = paper_obs(obstacles, hard_cases(size, 3, g), "paper")
+    torch.manual_seed(0)
+    dense = ActorCritic(ModelConfig(feature_dim=64, head_dim=32), 1, size, 12, compute=ComputeConfig(precision="bf16"))
+    windowed = ActorCritic(ModelConfig(feature_dim=64, head_dim=32), 1, size, 12,
+                           compute=ComputeConfig(precision="bf16", particle_windows=True))
+    windowed.load_state_dict(dense.state_dict())
+    _, _, g0 = forward_backward(dense, obs)
+    _, _, g1 = forward_backward(windowed, obs)
+    for name, grad in g0.items():
+        assert g1[name].dtype == grad.dtype == torch.float32, name
+        scale = grad.abs().max().item()
+        torch.testing.assert_close(g1[name], grad, rtol=0, atol=6e-2 * scale + 1e-12, msg=name)
+
+
 def test_distinct_rows_groups_exactly_the_equal_maps():
     g = torch.Generator().manual_seed(5)
     maps = (torch.rand(6, 1, 9, 10, 11, generator=g) < 0.3).to(torch.uint8)  # 990 voxels: padded to 124 words
