@@ -5,7 +5,7 @@ VENV        ?= .venv
 #   make test TORCH_SPEC="torch==2.13.0 --index-url https://download.pytorch.org/whl/cu128"
 TORCH_SPEC  ?= torch==2.13.0
 BIN         := $(VENV)/bin
-# pytest-xdist workers: one per core (at most 8), each pinned to its share of the cores (tests/conftest.py);
+# pytest-xdist workers: one per core this process may use (at most 8), each pinned to its share of the cores (tests/conftest.py);
 # `make test WORKERS=0` runs the suite in one process.
 WORKERS     ?= auto
 ARGS        ?=

@@ -142,7 +142,7 @@ def _window_values(stack, obs, to_input, sample, start, extra: int, r: int, size
 class Workspace:
     """Tensors kept from one minibatch to the next. The Linear's per-sample input and its gradient are (B, c2 O^3)
     floats, 134 MB for exp2's 1,024-sample minibatch: a fresh one costs about as much in page faults as the product
-    that fills it (on a 2-core EPYC, 54 ms to allocate and zero against 50 ms for the product into a kept buffer)."""
+    that fills it (experiments/probe_kept_buffers.py; docs/performance.md)."""
 
     def __init__(self):
         self._tensors: dict[str, torch.Tensor] = {}

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import torch
 
+from swarm_ppo import process
 from swarm_ppo.dataset import MapSet
 
 
@@ -11,9 +12,7 @@ def pytest_xdist_auto_num_workers(config):
     """`-n auto`: one worker per core this process may use. xdist itself counts the machine's physical cores
     (psutil), which a container's cpuset or `taskset` may not give: eight workers on two allowed cores would each
     get both (below) and oversubscribe them four times."""
-    if hasattr(os, "sched_getaffinity"):
-        return len(os.sched_getaffinity(0))
-    return None  # xdist's own count
+    return process.usable_cores()
 
 
 def pytest_configure(config):
