@@ -8,7 +8,8 @@ particles gives there. The features of a minibatch are therefore computed exactl
      feeds the r^3 output voxels it can change, or one larger window around all of a sample's particles where
      they lie close together (`plan`), each window's start clamped to stay inside the map;
   3. the Linear split by linearity: once over each map's output, plus once per sample over the difference the
-     windows make (a voxel in several windows of one sample counted once), then what follows the Linear.
+     windows make (a voxel in several windows of one sample counted once), multiplied only over the tiles of the
+     output grid the windows touch (`TiledLinear`), then what follows the Linear.
 Every value comes from the same layers on the same inputs, so logits, values and all gradients equal the dense
 network's up to float rounding (autograd differentiates the gathers and the index_put; tests/test_windows.py).
 The particles are read off the observation itself (paper: value >= 2; channels: the count channel), so the
@@ -17,6 +18,8 @@ map once, and there the dense stack was faster (docs/performance.md).
 """
 
 from __future__ import annotations
+
+import math
 
 import torch
 from torch import nn
@@ -140,43 +143,100 @@ def _window_values(stack, obs, to_input, sample, start, extra: int, r: int, size
 
 
 class Workspace:
-    """Tensors kept from one minibatch to the next. The Linear's per-sample input and its gradient are (B, c2 O^3)
-    floats, 134 MB for exp2's 1,024-sample minibatch: a fresh one costs about as much in page faults as the product
-    that fills it (experiments/probe_kept_buffers.py; docs/performance.md)."""
+    """Tensors kept from one minibatch to the next. The tiled Linear's input and its gradient are tens of MB per
+    exp2 minibatch: a fresh one costs about as much in page faults as the product that fills it
+    (experiments/probe_kept_buffers.py; docs/performance.md). Their size varies a little with the minibatch, so
+    each name keeps one flat buffer, grown with some room, and hands out a view of its start."""
 
     def __init__(self):
         self._tensors: dict[str, torch.Tensor] = {}
 
     def get(self, name: str, shape: tuple[int, ...], dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+        numel = math.prod(shape)
         kept = self._tensors.get(name)
-        if kept is None or kept.shape != shape or kept.dtype != dtype or kept.device != device:
-            kept = self._tensors[name] = torch.empty(shape, dtype=dtype, device=device)
-        return kept
+        if kept is None or kept.numel() < numel or kept.dtype != dtype or kept.device != device:
+            kept = self._tensors[name] = torch.empty(numel + numel // 8, dtype=dtype, device=device)
+        return kept[:numel].view(shape)
 
 
-class ScatteredLinear(torch.autograd.Function):
-    """x W^T for x (B, C, T) that is zero except `change` (N, C) at (row, :, voxel), both in buffers of a
-    Workspace. The same products autograd runs for `linear(x)`; the backward's gradient of x is written into a kept
-    buffer and only its (row, :, voxel) entries are read. A kept x saved for one backward and overwritten by the
-    next forward before it ran would be caught by autograd's version check, not used."""
+TILE = 4  # voxels per side of a tile: 45 ms for the Linear's forward+backward on an exp2 minibatch, 70 ms with 2,
+# 50 ms with 8, 147 ms as one dense product (experiments/probe_tiled_linear.py, AVX2 EPYC, 2 threads)
+
+
+def _tiled_weight(weight: torch.Tensor, channels: int, out, tile: int) -> torch.Tensor:
+    """(H, C O^3) -> (tiles, H, C tile^3): the weight of each tile of the output grid, contiguous (the grid padded
+    with zero weights up to whole tiles)."""
+    h = weight.shape[0]
+    counts = [-(-o // tile) for o in out]
+    grid = weight.view(h, channels, *out)
+    padding = [p for o, n in zip(reversed(out), reversed(counts), strict=True) for p in (0, n * tile - o)]
+    grid = torch.nn.functional.pad(grid, padding)
+    grid = grid.view(h, channels, counts[0], tile, counts[1], tile, counts[2], tile)
+    return grid.permute(2, 4, 6, 0, 1, 3, 5, 7).reshape(counts[0] * counts[1] * counts[2], h, channels * tile**3)
+
+
+def _untiled_weight(tiled: torch.Tensor, channels: int, out, tile: int) -> torch.Tensor:
+    """The inverse of `_tiled_weight`: (tiles, H, C tile^3) -> (H, C O^3)."""
+    h = tiled.shape[1]
+    counts = [-(-o // tile) for o in out]
+    grid = tiled.view(*counts, h, channels, tile, tile, tile).permute(3, 4, 0, 5, 1, 6, 2, 7)
+    grid = grid.reshape(h, channels, counts[0] * tile, counts[1] * tile, counts[2] * tile)
+    return grid[:, :, :out[0], :out[1], :out[2]].reshape(h, -1)
+
+
+class TiledLinear(torch.autograd.Function):
+    """x W^T for x (B, C, O_x, O_y, O_z) that is zero except `change` (N, C) at (row, :, voxel), multiplying only
+    what the entries touch: the output grid is cut into tiles of tile^3 voxels, and per tile one product over the
+    samples with an entry in it. A sample's windows touch a few tiles of the grid, so the three products do a
+    fraction of the dense work (x W^T, its weight gradient, its input gradient) on a tensor of that fraction."""
 
     @staticmethod
-    def forward(ctx, change, weight, row, voxel, workspace: Workspace, shape):
-        x = workspace.get("x", shape, change.dtype, change.device)
-        x.zero_()
-        x[row, :, voxel] = change
-        ctx.save_for_backward(weight, row, voxel, x)
-        ctx.workspace = workspace
-        return x.flatten(1) @ weight.t()
+    def forward(ctx, change, weight, row, voxel, num_samples: int, out, tile: int, workspace: Workspace):
+        channels = change.shape[1]
+        counts = [-(-o // tile) for o in out]
+        x, y, z = voxel // (out[1] * out[2]), voxel // out[2] % out[1], voxel % out[2]
+        tile_of = ((x // tile) * counts[1] + y // tile) * counts[2] + z // tile  # (N,)
+        local = ((x % tile) * tile + y % tile) * tile + z % tile  # (N,) voxel within its tile
+        # One slot per (tile, sample) pair some entry falls in, ordered tile-major so that each tile's samples
+        # are one contiguous block: the pairs live in a (tiles, B) table, numbered by a cumulative sum.
+        pair = tile_of * num_samples + row
+        used = torch.zeros(counts[0] * counts[1] * counts[2] * num_samples, dtype=torch.bool, device=change.device)
+        used[pair] = True
+        slot = (used.cumsum(0) - 1)[pair]  # (N,) each entry's slot
+        pair_row = used.nonzero().squeeze(1) % num_samples  # (P,) each slot's sample
+        blocks = used.view(-1, num_samples).sum(1).tolist()  # slots per tile
+        xs = workspace.get("x", (len(pair_row), channels, tile**3), change.dtype, change.device)
+        xs.zero_()
+        xs[slot, :, local] = change
+        tiled = _tiled_weight(weight, channels, out, tile)
+        products = torch.empty(len(pair_row), weight.shape[0], dtype=change.dtype, device=change.device)
+        start = 0
+        for t, n in enumerate(blocks):
+            if n:
+                torch.mm(xs[start:start + n].flatten(1), tiled[t].t(), out=products[start:start + n])
+            start += n
+        ctx.save_for_backward(tiled, pair_row, slot, local, xs)
+        ctx.blocks, ctx.out, ctx.tile, ctx.workspace = blocks, out, tile, workspace
+        # summed over a sample's tiles in fp32 (bf16 products would otherwise round once more per tile)
+        per_sample = torch.zeros(num_samples, weight.shape[0], dtype=torch.float32, device=change.device)
+        return per_sample.index_add_(0, pair_row, products.float()).to(change.dtype)
 
     @staticmethod
     def backward(ctx, grad):
-        weight, row, voxel, x = ctx.saved_tensors
-        grad = grad.to(x.dtype)
-        grad_weight = grad.t() @ x.flatten(1) if ctx.needs_input_grad[1] else None
-        grad_x = ctx.workspace.get("grad_x", (x.shape[0], weight.shape[1]), x.dtype, x.device)
-        torch.mm(grad, weight, out=grad_x)
-        return grad_x.view(x.shape)[row, :, voxel], grad_weight, None, None, None, None
+        tiled, pair_row, slot, local, xs = ctx.saved_tensors
+        grad_pairs = grad.to(xs.dtype)[pair_row]  # (P, H)
+        grad_xs = ctx.workspace.get("grad_x", tuple(xs.shape), xs.dtype, xs.device)
+        grad_tiled = torch.zeros_like(tiled) if ctx.needs_input_grad[1] else None
+        start = 0
+        for t, n in enumerate(ctx.blocks):
+            if n:
+                rows = slice(start, start + n)
+                torch.mm(grad_pairs[rows], tiled[t], out=grad_xs[rows].view(n, -1))
+                if grad_tiled is not None:
+                    torch.mm(grad_pairs[rows].t(), xs[rows].flatten(1), out=grad_tiled[t])
+            start += n
+        grad_weight = None if grad_tiled is None else _untiled_weight(grad_tiled, xs.shape[1], ctx.out, ctx.tile)
+        return grad_xs[slot, :, local], grad_weight, None, None, None, None, None, None
 
 
 def features(stack: nn.Sequential, linear: nn.Linear, after: nn.Module, obs: torch.Tensor, obs_mode: str,
@@ -199,7 +259,6 @@ def features(stack: nn.Sequential, linear: nn.Linear, after: nn.Module, obs: tor
     if not pays(b, len(first), window_voxels, size):
         return after(linear(stack(to_input(obs)).flatten(1)))
     per_map = stack(to_input(empty.index_select(0, first))).flatten(2)  # (U, c2, O^3)
-    channels = per_map.shape[1]
 
     # A window's start is clamped so that it stays inside the valid output: the output voxels a particle voxel
     # v can change, [v - r + 1, v] per axis, lie inside it all the same (docs/performance.md).
@@ -221,9 +280,9 @@ def features(stack: nn.Sequential, linear: nn.Linear, after: nn.Module, obs: tor
     values = values[order[keep]]  # (N, c2)
     row, voxel = key_sorted[keep] // total, key_sorted[keep] % total  # (N,) sample and output voxel
     # The Linear is linear: W (map output with the windows written in) = W (map output) + W (windows - map
-    # output there). The first product runs once per map; only the second is per sample, over a tensor that is
-    # zero outside the windows (the dense gather of every sample's map output, and its backward, are saved).
+    # output there). The first product runs once per map; only the second is per sample, and it multiplies only
+    # the tiles the windows touch (the dense gather of every sample's map output, and its backward, are saved).
     change = values - per_map[inverse[row], :, voxel].to(values.dtype)
-    per_sample = ScatteredLinear.apply(change, linear.weight.to(change.dtype), row, voxel, workspace or Workspace(),
-                                       (b, channels, total))
+    per_sample = TiledLinear.apply(change, linear.weight.to(change.dtype), row, voxel, b, out, TILE,
+                                   workspace or Workspace())
     return after(linear(per_map.flatten(1))[inverse] + per_sample)

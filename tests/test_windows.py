@@ -135,7 +135,7 @@ def test_the_kept_buffers_carry_nothing_from_one_minibatch_to_the_next(always_wi
     assert_same_function(dense, windowed, obs_second)
     windowed.zero_grad()
     pending = windowed(obs_first)[0].square().sum()
-    windowed(obs_second)  # overwrites the kept input `pending` still needs
+    windowed(obs_first)  # the same entries again: overwrites the kept input `pending` still needs
     with pytest.raises(RuntimeError, match="modified by an inplace operation"):
         pending.backward()
 
