@@ -115,6 +115,6 @@ imitate:
 experiment_name: exp3_p5_20
 seed: 0
 device: cpu
-torch_threads: 1
+torch_threads: 2
 resume: null
 experiment: null
