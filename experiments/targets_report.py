@@ -43,7 +43,10 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                             "dagger1_norevisit": "the dagger1 clone evaluated under eval.avoid_revisits",
                             "dagger3": "no PPO: cloned as dagger1, then 3 DAgger rounds of 500 (2026-12-22, AVX2 "
                                        "EPYC)",
-                            "dagger3_norevisit": "the dagger3 clone evaluated under eval.avoid_revisits"},
+                            "dagger3_norevisit": "the dagger3 clone evaluated under eval.avoid_revisits",
+                            "dagger1sets": "no PPO: cloned as dagger1, every label the set of all optimal first "
+                                           "actions (imitate.labels=optimal_set)",
+                            "dagger1sets_norevisit": "the dagger1sets clone evaluated under eval.avoid_revisits"},
           "target5": {"dagger1": "no PPO: cloned from 2,000 oracle episodes, then 1 DAgger round of 500",
                       "dagger1ft": "dagger1, then 30,000 PPO episodes from it, the critic warmed up for 10 "
                                    "iterations",
@@ -63,7 +66,7 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
 LEVER_BASES = {"120k_shield": "120k", "120k_norevisit": "120k", "120k_shield_norevisit": "120k",
                "120k_rerun_norevisit": "120k_rerun", "120k_rerun_shield_norevisit": "120k_rerun",
                "dagger1_shield": "dagger1", "dagger1_norevisit": "dagger1", "dagger3s_shield": "dagger3s",
-               "dagger3_shield": "dagger3", "dagger3_norevisit": "dagger3",
+               "dagger3_shield": "dagger3", "dagger3_norevisit": "dagger3", "dagger1sets_norevisit": "dagger1sets",
                "dagger3s_shield_norevisit": "dagger3s",
                "compaction2_shield": "compaction2"}
 # the columns `row` fills, after the first one (the controller or run), with the Markdown rule under them

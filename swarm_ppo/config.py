@@ -207,9 +207,14 @@ class ImitateConfig:
     # DAgger rollouts under the one-step shield (eval.shield's rule): the labelled states are those the policy visits
     # when it is deployed shielded, not those of its unshielded mistakes (ours, issue 22)
     shield: bool = False
+    # action: the oracle's own next action, fitted by cross-entropy | optimal_set: every action that begins an
+    # optimal plan from the state (oracle.optimal_first_actions), fitted as the log of their summed probability, so
+    # the network may put its mass on any of them rather than split it to match one arbitrary label (ours, issue 22)
+    labels: str = "action"
 
 
 IMITATION_EXPERTS = ("oracle", "compaction")
+IMITATION_LABELS = ("action", "optimal_set")
 CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "move_to_extremum",
                "static_shortest_path", "compaction", "collect_pairs", "descend")
 SHIELDED_CONTROLLERS = ("checkpoint", "descend")  # eval.shield, eval.avoid_revisits need a score for every action
@@ -391,6 +396,10 @@ def validate(cfg: Config | DictConfig) -> Config:
     if cfg.imitate.expert == "compaction" and e.obstacles != "pass":
         raise ConfigError(f"imitate.expert=compaction needs env.obstacles=pass (the border stacks the swarm only "
                           f"where particles pass obstacles), got env.obstacles={e.obstacles}")
+    _choice("imitate.labels", cfg.imitate.labels, IMITATION_LABELS)
+    if cfg.imitate.labels == "optimal_set" and cfg.imitate.expert != "oracle":
+        raise ConfigError(f"imitate.labels=optimal_set needs imitate.expert=oracle (only the exact search knows every "
+                          f"optimal action), got imitate.expert={cfg.imitate.expert}")
     _choice("data.generator", d.generator, MAP_GENERATORS)
     voxels = d.size[0] * d.size[1] * d.size[2] if len(d.size) == 3 else 0
     if d.max_obstacle_size > voxels - 2:

@@ -18,6 +18,9 @@ The oracle plans toward each episode's own target, with the experiment's eval.or
 expert instead: not optimal, but it plans without a joint search (one single-particle route per corner), also on
 maps where the oracle's search does not finish (40^3 buildings), and on 20^3 buildings and vessels it delivers
 about as cleanly as the oracle (experiments/nav_scale.md).
+With `imitate.labels=optimal_set` a label accepts every action that begins an optimal plan from its state, not
+only the one the oracle's plan took (`optimal_sets`): where several moves are equally good, one arbitrary label
+per state asks the network to guess which, and the guess spreads its mass onto its neighbours.
 With `imitate.shield` the DAgger rollouts run under the one-step shield, as a policy evaluated with eval.shield
 drives: the states it visits there are the ones worth labelling.
 Only the actor is fitted; the critic keeps its initial weights (`ppo.init_policy` and
@@ -46,7 +49,7 @@ from swarm_ppo.config import Config, validate
 from swarm_ppo.controllers import CompactionController, OracleController, PolicyController
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.gathering import compaction_plan
-from swarm_ppo.oracle import solve
+from swarm_ppo.oracle import optimal_first_actions, prepare, solve
 
 log = logging.getLogger(__name__)
 
@@ -54,7 +57,8 @@ log = logging.getLogger(__name__)
 @dataclasses.dataclass
 class Labels:
     """Labelled states: positions (N, P, 3), map_index (N,), steps taken before the state (N,), the episode's
-    target (N, 3), the observation there (N, ...) and the label, an action (N,)."""
+    target (N, 3), the observation there (N, ...), the label, an action (N,), and the actions the fit accepts
+    (N, A) bool: the label alone, or with imitate.labels=optimal_set every optimal one (`optimal_sets`)."""
 
     positions: torch.Tensor
     map_index: torch.Tensor
@@ -62,6 +66,7 @@ class Labels:
     target: torch.Tensor
     obs: torch.Tensor
     action: torch.Tensor
+    allowed: torch.Tensor
 
     def __len__(self) -> int:
         return len(self.action)
@@ -89,7 +94,8 @@ def drive(env: SwarmEnv, controller, num_episodes: int, label, progress: bool, d
         labelled = label(env, action)
         use = labelled >= 0
         kept.append(Labels(env.positions[use], env.map_index[use], env.steps[use], env.target[use], obs[use],
-                           labelled[use]))  # boolean indexing copies: the env's next step does not touch these
+                           labelled[use],  # boolean indexing copies: the env's next step does not touch these
+                           torch.nn.functional.one_hot(labelled[use], env.num_actions).bool()))
         obs, _, terminated, truncated, info = env.step(action)
         collisions += info.collisions.long()
         done = info.done_index
@@ -149,9 +155,40 @@ def compaction_labels_from_here():
     return label
 
 
+def optimal_sets(env: SwarmEnv, labels: Labels, budget: int, objective: str, progress: bool) -> torch.Tensor:
+    """(N, A) bool: every action that begins an optimal plan from each labelled state to its episode's target over
+    the steps left (`oracle.optimal_first_actions`); the label alone where a search does not finish in `budget`.
+    The oracle's tables are prepared once per map and target, for the labels that share them."""
+    allowed = labels.allowed.clone()
+    moves = env.moves.numpy()
+    keys = torch.cat([labels.map_index[:, None], labels.target], 1)  # (N, 4): the map and the target
+    groups, which = torch.unique(keys, dim=0, return_inverse=True)
+    order = torch.argsort(which, stable=True)
+    bar = tqdm(total=len(labels), desc="optimal sets", unit="label", disable=not progress)
+    for group, members in zip(groups, torch.split(order, torch.bincount(which, minlength=len(groups)).tolist()),
+                              strict=True):
+        tables = prepare(env.maps.obstacles[int(group[0])], moves, env.cfg.obstacles, group[1:].numpy(), objective)
+        for i in members.tolist():
+            found = optimal_first_actions(tables, labels.positions[i].numpy(), env.max_steps - int(labels.steps[i]),
+                                          budget)
+            if found is not None:
+                allowed[i] = torch.from_numpy(found)
+        bar.update(len(members))
+    bar.close()
+    return allowed
+
+
+def set_cross_entropy(logits: torch.Tensor, allowed: torch.Tensor) -> torch.Tensor:
+    """-log of the probability the logits (B, A) give to the allowed actions (B, A) bool, averaged over the batch;
+    with one action allowed, the cross-entropy."""
+    return -torch.logsumexp(torch.log_softmax(logits, 1).masked_fill(~allowed, -torch.inf), 1).mean()
+
+
 def fit(net: torch.nn.Module, labels: Labels, config: Config, generator: torch.Generator) -> dict:
-    """Cross-entropy of the actor's logits against the labels, `imitate.epochs` passes in shuffled minibatches.
-    Returns the last pass's mean loss and the accuracy of the fitted network's argmax on all labels."""
+    """The actor's logits fitted to the labels, `imitate.epochs` passes in shuffled minibatches: cross-entropy with
+    the label's action, or with imitate.labels=optimal_set -log of the summed probability of the allowed actions.
+    Returns the last pass's mean loss and the accuracy of the fitted network's argmax (an allowed action) on all
+    labels."""
     im = config.imitate
     optimizer = torch.optim.Adam(net.parameters(), lr=im.learning_rate)
     net.train()
@@ -159,14 +196,17 @@ def fit(net: torch.nn.Module, labels: Labels, config: Config, generator: torch.G
         total, count = 0.0, 0
         for batch in torch.randperm(len(labels), generator=generator).split(im.batch_size):
             logits, _ = net(labels.obs[batch])
-            loss = torch.nn.functional.cross_entropy(logits, labels.action[batch])
+            if im.labels == "optimal_set":
+                loss = set_cross_entropy(logits, labels.allowed[batch])
+            else:
+                loss = torch.nn.functional.cross_entropy(logits, labels.action[batch])
             optimizer.zero_grad()
             loss.backward()
             optimizer.step()
             total, count = total + loss.item() * len(batch), count + len(batch)
     net.eval()
     with torch.no_grad():
-        hits = sum(int((net(labels.obs[b])[0].argmax(1) == labels.action[b]).sum())
+        hits = sum(int(labels.allowed[b].gather(1, net(labels.obs[b])[0].argmax(1, keepdim=True)).sum())
                    for b in torch.arange(len(labels)).split(4096))
     return {"loss": total / count, "accuracy": hits / len(labels)}
 
@@ -194,14 +234,23 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
         objective = config.eval.oracle_objective  # the experiment's (steps: the block-mode target settings)
         expert = OracleController(im.oracle_budget, objective)
         along, from_here = oracle_labels_along_its_plans(expert), oracle_labels_from_here(im.oracle_budget, objective)
+    def with_sets(labels: Labels) -> Labels:
+        if im.labels == "action":
+            return labels
+        return dataclasses.replace(labels, allowed=optimal_sets(env, labels, im.oracle_budget,
+                                                                config.eval.oracle_objective, progress))
+
     labels, outcome = drive(env, expert, im.episodes, along, progress, im.expert)
+    labels = with_sets(labels)
     rows = []
     for round_ in range(im.dagger_rounds + 1):
         if round_:
             more, outcome = drive(env, PolicyController(net, greedy=False, shield=im.shield), im.dagger_episodes,
                                   from_here, progress, f"dagger {round_}")
-            labels = labels.join(more)
+            labels = labels.join(with_sets(more))
         row = {"round": round_, "labels": len(labels), **{f"rollout_{k}": v for k, v in outcome.items()},
+               **({"allowed_per_label": float(labels.allowed.sum(1).float().mean())} if im.labels == "optimal_set"
+                  else {}),
                **fit(net, labels, config, generator)}
         rows.append(row)
         log.info("round %d: %s", round_, row)

@@ -352,3 +352,45 @@ def solve(obstacles: np.ndarray, starts: np.ndarray, moves: np.ndarray, mode: st
     (x, y, z) to deliver to, default t.
     """
     return search(prepare(obstacles, moves, mode, target, objective), starts, horizon, budget)
+
+
+
+def optimal_first_actions(tables: Tables, starts: np.ndarray, horizon: int, budget: int = 200_000
+                          ) -> np.ndarray | None:
+    """(A,) bool: every action that begins an optimal plan from the start set `starts` (P, 3) within `horizon`
+    actions (`search` returns one of them). By Bellman's equation on the search's own cost (collisions, then steps;
+    steps alone for objective="steps"): action a is optimal iff its collisions plus those of the optimum from its
+    successor within horizon - 1, and one step plus that optimum's steps, equal the optimum from the start.
+    Each successor is searched within the optimum's steps - 1 only, which decides the same: no plan from it within
+    horizon - 1 beats (optimum - its first move) (the start would then have a better one), and a plan that equals
+    it fits in those steps. Successors whose heuristic bound exceeds the optimum are not searched. None where no
+    plan delivers, where the start set is delivered already, or where a search does not finish within `budget`
+    (the set would not be exact)."""
+    starts = np.asarray(starts, dtype=np.int64).reshape(-1, 3)
+    if (starts < 0).any() or (starts >= np.array(tables.shape)).any():
+        raise ValueError(f"starts must lie inside the map {tables.shape}, got {starts.tolist()}")
+    nxt, searched, min_steps, min_collisions = tables.nxt, tables.searched, tables.min_steps, tables.min_collisions
+
+    def optimum(at: np.ndarray, steps: int) -> tuple[int, int] | None | bool:  # False: the search did not finish
+        found, finished, c, s, _, _ = _search(nxt, searched, min_steps, min_collisions, at, steps, budget)
+        return False if not finished else ((c, s) if found else None)
+
+    start = tables.label[np.ravel_multi_index(tuple(starts.T), tables.shape).astype(np.int32)]
+    best = optimum(start, horizon)
+    if not best or best[1] == 0:
+        return None
+    allowed = np.zeros(nxt.shape[1], dtype=bool)
+    seen: dict[tuple[int, ...], tuple[int, int] | None | bool] = {}
+    for a in range(nxt.shape[1]):
+        after = np.sort(nxt[start, a])  # delivered particles stay on the target, which is absorbing
+        first = int(searched[start, a].sum())  # the target's row of `searched` is zero
+        if (first + int(min_collisions[after].sum()), 1 + int(min_steps[after].max())) > best:
+            continue  # even the heuristic's bound from the successor is worse than the optimum
+        key = tuple(after.tolist())
+        if key not in seen:
+            seen[key] = optimum(after, best[1] - 1)
+        rest = seen[key]
+        if rest is False:
+            return None
+        allowed[a] = rest is not None and (first + rest[0], 1 + rest[1]) == best
+    return allowed

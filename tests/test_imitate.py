@@ -316,3 +316,58 @@ def test_shielded_dagger_rollouts_take_only_safe_actions(tmp_path, monkeypatch):
     seen.update(steps=0, unsafe=0)
     imitate(compose_config(*TINY, *rounds), tmp_path / "plain")  # a barely fitted policy bumps into obstacles
     assert seen["steps"] > 0 and seen["unsafe"] > 0, seen
+
+
+@pytest.mark.parametrize("experiment", ["nav1", "target1_block"])
+def test_optimal_sets_hold_the_label_and_exactly_the_optimal_moves(experiment):
+    """imitate.labels=optimal_set: each label's set holds the oracle's own action, and an action is in it iff one
+    step of it in the env (env.successors), then a fresh plan from there over the steps left, costs the optimum of
+    a fresh plan from the state (fewest collisions then steps on nav1, fewest steps on target1_block). Many
+    states have more than one optimal move."""
+    config = validate(compose_config(f"experiment={experiment}", *TINY[1:]))
+    objective = config.eval.oracle_objective
+    env = SwarmEnv(config.env, training_maps(config), 8, seed=0)
+    oracle = OracleController(objective=objective)
+    labels, _ = drive(env, oracle, 12, oracle_labels_along_its_plans(oracle), False, "")
+    allowed = imitation.optimal_sets(env, labels, 200_000, objective, False)
+    assert allowed[torch.arange(len(labels)), labels.action].all()
+    assert (allowed.sum(1) > 1).float().mean() > 0.4  # measured 0.62-0.72 over seeds 0-3
+    moves, mode = env.moves.numpy(), config.env.obstacles
+    for i in range(0, len(labels), 9):
+        grid, target = env.maps.obstacles[int(labels.map_index[i])], labels.target[i]
+        left = env.max_steps - int(labels.steps[i])
+        here = solve(grid, labels.positions[i].numpy(), moves, mode, left, target=target.numpy(), objective=objective)
+        active = ~labels.positions[i].eq(target).all(-1)
+        for a in range(env.num_actions):
+            nxt, hit = env.successors(labels.positions[i][None], labels.map_index[i][None], env.moves[a])
+            after = torch.where(active[:, None], nxt[0], labels.positions[i])
+            first = int((hit[0] & active).sum())
+            rest = solve(grid, after.numpy(), moves, mode, left - 1, target=target.numpy(), objective=objective)
+            if objective == "steps":
+                optimal = rest.delivered and 1 + rest.steps == here.steps
+            else:
+                optimal = rest.delivered and (first + rest.collisions, 1 + rest.steps) == (here.collisions, here.steps)
+            assert bool(allowed[i, a]) == optimal, (i, a)
+
+
+def test_set_cross_entropy_is_the_log_of_the_allowed_probability():
+    logits = torch.tensor([[1.0, 2.0, 0.5], [0.0, -1.0, 3.0]])
+    one = torch.tensor([[False, True, False], [True, False, False]])
+    torch.testing.assert_close(imitation.set_cross_entropy(logits, one),
+                               torch.nn.functional.cross_entropy(logits, torch.tensor([1, 0])))
+    two = torch.tensor([[True, True, False], [False, True, True]])
+    p = torch.softmax(logits, 1)
+    expected = -(torch.log(p[0, 0] + p[0, 1]) + torch.log(p[1, 1] + p[1, 2])) / 2
+    torch.testing.assert_close(imitation.set_cross_entropy(logits, two), expected)
+
+
+def test_fitting_optimal_sets_puts_the_argmax_in_the_set(tmp_path):
+    """imitate.labels=optimal_set end to end: the run records how many actions a label allows (more than one on
+    average), and the fitted network's argmax is an optimal action on most labelled states."""
+    config = compose_config(*TINY, "imitate.episodes=24", "imitate.epochs=40", "imitate.labels=optimal_set")
+    rows = imitate(config, tmp_path)["rounds"]
+    assert rows[0]["allowed_per_label"] > 1.2 and rows[0]["accuracy"] >= 0.9, rows
+    with pytest.raises(ConfigError, match="imitate.labels=optimal_set needs imitate.expert=oracle"):
+        validate(compose_config(*TINY, "imitate.labels=optimal_set", "imitate.expert=compaction"))
+    with pytest.raises(ConfigError, match="imitate.labels='one' is not allowed"):
+        validate(compose_config(*TINY, "imitate.labels=one"))

@@ -282,3 +282,52 @@ def test_fewest_steps_objective_matches_brute_force():
     assert shorter >= 3  # cases where fewest collisions cost steps: the two objectives differ
     with pytest.raises(ValueError, match="objective='fast' is not allowed"):
         solve(np.zeros((2, 2, 2), dtype=bool), [(0, 0, 0)], MOVES["face6"], "pass", 3, objective="fast")
+
+
+def one_step(obstacles, starts, move, mode, target):
+    """The start set after one move, and its collisions, by brute_force's rules (a particle on the target stays)."""
+    pos = np.asarray(starts, dtype=np.int64)
+    upper = np.array(obstacles.shape) - 1
+    active = ~(pos == target).all(-1)
+    dest = np.clip(pos + move, 0, upper)
+    blocked = obstacles[dest[:, 0], dest[:, 1], dest[:, 2]]
+    if mode == "pass":
+        return np.where(active[:, None], dest, pos), int((active & blocked).sum())
+    return np.where((active & ~blocked)[:, None], dest, pos), int((active & blocked).sum())
+
+
+@pytest.mark.parametrize("objective", ["collisions", "steps"])
+def test_optimal_first_actions_are_those_of_enumeration(objective):
+    """optimal_first_actions: an action is in the set iff plain enumeration from its successor, plus the move itself,
+    reaches the enumerated optimum of the start set; the search's own plan begins with one of them. Several actions
+    are optimal in many of these states (the set is not one label)."""
+    from swarm_ppo.oracle import optimal_first_actions, prepare
+    rng = np.random.default_rng(11 + (objective == "steps"))
+    fewest_steps = objective == "steps"
+    checked = several = 0
+    for _ in range(6):
+        for shape, moves_name, horizon in CASES:
+            for mode in ("pass", "block"):
+                moves = MOVES[moves_name]
+                obstacles = rng.random(shape) < 0.3
+                obstacles[0, 0, 0] = False
+                free = np.argwhere(~obstacles)
+                target = free[rng.integers(len(free))]
+                starts = free[rng.integers(len(free), size=int(rng.integers(1, 3)))]
+                allowed = optimal_first_actions(prepare(obstacles, moves, mode, target, objective), starts, horizon)
+                best = brute_force(obstacles, starts, moves, mode, horizon, target, fewest_steps)
+                if best is None or best[1] == 0:
+                    assert allowed is None
+                    continue
+                expected = np.zeros(len(moves), dtype=bool)
+                for a, move in enumerate(moves):
+                    after, hit = one_step(obstacles, starts, move, mode, target)
+                    rest = brute_force(obstacles, after, moves, mode, horizon - 1, target, fewest_steps)
+                    if rest is not None:
+                        expected[a] = (1 + rest[1] == best[1]) if fewest_steps else (hit + rest[0], 1 + rest[1]) == best
+                np.testing.assert_array_equal(allowed, expected)
+                plan = solve(obstacles, starts, moves, mode, horizon, target=target, objective=objective)
+                assert allowed[plan.actions[0]]
+                checked += 1
+                several += int(expected.sum()) > 1
+    assert checked >= 20 and several >= 5, (checked, several)
