@@ -85,7 +85,8 @@ def test_fitting_learns_the_labels(tmp_path):
 
 @pytest.mark.parametrize("override, needle", [("imitate.epochs=0", "imitate.epochs=0 must be"),
                                               ("imitate.dagger_rounds=-1", "imitate.dagger_rounds=-1 must be >= 0"),
-                                              ("imitate.expert=astar", "imitate.expert='astar' is not allowed")])
+                                              ("imitate.expert=astar", "imitate.expert='astar' is not allowed"),
+                                              ("imitate.labels=one", "imitate.labels='one' is not allowed")])
 def test_bad_imitation_settings_fail_in_one_line(override, needle, tmp_path):
     with pytest.raises(ConfigError, match=needle):
         validate(compose_config(*TINY, override))
@@ -369,5 +370,3 @@ def test_fitting_optimal_sets_puts_the_argmax_in_the_set(tmp_path):
     assert rows[0]["allowed_per_label"] > 1.2 and rows[0]["accuracy"] >= 0.9, rows
     with pytest.raises(ConfigError, match="imitate.labels=optimal_set needs imitate.expert=oracle"):
         validate(compose_config(*TINY, "imitate.labels=optimal_set", "imitate.expert=compaction"))
-    with pytest.raises(ConfigError, match="imitate.labels='one' is not allowed"):
-        validate(compose_config(*TINY, "imitate.labels=one"))
