@@ -234,6 +234,7 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
         objective = config.eval.oracle_objective  # the experiment's (steps: the block-mode target settings)
         expert = OracleController(im.oracle_budget, objective)
         along, from_here = oracle_labels_along_its_plans(expert), oracle_labels_from_here(im.oracle_budget, objective)
+
     def with_sets(labels: Labels) -> Labels:
         if im.labels == "action":
             return labels

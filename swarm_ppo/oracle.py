@@ -317,8 +317,8 @@ def prepare(obstacles: np.ndarray, moves: np.ndarray, mode: str, target=None,
     return Tables(obstacles.shape, objective, nxt, hit, searched, min_steps, min_collisions, label)
 
 
-def search(tables: Tables, starts: np.ndarray, horizon: int, budget: int = 200_000) -> OracleResult:
-    """`solve` on prepared tables: the plan for the start set `starts` (P, 3) within `horizon` actions."""
+def _start_ids(tables: Tables, starts: np.ndarray, horizon: int, budget: int) -> np.ndarray:
+    """(P,) int32 the search's voxel ids of the start set (P, 3), after checking it and the search's limits."""
     starts = np.asarray(starts, dtype=np.int64).reshape(-1, 3)
     if (starts < 0).any() or (starts >= np.array(tables.shape)).any():
         raise ValueError(f"starts must lie inside the map {tables.shape}, got {starts.tolist()}")
@@ -327,8 +327,13 @@ def search(tables: Tables, starts: np.ndarray, horizon: int, budget: int = 200_0
     p = len(starts)
     if (2 * p * horizon + 1) * (horizon + 1) >= 1 << _F_BITS:
         raise ValueError(f"{p} particles with horizon={horizon} overflow the heap key; shorten the horizon")
+    return tables.label[np.ravel_multi_index(tuple(starts.T), tables.shape).astype(np.int32)]
+
+
+def search(tables: Tables, starts: np.ndarray, horizon: int, budget: int = 200_000) -> OracleResult:
+    """`solve` on prepared tables: the plan for the start set `starts` (P, 3) within `horizon` actions."""
+    start = _start_ids(tables, starts, horizon, budget)
     nxt, hit, goal = tables.nxt, tables.hit, len(tables.nxt) - 1
-    start = tables.label[np.ravel_multi_index(tuple(starts.T), tables.shape).astype(np.int32)]
     found, optimal, collisions, steps, actions, expanded = _search(nxt, tables.searched, tables.min_steps,
                                                                    tables.min_collisions, start, horizon, budget)
     if found and tables.objective == "steps":
@@ -354,7 +359,6 @@ def solve(obstacles: np.ndarray, starts: np.ndarray, moves: np.ndarray, mode: st
     return search(prepare(obstacles, moves, mode, target, objective), starts, horizon, budget)
 
 
-
 def optimal_first_actions(tables: Tables, starts: np.ndarray, horizon: int, budget: int = 200_000
                           ) -> np.ndarray | None:
     """(A,) bool: every action that begins an optimal plan from the start set `starts` (P, 3) within `horizon`
@@ -366,16 +370,13 @@ def optimal_first_actions(tables: Tables, starts: np.ndarray, horizon: int, budg
     it fits in those steps. Successors whose heuristic bound exceeds the optimum are not searched. None where no
     plan delivers, where the start set is delivered already, or where a search does not finish within `budget`
     (the set would not be exact)."""
-    starts = np.asarray(starts, dtype=np.int64).reshape(-1, 3)
-    if (starts < 0).any() or (starts >= np.array(tables.shape)).any():
-        raise ValueError(f"starts must lie inside the map {tables.shape}, got {starts.tolist()}")
+    start = _start_ids(tables, starts, horizon, budget)
     nxt, searched, min_steps, min_collisions = tables.nxt, tables.searched, tables.min_steps, tables.min_collisions
 
     def optimum(at: np.ndarray, steps: int) -> tuple[int, int] | None | bool:  # False: the search did not finish
         found, finished, c, s, _, _ = _search(nxt, searched, min_steps, min_collisions, at, steps, budget)
         return False if not finished else ((c, s) if found else None)
 
-    start = tables.label[np.ravel_multi_index(tuple(starts.T), tables.shape).astype(np.int32)]
     best = optimum(start, horizon)
     if not best or best[1] == 0:
         return None

@@ -364,7 +364,9 @@ def test_set_cross_entropy_is_the_log_of_the_allowed_probability():
 
 def test_fitting_optimal_sets_puts_the_argmax_in_the_set(tmp_path):
     """imitate.labels=optimal_set end to end: the run records how many actions a label allows (more than one on
-    average), and the fitted network's argmax is an optimal action on most labelled states."""
+    average), and the fitted network's argmax is an optimal action on most labelled states. Measured over seeds 0-3,
+    with two threads and with one (other rounding: the losses differ from the 8th digit): 2.18-2.20 actions per
+    label, accuracy 0.991 on every seed, so 1.2 and 0.9 leave 0.98 and 0.09."""
     config = compose_config(*TINY, "imitate.episodes=24", "imitate.epochs=40", "imitate.labels=optimal_set")
     rows = imitate(config, tmp_path)["rounds"]
     assert rows[0]["allowed_per_label"] > 1.2 and rows[0]["accuracy"] >= 0.9, rows
