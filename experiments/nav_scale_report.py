@@ -53,7 +53,8 @@ def oracle_gap(row: dict, oracle: dict) -> dict | None:
     return mean_normal_ci((clean_delivery(row).astype(float) - clean_delivery(oracle))[solved])
 
 
-OBSERVATION_KEYS = ("ego_others", "ego_position")  # env keys of what an ego network sees (checkpoint.POLICY_KEYS)
+# env keys of what an ego network sees (checkpoint.POLICY_KEYS)
+OBSERVATION_KEYS = ("ego_others", "ego_position", "ego_swarm")
 
 
 def check_same_maps(setting: str, results: dict[str, dict]) -> None:

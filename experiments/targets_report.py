@@ -61,13 +61,17 @@ LEVERS = {"target1": {"120k": "120,000 episodes instead of 30,000",
                       "dagger3s_shield": "the dagger3s clone evaluated under eval.shield",
                       "dagger3s_shield_norevisit": "the dagger3s clone evaluated under eval.shield and "
                                                    "eval.avoid_revisits",
-                      "compaction2_shield": "the compaction2 clone evaluated under eval.shield"}}
+                      "compaction2_shield": "the compaction2 clone evaluated under eval.shield",
+                      "dagger3ssets": "no PPO: cloned as dagger3s, every label the set of all optimal first actions "
+                                      "(imitate.labels=optimal_set; fewest collisions, then steps)",
+                      "dagger3ssets_shield_norevisit": "the dagger3ssets clone evaluated under eval.shield and "
+                                                       "eval.avoid_revisits"}}
 # A lever measured on another lever's run is shown beside that run instead of the setting's own
 LEVER_BASES = {"120k_shield": "120k", "120k_norevisit": "120k", "120k_shield_norevisit": "120k",
                "120k_rerun_norevisit": "120k_rerun", "120k_rerun_shield_norevisit": "120k_rerun",
                "dagger1_shield": "dagger1", "dagger1_norevisit": "dagger1", "dagger3s_shield": "dagger3s",
                "dagger3_shield": "dagger3", "dagger3_norevisit": "dagger3", "dagger1sets_norevisit": "dagger1sets",
-               "dagger3s_shield_norevisit": "dagger3s",
+               "dagger3s_shield_norevisit": "dagger3s", "dagger3ssets_shield_norevisit": "dagger3ssets",
                "compaction2_shield": "compaction2"}
 # the columns `row` fills, after the first one (the controller or run), with the Markdown rule under them
 COLUMNS = ("| all delivered [95% CI] | collision-free [95% CI] | collisions / episode | median steps (delivered) | "

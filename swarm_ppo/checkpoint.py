@@ -25,8 +25,8 @@ LATEST = "latest.pt"
 # Keys that must agree between a checkpoint and the run that loads it: the network's shapes and the
 # meaning of its inputs and outputs depend on them.
 POLICY_KEYS = ("data.size", "env.moves", "env.obs", "env.ego_radius", "env.ego_others", "env.ego_position",
-               "model.kernel_size", "model.conv_channels", "model.feature_dim", "model.head_dim", "model.value_head",
-               "model.ego_actor")
+               "env.ego_swarm", "model.kernel_size", "model.conv_channels", "model.feature_dim", "model.head_dim",
+               "model.value_head", "model.ego_actor")
 # An env.obs=ego network sees one fixed-size view per particle and pools over the particles, never the whole map:
 # it runs on maps of any size and shape (issue 21). The grid observations' Linear layer fixes the map size.
 EGO_MAY_CHANGE = ("data.size",)
@@ -175,7 +175,7 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
     compute = ComputeConfig(**config.get("compute", {}))
     env_cfg = EnvConfig(obs=saved["env"]["obs"], ego_radius=saved["env"]["ego_radius"],
                         target=trained_target, ego_others=saved["env"]["ego_others"],
-                        ego_position=saved["env"]["ego_position"])
+                        ego_position=saved["env"]["ego_position"], ego_swarm=saved["env"]["ego_swarm"])
     model = network.build(ModelConfig(**saved["model"]), env_cfg, tuple(saved["data"]["size"]),
                           len(move_set(saved["env"]["moves"])), compute)
     model.load_state_dict(state["model"])

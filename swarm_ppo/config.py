@@ -111,6 +111,11 @@ class EnvConfig:
     # issues 21-22: a size-free sense of where the particle is in the whole map, which a 5^3 view shows only near a
     # border and which corner compaction's moves depend on)
     ego_position: bool = False
+    # obs=ego: seven more channels, constant over the view: the undelivered swarm's bounding box relative to the
+    # particle, (min - p) / (size - 1) and (max - p) / (size - 1) per axis, and its distinct voxels over its
+    # particles (1: no two share a voxel; 1/n: one stack). Ours, issue 21: whether the swarm is gathered yet, which
+    # corner compaction's plan turns on and no per-particle channel shows
+    ego_swarm: bool = False
 
 
 @dataclass
@@ -357,6 +362,8 @@ def validate_env(e: EnvConfig, size: list[int] | tuple[int, ...]) -> None:
     if e.ego_position and e.obs != "ego":
         raise ConfigError(f"env.ego_position=true needs env.obs=ego (got {e.obs}): the grids already show where every "
                           "particle is")
+    if e.ego_swarm and e.obs != "ego":
+        raise ConfigError(f"env.ego_swarm=true needs env.obs=ego (got {e.obs}): the grids already show the whole swarm")
     if e.obs == "ego" and e.ego_radius > max(size) - 1:
         # a larger view shows only more of the outside: its tables would grow as (2r+1)^3 for nothing
         raise ConfigError(f"env.ego_radius={e.ego_radius} exceeds what maps of size {list(size)} can show: at most "
@@ -506,15 +513,23 @@ def validate(cfg: Config | DictConfig) -> Config:
 
 
 EGO_CHANNELS = 5  # obs=ego, per voxel of a particle's view: obstacle, outside, cost-to-go step, active, own distance
+SWARM_CHANNELS = 7  # env.ego_swarm: the swarm's bounding box relative to the particle (6) and its spread (1)
 
 
 def obs_channels(env: EnvConfig) -> int:
     """Observation channels: 1 for the paper's single grid, 3 for obstacle/count/path, 5 per view for ego (+1 with
-    env.ego_others, +3 with env.ego_position); the grids get one more, the target voxel, when the target is not the
-    paper's fixed corner."""
+    env.ego_others, +3 with env.ego_position, +7 with env.ego_swarm); the grids get one more, the target voxel,
+    when the target is not the paper's fixed corner."""
     marked = env.target != "corner" and env.obs != "ego"
-    ego = EGO_CHANNELS + env.ego_others + 3 * env.ego_position
+    ego = EGO_CHANNELS + env.ego_others + 3 * env.ego_position + SWARM_CHANNELS * env.ego_swarm
     return {"paper": 1, "channels": 3, "ego": ego}[env.obs] + marked
+
+
+def ego_constant_channels(others: bool, position: bool, swarm: bool) -> list[int]:
+    """The channels of an ego view that are constant over it (active, own distance, and with env.ego_position and
+    env.ego_swarm their channels, after the others' one): the network reads them once, at the view's centre."""
+    first = EGO_CHANNELS + others
+    return [3, 4, *range(first, first + 3 * position + SWARM_CHANNELS * swarm)]
 
 
 def max_steps(env: EnvConfig, size: list[int] | tuple[int, ...]) -> int:

@@ -103,7 +103,7 @@ class SwarmEnv:
             self.obs_shape = (self.num_particles, self.obs_channels, k, k, k)
             self.obs_dtype = torch.float32
             self.view_centre, self.view_offsets = self._view_index(cfg.ego_radius)
-            self.position_scale = (torch.tensor(self.size, device=dev) - 1).clamp(min=1).float()  # env.ego_position
+            self.position_scale = (torch.tensor(self.size, device=dev) - 1).clamp(min=1).float()  # ego_position, _swarm
             # one row per map, or per env (filled at the episode's start)
             rows = torch.zeros(num_envs, dtype=torch.long, device=dev) if self.per_episode else \
                 torch.arange(self.num_maps, device=dev)
@@ -213,7 +213,8 @@ class SwarmEnv:
         particle's voxel p, clipped to [-3, 3] (0 outside); active (not yet delivered), constant over the view;
         the particle's own D(p) / max_steps, constant over the view; with env.ego_others, the other undelivered
         particles on each voxel; with env.ego_position, the particle's x, y, z divided by (size - 1) on that axis,
-        three channels constant over the view. Delivered particles sit on t with D = 0.
+        three channels constant over the view; with env.ego_swarm, seven more constant ones (`_swarm_extent`).
+        Delivered particles sit on t with D = 0.
         env.ego_field=false zeroes the two cost-to-go channels. rows (B,): the view table's rows (`table_rows`)."""
         b, p = positions.shape[:2]
         k = 2 * self.cfg.ego_radius + 1
@@ -233,7 +234,28 @@ class SwarmEnv:
         if self.cfg.ego_position:
             where = positions / self.position_scale  # (B, P, 3) in [0, 1] on every map size
             channels += [axis[..., None].expand_as(step) for axis in where.unbind(-1)]
+        if self.cfg.ego_swarm:
+            channels += [value[..., None].expand_as(step) for value in self._swarm_extent(positions, active).unbind(-1)]
         return torch.stack(channels, dim=2).view(b, p, len(channels), k, k, k)  # (B, P, C, k, k, k)
+
+    def _swarm_extent(self, positions: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
+        """(B, P, 7) float32 (env.ego_swarm): the undelivered particles' bounding box relative to each particle,
+        (min - p) / (size - 1) and (max - p) / (size - 1) per axis, in [-1, 1], and their distinct voxels over
+        their count, in (0, 1]: 1 when no two share a voxel, 1/n for one stack. A swarm with nobody left reads
+        a box of zero extent at each particle and a spread of 1."""
+        b, p = positions.shape[:2]
+        mask = active[..., None]  # (B, P, 1)
+        low = torch.where(mask, positions, torch.iinfo(positions.dtype).max).amin(1, keepdim=True)  # (B, 1, 3)
+        high = torch.where(mask, positions, -1).amax(1, keepdim=True)
+        anyone = active.any(1)[:, None, None]  # (B, 1, 1)
+        low, high = torch.where(anyone, low, positions), torch.where(anyone, high, positions)  # (B, P, 3)
+        box = torch.cat([low - positions, high - positions], -1) / self.position_scale.repeat(2)  # (B, P, 6)
+        # distinct voxels: sort each env's flat indices (-1 for the delivered) and count where the value changes
+        flat = torch.where(active, (positions * self.strides).sum(-1), -1).sort(1).values  # (B, P)
+        distinct = (flat[:, 1:] != flat[:, :-1]).logical_and(flat[:, 1:] >= 0).sum(1) + (flat[:, 0] >= 0)
+        spread = distinct / active.sum(1).clamp(min=1)
+        spread = torch.where(active.any(1), spread, 1.0)  # (B,)
+        return torch.cat([box, spread[:, None, None].expand(b, p, 1)], -1).float()
 
     def _others_in_view(self, positions: torch.Tensor, active: torch.Tensor) -> torch.Tensor:
         """(B, P, k^3) float32: on each voxel of each particle's view, the undelivered particles of the same

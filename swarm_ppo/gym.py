@@ -85,14 +85,17 @@ def _observation_space(swarm: SwarmEnv) -> spaces.Box:
     """uint8 (C, X, Y, Z) with the tightest bounds of `SwarmEnv.observe`'s encoding; for env.obs=ego float32
     (P, C, k, k, k) views with each channel's bounds."""
     if swarm.cfg.obs == "ego":
-        low = [0, 0, -3, 0, 0] + [0] * swarm.cfg.ego_others + [0, 0, 0] * swarm.cfg.ego_position
+        swarm_low, swarm_high = [-1] * 6 + [0], [1] * 7  # env.ego_swarm: the box relative to the particle, spread
+        low = [0, 0, -3, 0, 0] + [0] * swarm.cfg.ego_others + [0, 0, 0] * swarm.cfg.ego_position + \
+            swarm_low * swarm.cfg.ego_swarm
         # the largest D(p) / max_steps on these maps; for random targets a bound over all targets: a cheapest
         # plan visits each voxel at most once, at 1 + w per move (unreachable voxels get at most that too)
         most = swarm.voxels * (1 + swarm.cfg.potential_collision_cost) if swarm.per_episode else \
             float(swarm.cost_flat.max())
         own = most / swarm.max_steps
         others = swarm.num_particles - 1  # env.ego_others: at most every other particle on one voxel
-        high = [1, 1, 3, 1, own] + [others] * swarm.cfg.ego_others + [1, 1, 1] * swarm.cfg.ego_position
+        high = [1, 1, 3, 1, own] + [others] * swarm.cfg.ego_others + [1, 1, 1] * swarm.cfg.ego_position + \
+            swarm_high * swarm.cfg.ego_swarm
         low, high = (np.array(b, dtype=np.float32)[None, :, None, None, None] for b in (low, high))
         return spaces.Box(np.broadcast_to(low, swarm.obs_shape), np.broadcast_to(high, swarm.obs_shape),
                           dtype=np.float32)

@@ -11,8 +11,10 @@ plans the fewest collisions, then the fewest steps, for each start set. So
 Each labelled state is kept with the observation the policy saw there, as rendered at the time, because with a
 per-episode target (env.target=random) that observation depends on a target the env forgets when the episode
 ends. That is the data set's memory: a grid observation is uint8, C * X * Y * Z bytes per label; ego views are
-float32, 4 * P * C * (2r + 1)^3 bytes per label (C = 5, + 1 with env.ego_others, + 3 with env.ego_position): 25 KB
-at 10 particles, radius 2 and C = 5, 0.5 GB per 20,000 labels.
+float32 and kept packed (`pack_views`: each channel that is constant over a view once per particle), 4 * P *
+(C_v (2r + 1)^3 + C_c) bytes per label, C_v = 3 (+ 1 with env.ego_others) channels that vary over the view and
+C_c = 2 constant ones (+ 3 with env.ego_position, + 7 with env.ego_swarm): 15 KB at 10 particles and radius 2,
+0.3 GB per 20,000 labels, whatever the constant channels.
 The oracle plans toward each episode's own target, with the experiment's eval.oracle_objective.
 `imitate.expert=compaction` takes the corner-compaction plan (`gathering.compaction_plan`, `pass` mode) as the
 expert instead: not optimal, but it plans without a joint search (one single-particle route per corner), also on
@@ -45,7 +47,7 @@ from tqdm import tqdm
 
 from swarm_ppo import checkpoint, dataset, model, process
 from swarm_ppo.cli import hydra_entry
-from swarm_ppo.config import Config, validate
+from swarm_ppo.config import Config, EnvConfig, ego_constant_channels, obs_channels, validate
 from swarm_ppo.controllers import CompactionController, OracleController, PolicyController
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.gathering import compaction_plan
@@ -78,6 +80,30 @@ class Labels:
         return Labels(*(torch.cat([a, b]) for a, b in zip(self.columns(), other.columns(), strict=True)))
 
 
+def pack_views(obs: torch.Tensor, env: EnvConfig) -> torch.Tensor:
+    """What a label keeps of an observation: a grid as it is; ego views (N, P, C, k, k, k) as (N, P, C_v k^3 + C_c),
+    the channels that vary over the view whole and each constant one once (`ego_constant_channels`)."""
+    if env.obs != "ego":
+        return obs
+    constant = ego_constant_channels(env.ego_others, env.ego_position, env.ego_swarm)
+    varying = [c for c in range(obs.shape[2]) if c not in constant]
+    return torch.cat([obs[:, :, varying].flatten(2), obs[:, :, constant, 0, 0, 0]], 2)
+
+
+def unpack_views(packed: torch.Tensor, env: EnvConfig) -> torch.Tensor:
+    """The observation `pack_views` kept, as the network reads it."""
+    if env.obs != "ego":
+        return packed
+    k, channels = 2 * env.ego_radius + 1, obs_channels(env)
+    constant = ego_constant_channels(env.ego_others, env.ego_position, env.ego_swarm)
+    varying = [c for c in range(channels) if c not in constant]
+    n, p = packed.shape[:2]
+    obs = packed.new_empty(n, p, channels, k, k, k)
+    obs[:, :, varying] = packed[..., :len(varying) * k**3].view(n, p, len(varying), k, k, k)
+    obs[:, :, constant] = packed[..., len(varying) * k**3:, None, None, None]
+    return obs
+
+
 def drive(env: SwarmEnv, controller, num_episodes: int, label, progress: bool, desc: str
           ) -> tuple[Labels, dict]:
     """Run `controller` on `env` until `num_episodes` episodes have finished, labelling the visited states.
@@ -93,7 +119,8 @@ def drive(env: SwarmEnv, controller, num_episodes: int, label, progress: bool, d
         action = controller(env, obs)
         labelled = label(env, action)
         use = labelled >= 0
-        kept.append(Labels(env.positions[use], env.map_index[use], env.steps[use], env.target[use], obs[use],
+        kept.append(Labels(env.positions[use], env.map_index[use], env.steps[use], env.target[use],
+                           pack_views(obs[use], env.cfg),
                            labelled[use],  # boolean indexing copies: the env's next step does not touch these
                            torch.nn.functional.one_hot(labelled[use], env.num_actions).bool()))
         obs, _, terminated, truncated, info = env.step(action)
@@ -195,7 +222,7 @@ def fit(net: torch.nn.Module, labels: Labels, config: Config, generator: torch.G
     for _ in range(im.epochs):
         total, count = 0.0, 0
         for batch in torch.randperm(len(labels), generator=generator).split(im.batch_size):
-            logits, _ = net(labels.obs[batch])
+            logits, _ = net(unpack_views(labels.obs[batch], config.env))
             if im.labels == "optimal_set":
                 loss = set_cross_entropy(logits, labels.allowed[batch])
             else:
@@ -206,7 +233,8 @@ def fit(net: torch.nn.Module, labels: Labels, config: Config, generator: torch.G
             total, count = total + loss.item() * len(batch), count + len(batch)
     net.eval()
     with torch.no_grad():
-        hits = sum(int(labels.allowed[b].gather(1, net(labels.obs[b])[0].argmax(1, keepdim=True)).sum())
+        hits = sum(int(labels.allowed[b].gather(1, net(unpack_views(labels.obs[b], config.env))[0].argmax(
+            1, keepdim=True)).sum())
                    for b in torch.arange(len(labels)).split(4096))
     return {"loss": total / count, "accuracy": hits / len(labels)}
 

@@ -18,7 +18,7 @@ from torch import nn
 from torch.distributions import Categorical
 
 from swarm_ppo import windows
-from swarm_ppo.config import ComputeConfig, EnvConfig, ModelConfig, obs_channels
+from swarm_ppo.config import ComputeConfig, EnvConfig, ModelConfig, ego_constant_channels, obs_channels
 from swarm_ppo.precision import uses_bf16
 from swarm_ppo.shield import mask_unsafe
 
@@ -46,15 +46,17 @@ class EgoEncoder(nn.Module):
     (B, P, C, k, k, k) -> (B, 2 * feature_dim + 1): the max and the mean of the per-particle features over
     the particles not yet delivered, and the active fraction. Max pooling lets one particle's obstacle veto a
     move for the whole swarm; pooling makes the network independent of the particle count and map size.
-    C = 5, + 1 with env.ego_others (channel 5), + 3 with env.ego_position (the last three)."""
+    C = 5, + 1 with env.ego_others (channel 5), + 3 with env.ego_position (next), + 7 with env.ego_swarm (last)."""
 
-    def __init__(self, cfg: ModelConfig, view: int, others: bool = False, position: bool = False):
+    def __init__(self, cfg: ModelConfig, view: int, others: bool = False, position: bool = False,
+                 swarm: bool = False):
         super().__init__()
         # convolved: obstacle, outside, cost-to-go step (and the other particles); the constant channels (active,
-        # own distance, and the position) enter once each, read at the view's centre
-        self.others, self.position = others, position
+        # own distance, the position and the swarm's extent) enter once each, read at the view's centre
+        self.others = others
         self.convs, width = _conv_stack(cfg, 3 + others, [view] * 3)
-        self.particle = nn.Sequential(_init(nn.Linear(width + 2 + 3 * position, cfg.feature_dim)), nn.ReLU())
+        self.constants = ego_constant_channels(others, position, swarm)
+        self.particle = nn.Sequential(_init(nn.Linear(width + len(self.constants), cfg.feature_dim)), nn.ReLU())
         self.out_dim = 2 * cfg.feature_dim + 1
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
@@ -66,10 +68,8 @@ class EgoEncoder(nn.Module):
         r = k // 2
         grids = torch.cat([obs[:, :, :3], obs[:, :, 5:6]], 2) if self.others else obs[:, :, :3]
         grids = self.convs(grids.reshape(b * p, 3 + self.others, k, k, k))  # (B*P, width)
-        scalars = obs[:, :, 3:5, r, r, r]  # (B, P, 2) active, own distance
-        if self.position:
-            scalars = torch.cat([scalars, obs[:, :, -3:, r, r, r]], 2)  # (B, P, 5) and x, y, z / (size - 1)
-        scalars = scalars.reshape(b * p, -1)
+        # (B*P, 2 [+ 3] [+ 7]) active, own distance (and x, y, z / (size - 1); and the swarm's extent)
+        scalars = obs[:, :, self.constants, r, r, r].reshape(b * p, -1)
         h = self.particle(torch.cat([grids, scalars], 1)).view(b, p, -1)  # (B, P, F)
         return h, obs[:, :, 3, r, r, r] > 0.5
 
@@ -83,7 +83,7 @@ class EgoEncoder(nn.Module):
 class ActorCritic(nn.Module):
     def __init__(self, cfg: ModelConfig, in_channels: int, map_size: tuple[int, int, int], num_actions: int,
                  ego_view: int = 0, compute: ComputeConfig | None = None, obs_mode: str = "paper",
-                 ego_others: bool = False, ego_position: bool = False):
+                 ego_others: bool = False, ego_position: bool = False, ego_swarm: bool = False):
         super().__init__()
         compute = compute or ComputeConfig()  # how it computes; `cfg` says what
         self.precision = compute.precision
@@ -99,7 +99,7 @@ class ActorCritic(nn.Module):
         self.obs_mode, self.kernel_size = obs_mode, cfg.kernel_size
         self.windows_workspace = windows.Workspace()  # buffers the windowed Linear keeps between minibatches
         if ego_view:  # obs=ego: views of side ego_view around each particle
-            self.features = EgoEncoder(cfg, ego_view, others=ego_others, position=ego_position)
+            self.features = EgoEncoder(cfg, ego_view, others=ego_others, position=ego_position, swarm=ego_swarm)
             width = self.features.out_dim
         else:
             convs, conv_width = _conv_stack(cfg, in_channels, list(map_size))
@@ -183,4 +183,4 @@ def build(cfg: ModelConfig, env: EnvConfig, map_size: tuple[int, int, int], num_
     """The actor-critic that reads the observations of `env` (`env.obs` picks the feature network)."""
     view = 2 * env.ego_radius + 1 if env.obs == "ego" else 0
     return ActorCritic(cfg, obs_channels(env), map_size, num_actions, ego_view=view, compute=compute, obs_mode=env.obs,
-                       ego_others=env.ego_others, ego_position=env.ego_position)
+                       ego_others=env.ego_others, ego_position=env.ego_position, ego_swarm=env.ego_swarm)

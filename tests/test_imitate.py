@@ -17,7 +17,14 @@ from swarm_ppo.controllers import CompactionController, OracleController
 from swarm_ppo.dataset import training_maps
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.evaluate import evaluate
-from swarm_ppo.imitate import drive, imitate, oracle_labels_along_its_plans, oracle_labels_from_here
+from swarm_ppo.imitate import (
+    drive,
+    imitate,
+    oracle_labels_along_its_plans,
+    oracle_labels_from_here,
+    pack_views,
+    unpack_views,
+)
 from swarm_ppo.oracle import solve
 from tests.test_train import compose_config
 
@@ -122,8 +129,26 @@ def test_labels_with_random_targets_keep_each_episodes_target_and_view():
         field = distances(torch.as_tensor(grid)[None], env.moves, "pass", config.env.potential_collision_cost,
                           torch.tensor([int(target[0]) * m * l + int(target[1]) * l + int(target[2])]))[0]
         flat = labels.positions[i] @ torch.tensor([m * l, l, 1])
-        centre = labels.obs[i][:, 4, 2, 2, 2]  # (P,) own D(p) / max_steps at each view's centre
+        centre = unpack_views(labels.obs[i:i + 1], config.env)[0, :, 4, 2, 2, 2]  # (P,) own D(p) / max_steps
         torch.testing.assert_close(centre, field[flat].float() / env.max_steps)
+
+
+def test_packed_views_give_back_every_observation_exactly():
+    """Labels keep ego views packed (each channel constant over a view once per particle); unpacked they equal the
+    env's views bit for bit, with every optional channel on, at states of whole episodes (so the constant channels
+    really are constant over each view), in about a quarter of the memory (512 of 2,000 numbers per particle)."""
+    config = validate(compose_config(*TARGETS, "env.ego_others=true", "env.ego_position=true", "env.ego_swarm=true"))
+    env = SwarmEnv(config.env, training_maps(config), 4, seed=0)
+    obs = env.reset()
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(12):
+        packed = pack_views(obs, config.env)
+        assert torch.equal(unpack_views(packed, config.env), obs)
+        assert packed.shape[2] == 4 * 125 + 12 and obs[0, 0].numel() == 16 * 125  # 4 varying channels of 16
+        obs, *_ = env.step(torch.randint(env.num_actions, (env.num_envs,), generator=generator))
+    grid = validate(compose_config("experiment=exp1"))
+    views = torch.randint(0, 5, (3, 1, 10, 10, 10), dtype=torch.uint8)
+    assert pack_views(views, grid.env) is views and unpack_views(views, grid.env) is views  # grids stay as they are
 
 
 def test_a_second_drive_meets_new_targets_on_the_same_maps():

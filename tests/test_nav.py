@@ -131,6 +131,62 @@ def test_ego_position_channels_hand_computed_and_read_by_the_network(tmp_path):
         validate(compose_config("experiment=exp1", "env.ego_position=true"))
 
 
+def test_ego_swarm_channels_hand_computed_brute_forced_and_read_by_the_network(tmp_path):
+    """env.ego_swarm: seven channels after the others', constant over each view: the undelivered particles'
+    bounding box relative to the particle over (size - 1) per axis, and their distinct voxels over their count.
+    A hand-computed case on a 7x5x3 map (so an axis mix-up shows), a brute-force check with delivered particles,
+    the network reads them, and a policy trained without them refuses a run with them."""
+    grid = np.zeros((1, 7, 5, 3), dtype=bool)
+    starts = [[(0, 0, 0), (6, 1, 2), (3, 4, 1), (0, 0, 0)]]  # two stacked at the origin; t = (6, 4, 2)
+    env = ego_env(grid, starts, ego_swarm=True)
+    views = env.reset()  # (1, 4, 12, 3, 3, 3)
+    assert views.shape == (1, 4, 12, 3, 3, 3)
+    # the box spans (0, 0, 0)..(6, 4, 2); seen from (6, 1, 2): min - p = (-6, -1, -2), max - p = (0, 3, 0), over
+    # (6, 4, 2); 3 distinct voxels hold the 4 particles
+    want = torch.tensor([-1, -0.25, -1, 0, 0.75, 0, 0.75])
+    torch.testing.assert_close(views[0, 1, 5:], want[:, None, None, None].expand(7, 3, 3, 3), rtol=0, atol=0)
+    torch.testing.assert_close(views[0, 0, 5:12, 0, 0, 0], torch.tensor([0, 0, 0, 1, 1, 1, 0.75]), rtol=0, atol=0)
+    torch.testing.assert_close(views[:, :, :5], ego_env(grid, starts).reset(), rtol=0, atol=0)  # the rest unchanged
+
+    target = torch.tensor([6, 4, 2])
+    rng = np.random.default_rng(0)
+    for _ in range(30):  # brute force, delivered particles (on t) included, some envs with all of them delivered
+        pos = torch.from_numpy(np.stack([rng.integers(0, 7, (4, 1)), rng.integers(0, 5, (4, 1)),
+                                         rng.integers(0, 3, (4, 1))], -1)[:, 0])[None]
+        pos[0, rng.random(4) < 0.3] = target
+        seen = env.observe(pos, env.map_index)[0, :, 5:, 0, 0, 0]  # (4, 7)
+        active = [tuple(q.tolist()) for q in pos[0] if not torch.equal(q, target)]
+        for i, q in enumerate(pos[0].tolist()):
+            if not active:
+                expected = [0.0] * 6 + [1.0]
+            else:
+                low = [min(a[d] for a in active) for d in range(3)]
+                high = [max(a[d] for a in active) for d in range(3)]
+                expected = ([(low[d] - q[d]) / (6, 4, 2)[d] for d in range(3)] +
+                            [(high[d] - q[d]) / (6, 4, 2)[d] for d in range(3)] + [len(set(active)) / len(active)])
+            torch.testing.assert_close(seen[i], torch.tensor(expected), rtol=0, atol=1e-6)
+
+    torch.manual_seed(0)
+    env_cfg = EnvConfig(obs="ego", ego_radius=2, ego_others=True, ego_swarm=True)
+    net = model.build(ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16), env_cfg, (7, 5, 3), 12)
+    obs = torch.rand(4, 3, 13, 5, 5, 5)
+    obs[:, :, 3] = 1.0  # every particle active
+    logits, _ = net(obs)
+    moved = obs.clone()
+    moved[:, :, 6:] = torch.rand(4, 3, 7, 1, 1, 1).expand(-1, -1, -1, 5, 5, 5)
+    assert not torch.allclose(net(moved)[0], logits)
+    torch.testing.assert_close(net(obs[:, [2, 0, 1]])[0], logits)
+
+    config = dataclasses.asdict(validate(compose_config("experiment=nav1")))
+    checkpoint.save_policy(config, model.build(ModelConfig(**config["model"]), EnvConfig(**config["env"]),
+                                               (10, 10, 10), 12).state_dict(), None, tmp_path / "plain.pt")
+    with_swarm = dataclasses.asdict(validate(compose_config("experiment=nav1", "env.ego_swarm=true")))
+    with pytest.raises(checkpoint.CheckpointError, match=r"env.ego_swarm: checkpoint False vs run True"):
+        checkpoint.load_policy(tmp_path / "plain.pt", with_swarm)
+    with pytest.raises(ConfigError, match=r"env.ego_swarm=true needs env.obs=ego"):
+        validate(compose_config("experiment=exp1", "env.ego_swarm=true"))
+
+
 def test_shaping_telescopes_to_the_potential_difference():
     """sum_t gamma^t F_t = gamma^T Phi(s_T) - Phi(s_0) along any trajectory (Ng et al. 1999)."""
     rng = np.random.default_rng(3)
@@ -289,9 +345,9 @@ def test_gymnasium_env_with_ego_views():
         gymnasium.make("SwarmNav-v0", render_mode="rgb_array", **kwargs)
     vector = gymnasium.make_vec("SwarmNav-v0", num_envs=3, **kwargs)
     assert vector.reset(seed=0)[0].shape == (3, 2, 5, 5, 5, 5)
-    placed = gymnasium.make("SwarmNav-v0", ego_others=True, ego_position=True, **kwargs)
+    placed = gymnasium.make("SwarmNav-v0", ego_others=True, ego_position=True, ego_swarm=True, **kwargs)
     check_env(placed.unwrapped, skip_render_check=True)  # each channel within its bounds, the position's [0, 1]
-    assert placed.reset(seed=0)[0].shape == (2, 9, 5, 5, 5)
+    assert placed.reset(seed=0)[0].shape == (2, 16, 5, 5, 5)
 
 
 SHIPPED_NAV1 = Path(__file__).resolve().parents[1] / "experiments" / "models" / "nav1.pt"
