@@ -111,6 +111,7 @@ def plot_runs(run_dirs: list[str | Path], out: str | Path, title: str | None = N
     for ax in axes:
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
+        episode_ticks(ax)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -119,6 +120,20 @@ def plot_runs(run_dirs: list[str | Path], out: str | Path, title: str | None = N
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+def episode_ticks(ax) -> None:
+    """Episode counts as 40k, 1.5M on the x axis: six-digit tick labels of a 160,000-episode run run into each
+    other at this figure width."""
+    from matplotlib.ticker import FuncFormatter
+
+    def short(value, _):
+        for scale, suffix in ((1e6, "M"), (1e3, "k")):
+            if abs(value) >= scale:
+                return f"{value / scale:g}{suffix}"
+        return f"{value:g}"
+
+    ax.xaxis.set_major_formatter(FuncFormatter(short))
 
 
 COMPARED = (("reached_all_rate", "reached-all rate"), ("collision_free_rate", "collision-free rate"),
@@ -147,6 +162,7 @@ def comparison_figure(groups: dict[str, list[str | Path]], title: str | None = N
         ax.set(xlabel="episode", title=name)
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
+        episode_ticks(ax)
     smoothing = f"running mean over {smooth} blocks" if smooth > 1 else None
     fig.suptitle("; ".join(part for part in (title, smoothing) if part))
     return fig

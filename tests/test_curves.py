@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from swarm_ppo.curves import comparison_figure, main, plot_runs, running_mean
+from swarm_ppo.curves import comparison_figure, episode_ticks, main, plot_runs, running_mean
 
 
 def write_run(path, seed):
@@ -20,6 +20,15 @@ def write_run(path, seed):
 
 def test_running_mean_by_hand():
     np.testing.assert_allclose(running_mean(np.array([1.0, 3.0, 5.0, 7.0]), 2), [1.0, 2.0, 4.0, 6.0])
+
+
+def test_episode_ticks_are_short():
+    from matplotlib.figure import Figure
+
+    ax = Figure().subplots()
+    episode_ticks(ax)
+    label = ax.xaxis.get_major_formatter()
+    assert [label(v, 0) for v in (0, 500, 2000, 160000, 1500000)] == ["0", "500", "2k", "160k", "1.5M"]
 
 
 def test_plot_several_seeds(tmp_path):
