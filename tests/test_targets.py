@@ -460,12 +460,13 @@ def test_shipped_target1_policy_delivers_anywhere(tmp_path):
 
 
 def test_shipped_target5_block_policy_delivers_anywhere(tmp_path):
-    """experiments/models/target5_block.pt (the block-mode oracle clone; experiments/targets.md) under
-    eval.avoid_revisits on 60 held-out maps and their targets, env seed 1. Measured (docs/reliability.md, `python
-    experiments/learning_margins.py target5_block_model`): over seeds 0-4 and seed 0 with oneDNN off, one thread and
-    bf16, every swarm delivered on 1.000 of the maps, sampled and greedy, each time; refused-move-free on
-    0.550-0.633 (block mode: a refused move is how a swarm gathers, so only a floor far below). The bounds leave
-    0.05 / 0.05 / 0.15 of room; 200 maps without the rule deliver 0.925 greedy."""
+    """experiments/models/target5_block.pt (the block-mode oracle clone with every optimal action as its label,
+    `target5_block_dagger1sets` seed 1; experiments/targets.md) under eval.avoid_revisits on 60 held-out maps and
+    their targets, env seed 1. Measured (docs/reliability.md, `python experiments/learning_margins.py
+    target5_block_model`): over seeds 0-4 and seed 0 with oneDNN off, one thread and bf16, every swarm delivered
+    on 1.000 of the maps, sampled and greedy, each time; refused-move-free on 0.600-0.683 (block mode: a refused
+    move is how a swarm gathers, so only a floor far below). The bounds leave 0.05 / 0.05 / 0.20 of room; 200 maps
+    without the rule deliver 0.930 greedy."""
     from tests.learning import target5_block_model_outcome
 
     outcome = target5_block_model_outcome(tmp_path, "seed=1")
