@@ -36,6 +36,8 @@ FAMILIES = {
     "compaction's clone, `eval.shield`": ("nav_mixed_compaction2_shield",),
     "compaction's clone with `env.ego_position`, `eval.shield`": ("nav_mixed_compaction2pos_shield",),
     "nav_mixed + `ppo.shield` + `env.ego_swarm`, `eval.shield`": ("nav_mixed_shield_swarm_seed0_shield",),
+    "compaction's clone with `env.ego_position` + `env.ego_swarm`, `eval.shield`": (
+        "nav_mixed_compaction2possw_shield",),
 }
 
 
