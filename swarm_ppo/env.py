@@ -103,7 +103,8 @@ class SwarmEnv:
             self.obs_shape = (self.num_particles, self.obs_channels, k, k, k)
             self.obs_dtype = torch.float32
             self.view_centre, self.view_offsets = self._view_index(cfg.ego_radius)
-            self.position_scale = (torch.tensor(self.size, device=dev) - 1).clamp(min=1).float()  # ego_position, _swarm
+            # env.ego_position and env.ego_swarm divide by it, so their channels mean the same on every map size
+            self.position_scale = (torch.tensor(self.size, device=dev) - 1).clamp(min=1).float()
             # one row per map, or per env (filled at the episode's start)
             rows = torch.zeros(num_envs, dtype=torch.long, device=dev) if self.per_episode else \
                 torch.arange(self.num_maps, device=dev)
@@ -247,14 +248,14 @@ class SwarmEnv:
         mask = active[..., None]  # (B, P, 1)
         low = torch.where(mask, positions, torch.iinfo(positions.dtype).max).amin(1, keepdim=True)  # (B, 1, 3)
         high = torch.where(mask, positions, -1).amax(1, keepdim=True)
-        anyone = active.any(1)[:, None, None]  # (B, 1, 1)
-        low, high = torch.where(anyone, low, positions), torch.where(anyone, high, positions)  # (B, P, 3)
+        anyone = active.any(1)  # (B,)
+        low, high = (torch.where(anyone[:, None, None], bound, positions) for bound in (low, high))  # (B, P, 3)
         box = torch.cat([low - positions, high - positions], -1) / self.position_scale.repeat(2)  # (B, P, 6)
         # distinct voxels: sort each env's flat indices (-1 for the delivered) and count where the value changes
         flat = torch.where(active, (positions * self.strides).sum(-1), -1).sort(1).values  # (B, P)
         distinct = (flat[:, 1:] != flat[:, :-1]).logical_and(flat[:, 1:] >= 0).sum(1) + (flat[:, 0] >= 0)
         spread = distinct / active.sum(1).clamp(min=1)
-        spread = torch.where(active.any(1), spread, 1.0)  # (B,)
+        spread = torch.where(anyone, spread, 1.0)  # (B,)
         return torch.cat([box, spread[:, None, None].expand(b, p, 1)], -1).float()
 
     def _others_in_view(self, positions: torch.Tensor, active: torch.Tensor) -> torch.Tensor:

@@ -13,7 +13,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from swarm_ppo import checkpoint, model, oracle
-from swarm_ppo.config import ComputeConfig, ConfigError, EnvConfig, ModelConfig, validate
+from swarm_ppo.config import ComputeConfig, ConfigError, EnvConfig, ModelConfig, obs_channels, validate
 from swarm_ppo.cost_to_go import cost_to_go
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.evaluate import evaluate
@@ -96,6 +96,33 @@ def test_ego_view_hand_computed():
     assert blind[:, :, [2, 4]].eq(0).all() and torch.equal(blind[:, :, [0, 1, 3]], views[:, :, [0, 1, 3]])
 
 
+def check_constant_channels_are_read(env_cfg: EnvConfig, first: int) -> None:
+    """A network for `env_cfg` reads the constant channels from `first` on (changing only them changes its logits)
+    and still ignores particle order."""
+    torch.manual_seed(0)
+    net = model.build(ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16), env_cfg, (7, 5, 3), 12)
+    channels = obs_channels(env_cfg)
+    obs = torch.rand(4, 3, channels, 5, 5, 5)
+    obs[:, :, 3] = 1.0  # every particle active
+    logits, _ = net(obs)
+    moved = obs.clone()
+    moved[:, :, first:] = torch.rand(4, 3, channels - first, 1, 1, 1).expand(-1, -1, -1, 5, 5, 5)
+    assert not torch.allclose(net(moved)[0], logits)
+    torch.testing.assert_close(net(obs[:, [2, 0, 1]])[0], logits)
+
+
+def check_a_policy_without_the_key_refuses(tmp_path, key: str) -> None:
+    """A nav1 policy saved without the boolean env `key` refuses a run with it, and the key needs env.obs=ego."""
+    config = dataclasses.asdict(validate(compose_config("experiment=nav1")))
+    checkpoint.save_policy(config, model.build(ModelConfig(**config["model"]), EnvConfig(**config["env"]),
+                                               (10, 10, 10), 12).state_dict(), None, tmp_path / "plain.pt")
+    with_key = dataclasses.asdict(validate(compose_config("experiment=nav1", f"{key}=true")))
+    with pytest.raises(checkpoint.CheckpointError, match=rf"{key}: checkpoint False vs run True"):
+        checkpoint.load_policy(tmp_path / "plain.pt", with_key)
+    with pytest.raises(ConfigError, match=rf"{key}=true needs env.obs=ego"):
+        validate(compose_config("experiment=exp1", f"{key}=true"))
+
+
 def test_ego_position_channels_hand_computed_and_read_by_the_network(tmp_path):
     """env.ego_position: three channels after the others' channel, each particle's x, y, z over (size - 1), constant
     over its view, on a map that is not a cube (so an axis mix-up shows); the network reads them (changing only them
@@ -110,25 +137,8 @@ def test_ego_position_channels_hand_computed_and_read_by_the_network(tmp_path):
     plain = ego_env(grid, starts, ego_others=True).reset()
     torch.testing.assert_close(views[:, :, :6], plain, rtol=0, atol=0)  # the other channels are unchanged
 
-    torch.manual_seed(0)
-    env_cfg = EnvConfig(obs="ego", ego_radius=2, ego_position=True)
-    net = model.build(ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16), env_cfg, (7, 5, 3), 12)
-    obs = torch.rand(4, 3, 8, 5, 5, 5)
-    obs[:, :, 3] = 1.0  # every particle active
-    logits, _ = net(obs)
-    moved = obs.clone()
-    moved[:, :, 5:] = torch.rand(4, 3, 3, 1, 1, 1).expand(-1, -1, -1, 5, 5, 5)
-    assert not torch.allclose(net(moved)[0], logits)
-    torch.testing.assert_close(net(obs[:, [2, 0, 1]])[0], logits)
-
-    config = dataclasses.asdict(validate(compose_config("experiment=nav1")))
-    checkpoint.save_policy(config, model.build(ModelConfig(**config["model"]), EnvConfig(**config["env"]),
-                                               (10, 10, 10), 12).state_dict(), None, tmp_path / "plain.pt")
-    with_position = dataclasses.asdict(validate(compose_config("experiment=nav1", "env.ego_position=true")))
-    with pytest.raises(checkpoint.CheckpointError, match=r"env.ego_position: checkpoint False vs run True"):
-        checkpoint.load_policy(tmp_path / "plain.pt", with_position)
-    with pytest.raises(ConfigError, match=r"env.ego_position=true needs env.obs=ego"):
-        validate(compose_config("experiment=exp1", "env.ego_position=true"))
+    check_constant_channels_are_read(EnvConfig(obs="ego", ego_radius=2, ego_position=True), first=5)
+    check_a_policy_without_the_key_refuses(tmp_path, "env.ego_position")
 
 
 def test_ego_swarm_channels_hand_computed_brute_forced_and_read_by_the_network(tmp_path):
@@ -166,25 +176,8 @@ def test_ego_swarm_channels_hand_computed_brute_forced_and_read_by_the_network(t
                             [(high[d] - q[d]) / (6, 4, 2)[d] for d in range(3)] + [len(set(active)) / len(active)])
             torch.testing.assert_close(seen[i], torch.tensor(expected), rtol=0, atol=1e-6)
 
-    torch.manual_seed(0)
-    env_cfg = EnvConfig(obs="ego", ego_radius=2, ego_others=True, ego_swarm=True)
-    net = model.build(ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16), env_cfg, (7, 5, 3), 12)
-    obs = torch.rand(4, 3, 13, 5, 5, 5)
-    obs[:, :, 3] = 1.0  # every particle active
-    logits, _ = net(obs)
-    moved = obs.clone()
-    moved[:, :, 6:] = torch.rand(4, 3, 7, 1, 1, 1).expand(-1, -1, -1, 5, 5, 5)
-    assert not torch.allclose(net(moved)[0], logits)
-    torch.testing.assert_close(net(obs[:, [2, 0, 1]])[0], logits)
-
-    config = dataclasses.asdict(validate(compose_config("experiment=nav1")))
-    checkpoint.save_policy(config, model.build(ModelConfig(**config["model"]), EnvConfig(**config["env"]),
-                                               (10, 10, 10), 12).state_dict(), None, tmp_path / "plain.pt")
-    with_swarm = dataclasses.asdict(validate(compose_config("experiment=nav1", "env.ego_swarm=true")))
-    with pytest.raises(checkpoint.CheckpointError, match=r"env.ego_swarm: checkpoint False vs run True"):
-        checkpoint.load_policy(tmp_path / "plain.pt", with_swarm)
-    with pytest.raises(ConfigError, match=r"env.ego_swarm=true needs env.obs=ego"):
-        validate(compose_config("experiment=exp1", "env.ego_swarm=true"))
+    check_constant_channels_are_read(EnvConfig(obs="ego", ego_radius=2, ego_others=True, ego_swarm=True), first=6)
+    check_a_policy_without_the_key_refuses(tmp_path, "env.ego_swarm")
 
 
 def test_shaping_telescopes_to_the_potential_difference():
