@@ -24,6 +24,7 @@ START_MODES = ("random", "dataset")
 VALUE_HEADS = ("tanh", "linear")
 EGO_ACTORS = ("pooled", "particle_min")
 DELIVERED_REWARDS = ("every_step", "once")
+POTENTIALS = ("sum", "compaction")  # env.potential
 TARGETS = ("corner", "random", "point")
 ROLLOUT_STORAGE = ("obs", "state")
 PRECISIONS = ("fp32", "bf16", "auto")  # auto: bf16 where the hardware has it (precision.py)
@@ -100,6 +101,11 @@ class EnvConfig:
     # Potential-based shaping F = w * (gamma * Phi(s') - Phi(s)), Phi(s) = -sum over particles of the cost-to-go
     # D (steps + potential_collision_cost * collisions to t, one particle alone); 0: off (the paper)
     reward_potential: float = 0.0
+    # the potential's kind. sum: Phi above. compaction (ours, issue 21): Phi(s) = -k * J(s) for the k undelivered
+    # particles, J the cost of corner compaction's plan from s: D of the stack's voxel once every undelivered particle
+    # shares one, else the cheapest over the map's corners of (fewest pushes that stack the swarm there + D there);
+    # so gathering before a door earns what the sum of D charges for it (pass mode only)
+    potential: str = "sum"
     potential_gamma: float = 0.99  # the gamma of F; must equal ppo.gamma for the shaping to keep the optimal policy
     potential_collision_cost: float = 10.0  # cost of one collision in D, in steps (shaping and obs=ego)
     ego_radius: int = 2  # obs=ego: each particle sees the (2r+1)^3 box around itself
@@ -355,6 +361,11 @@ def validate_env(e: EnvConfig, size: list[int] | tuple[int, ...]) -> None:
     if not e.reward_potential >= 0 or not e.potential_collision_cost >= 0:  # also refuses NaN
         raise ConfigError(f"env.reward_potential={e.reward_potential} and env.potential_collision_cost="
                           f"{e.potential_collision_cost} must be finite and >= 0")
+    if e.potential not in POTENTIALS:
+        raise ConfigError(f"env.potential={e.potential!r} is not allowed; choose one of {', '.join(POTENTIALS)}")
+    if e.potential == "compaction" and (not e.reward_potential or e.obstacles != "pass"):
+        raise ConfigError(f"env.potential=compaction needs env.reward_potential > 0 and env.obstacles=pass (got "
+                          f"{e.reward_potential} and {e.obstacles}): its pushes stack the swarm by passing obstacles")
     if e.ego_radius < 1:
         raise ConfigError(f"env.ego_radius={e.ego_radius} must be >= 1")
     if e.ego_others and e.obs != "ego":

@@ -14,6 +14,7 @@ tables with one row per map, built once, or with one row per environment, rebuil
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,7 @@ import torch
 from swarm_ppo.config import ConfigError, EnvConfig, max_steps, obs_channels, validate_env
 from swarm_ppo.cost_to_go import cost_to_go, distances
 from swarm_ppo.dataset import MapSet
+from swarm_ppo.gathering import corner_push_tables
 from swarm_ppo.moves import move_particles, move_set
 from swarm_ppo.sections import Sections
 from swarm_ppo.starts import box_cells, free_box_cells, sample_start_sets
@@ -98,6 +100,20 @@ class SwarmEnv:
             fixed = None if cfg.target == "corner" else self.fixed_target_flat.expand(self.num_maps)
             self.cost_flat = cost_to_go(self.obstacles, self.moves, cfg.obstacles, cfg.potential_collision_cost,
                                         fixed).reshape(-1)
+        if cfg.potential == "compaction":
+            # (8 * X*Y*Z,) per corner and need, the fewest pushes into it and their first action
+            # (gathering.corner_push_tables); the corners (8, 3)
+            fewest, choice = (torch.from_numpy(t).to(dev) for t in corner_push_tables(move_set(cfg.moves), self.size))
+            self.corners = torch.tensor(list(itertools.product(*[(0, u) for u in self.upper.tolist()])), device=dev)
+            self.push_fewest = fewest.reshape(-1)
+            # the push's move in the corner's frame (0 once done) and the flat index of the need it leaves
+            sign = torch.where(self.corners > 0, 1, -1).view(8, 1, 1, 1, 3)
+            step = torch.where((choice >= 0)[..., None], sign * self.moves[choice.clamp(min=0)], 0)  # (8, X, Y, Z, 3)
+            need = torch.stack(torch.meshgrid(*[torch.arange(n, device=dev) for n in self.size], indexing="ij"), -1)
+            rest = (need - step).clamp(min=0)  # (8, X, Y, Z, 3)
+            self.push_step = step.reshape(-1, 3)
+            self.push_next = (torch.arange(8, device=dev).view(8, 1, 1, 1) * self.voxels
+                              + (rest * self.strides).sum(-1)).reshape(-1)
         if cfg.obs == "ego":
             k = 2 * cfg.ego_radius + 1
             self.obs_shape = (self.num_particles, self.obs_channels, k, k, k)
@@ -165,6 +181,64 @@ class SwarmEnv:
         batch_map = map_index.view(-1, *[1] * (positions.dim() - 2))
         flat = batch_map * self.voxels + (positions * self.strides).sum(-1)
         return table.index_select(0, flat.reshape(-1)).view(flat.shape)
+
+    def potential(self, positions: torch.Tensor, active: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
+        """(B,) the shaping potential Phi of particles at `positions` (B, P, 3), `active` (B, P) the undelivered ones,
+        on the maps `map_index` (B,) (with env.target=random: the envs' own states, in order).
+        sum: -sum_p D(p) (delivered particles stand on the target, D = 0).
+        compaction: minus the cost of corner compaction's plan from here (`EnvConfig.potential`,
+        `_compaction_costs`), the cheapest of its eight corners, or k D(p) for k particles already stacked on p."""
+        rows = self.table_rows(map_index)
+        cost = self._lookup(self.cost_flat, positions, rows)  # (B, P)
+        if self.cfg.potential == "sum":
+            return -cost.sum(1)
+        k = active.sum(1)
+        low = torch.where(active[..., None], positions, torch.iinfo(positions.dtype).max).amin(1)  # (B, 3)
+        high = torch.where(active[..., None], positions, -1).amax(1)
+        stacked = (low == high).all(1)  # also false with nobody left, whose corner plans all cost 0
+        stack = torch.where(stacked, k * cost.gather(1, active.int().argmax(1, keepdim=True))[:, 0], torch.inf)
+        return -torch.minimum(stack, self._compaction_costs(positions, active, map_index, rows).amin(1))
+
+    def _compaction_costs(self, positions: torch.Tensor, active: torch.Tensor, map_index: torch.Tensor,
+                          rows: torch.Tensor) -> torch.Tensor:
+        """(B, 8) the cost of corner compaction's plan into each corner (`gathering.compaction_plan`, counted in the
+        units of D, summed over particles): push the swarm into the corner with the plan's fewest pushes (its order of
+        moves, `gathering._cover`), every moving particle paying a step per push and potential_collision_cost per
+        collision (delivered ones and those the target absorbs stop), then D of the corner for each particle left."""
+        b, p = positions.shape[:2]
+        corners = len(self.corners)
+        low = torch.where(active[..., None], positions, torch.iinfo(positions.dtype).max).amin(1)
+        high = torch.where(active[..., None], positions, -1).amax(1)
+        anyone = active.any(1)[:, None]
+        low, high = torch.where(anyone, low, 0), torch.where(anyone, high, 0)  # nobody left: nothing to push
+        # Work in each corner's frame, y = s x + (s < 0) upper: every push moves y up, so a particle's y after j
+        # pushes is min(y_0 + (the first j pushes' sum), upper) in closed form, and only the pushes need a loop.
+        sign = torch.where(self.corners > 0, 1, -1)  # (8, 3)
+        shift = (sign < 0) * self.upper
+        need = self.upper - (sign * torch.where(sign > 0, low[:, None], high[:, None]) + shift)  # (B, 8, 3)
+        at = (torch.arange(corners, device=self.device)[None] * self.voxels + (need * self.strides).sum(-1)).view(-1)
+        length = self.push_fewest.index_select(0, at).view(b, corners)
+        pushed = [torch.zeros(b, corners, 3, dtype=torch.long, device=self.device)]  # the pushes' running sums
+        for _ in range(int(length.max()) if b else 0):
+            pushed.append(pushed[-1] + self.push_step.index_select(0, at).view(b, corners, 3))
+            at = self.push_next.index_select(0, at)
+        pushed = torch.stack(pushed[1:] or pushed, 2)  # (B, 8, L, 3)
+        # int32 from here: the (B, 8, P, L, 3) paths are the largest tensors of a step
+        frame = (sign[:, None] * positions[:, None] + shift[:, None]).int()  # (B, 8, P, 3)
+        path = torch.minimum(frame[:, :, :, None] + pushed[:, :, None].int(), self.upper.int())  # (B, 8, P, L, 3)
+        # back to the map's flat voxel index, (B, 8, P, L)
+        flat = ((path - shift[:, None, None].int()) * (sign * self.strides).int()[:, None, None]).sum(-1)
+        on_target = flat == (self.target * self.strides).sum(-1).int()[:, None, None, None]
+        in_push = torch.arange(path.shape[3], device=self.device) < length[..., None, None]  # (B, 8, 1, L)
+        # a particle moves at push j while it is undelivered, not yet absorbed before j, and the push lasts
+        before = torch.cat([torch.zeros_like(on_target[..., :1]), on_target[..., :-1]], -1).cummax(-1).values
+        moves = active[:, None, :, None] & ~before & in_push
+        hit = self.obstacles_flat.index_select(0, (map_index[:, None] * self.voxels + flat.view(b, -1)).view(-1))
+        hit = hit.view(moves.shape)
+        paid = (moves.float() * (1 + self.cfg.potential_collision_cost * hit.float())).sum((2, 3))  # (B, 8)
+        left_over = (active[:, None] & ~on_target.any(-1)).sum(-1)  # (B, 8) particles the corner's D is paid for
+        route = self._lookup(self.cost_flat, self.corners.expand(b, -1, -1), rows)  # (B, 8) D of each corner
+        return paid + left_over * route
 
     def successors(self, positions: torch.Tensor, map_index: torch.Tensor,
                    shift: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -363,9 +437,9 @@ class SwarmEnv:
         reward = (c.reward_target * target + c.reward_path * on_path + c.reward_collision * collisions
                   + c.reward_distance * distance)
         if c.reward_potential:
-            # F = w (gamma Phi(s') - Phi(s)), Phi = -sum_p D(p): policy-invariant shaping (Ng et al. 1999)
-            phi_before = -self._lookup(self.cost_flat, before, rows).sum(1)
-            phi_after = -self._lookup(self.cost_flat, new_positions, rows).sum(1)
+            # F = w (gamma Phi(s') - Phi(s)): policy-invariant shaping (Ng et al. 1999)
+            phi_before = self.potential(before, active, self.map_index)
+            phi_after = self.potential(new_positions, ~self.delivered, self.map_index)
             reward = reward + c.reward_potential * (c.potential_gamma * phi_after - phi_before)
 
         terminated = self.delivered.all(1)

@@ -56,40 +56,82 @@ def _rest(r: tuple, m: tuple) -> tuple:
     return tuple(max(x - y, 0) for x, y in zip(r, m, strict=True))
 
 
-def _progress(r: tuple, m: tuple) -> bool:  # the move pushes an axis that is still short of its need
-    return any(x and y for x, y in zip(r, m, strict=True))
+# moves -> (box, fewest, choice): fewest[r], the fewest non-negative moves covering the residual requirement r, and
+# choice[r], the action a push takes there (-1 at r = 0), for every r in the box. They do not depend on the requirement
+# a push starts from, so one pair of tables per move set serves every push; they grow to the largest requirement asked
+# (plans from a DAgger round's scattered swarms ask many).
+_FEWEST: dict[tuple, tuple[tuple, np.ndarray, np.ndarray]] = {}
 
 
-# moves -> (box, fewest): fewest[r], the fewest non-negative moves covering the residual requirement r, for every
-# r in the box. It does not depend on the requirement a push starts from, so one table per move set serves every
-# push; it grows to the largest requirement asked (plans from a DAgger round's scattered swarms ask many).
-_FEWEST: dict[tuple, tuple[tuple, np.ndarray]] = {}
-
-
-def _fewest(moves: tuple, need: tuple) -> np.ndarray:
-    box, fewest = _FEWEST.get(moves, ((-1,) * len(need), None))
+def _push_tables(moves: tuple, need: tuple) -> tuple[np.ndarray, np.ndarray]:
+    box, fewest, choice = _FEWEST.get(moves, ((-1,) * len(need), None, None))
     if fewest is not None and all(n <= b for n, b in zip(need, box, strict=True)):
-        return fewest
+        return fewest, choice
     box = tuple(max(n, b) for n, b in zip(need, box, strict=True))
     pushes = _pushes(moves)
-    fewest = np.zeros([b + 1 for b in box], dtype=np.int64)
-    for r in itertools.product(*(range(b + 1) for b in box)):  # lexicographic order visits _rest(r, m) before r
-        if any(r):
-            fewest[r] = 1 + min(fewest[_rest(r, m)] for _, m in pushes if _progress(r, m))
-    _FEWEST[moves] = box, fewest
-    return fewest
+    actions = np.array([a for a, _ in pushes], dtype=np.int64)
+    fewest, choice = _tables_of_pushes(np.array([m for _, m in pushes], dtype=np.int64).reshape(-1, 3), actions, *box)
+    _FEWEST[moves] = box, fewest, choice
+    return fewest, choice
+
+
+@numba.njit(cache=True)
+def _tables_of_pushes(pushes, actions, bx, by, bz):
+    """(bx+1, by+1, bz+1) int64 tables fewest and choice. fewest[r] = 1 + min over the pushes m that push an axis
+    still short of r of fewest[max(r - m, 0)]; lexicographic order reaches every max(r - m, 0) before
+    r. choice[r]: among the pushes reaching that minimum, the one pushing the axes with the most left to go (the
+    largest r . m; the swarm travels near the diagonal), the lowest action on ties."""
+    fewest = np.zeros((bx + 1, by + 1, bz + 1), dtype=np.int64)
+    choice = np.full((bx + 1, by + 1, bz + 1), -1, dtype=np.int64)
+    for x in range(bx + 1):
+        for y in range(by + 1):
+            for z in range(bz + 1):
+                if x == 0 and y == 0 and z == 0:
+                    continue
+                best = -1
+                for k in range(len(pushes)):
+                    mx, my, mz = pushes[k, 0], pushes[k, 1], pushes[k, 2]
+                    if (x > 0 and mx > 0) or (y > 0 and my > 0) or (z > 0 and mz > 0):
+                        rest = fewest[max(x - mx, 0), max(y - my, 0), max(z - mz, 0)]
+                        if best < 0 or rest < best:
+                            best = rest
+                fewest[x, y, z] = best + 1
+                top = -1
+                for k in range(len(pushes)):  # pushes are in action order: a strictly larger r . m replaces
+                    mx, my, mz = pushes[k, 0], pushes[k, 1], pushes[k, 2]
+                    if not ((x > 0 and mx > 0) or (y > 0 and my > 0) or (z > 0 and mz > 0)):
+                        continue
+                    if fewest[max(x - mx, 0), max(y - my, 0), max(z - mz, 0)] == best:
+                        along = x * mx + y * my + z * mz
+                        if along > top:
+                            top, choice[x, y, z] = along, actions[k]
+    return fewest, choice
+
+
+def corner_push_tables(moves: np.ndarray, size) -> tuple[np.ndarray, np.ndarray]:
+    """(8, X, Y, Z) int64 tables fewest and choice for the corners of a map of `size` (in `itertools.product` order
+    of (0, size_k - 1) per axis): entry [c, dx, dy, dz] for a swarm whose farthest particle lies (dx, dy, dz) from
+    corner c along each axis, the length of the push that clamps it into c (`push_sequence`) and that push's first
+    action; the push then goes on from what its move leaves of the need."""
+    upper = tuple(int(n) - 1 for n in size)
+    fewest, choice = [], []
+    for corner in itertools.product(*[(0, u) for u in upper]):
+        signs = np.where(np.array(corner) > 0, 1, -1)
+        flipped = tuple(tuple(int(c) for c in m) for m in np.asarray(moves) * signs)
+        tables = _push_tables(flipped, upper)
+        fewest.append(tables[0][: upper[0] + 1, : upper[1] + 1, : upper[2] + 1])
+        choice.append(tables[1][: upper[0] + 1, : upper[1] + 1, : upper[2] + 1])
+    return np.stack(fewest), np.stack(choice)
 
 
 @functools.lru_cache(maxsize=4096)
 def _cover(moves: tuple, need: tuple) -> tuple:
-    fewest, pushes = _fewest(moves, need), _pushes(moves)
+    _, choice = _push_tables(moves, need)
     sequence, r = [], need
     while any(r):
-        best = [(a, m) for a, m in pushes if _progress(r, m) and fewest[_rest(r, m)] == fewest[r] - 1]
-        # among optimal moves, push the axes with the most left to go: the swarm travels near the diagonal
-        a, m = max(best, key=lambda am: (sum(x * y for x, y in zip(r, am[1], strict=True)), -am[0]))
+        a = int(choice[r])
         sequence.append(a)
-        r = _rest(r, m)
+        r = _rest(r, moves[a])
     return tuple(sequence)
 
 

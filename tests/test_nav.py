@@ -3,6 +3,7 @@ solver, the ego views and the shaping term against hand-computed values and the 
 ego network's invariances, and the learning regression test: a short nav1 run must read the map."""
 
 import dataclasses
+import itertools
 import math
 from pathlib import Path
 
@@ -12,7 +13,7 @@ import torch
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from swarm_ppo import checkpoint, model, oracle
+from swarm_ppo import checkpoint, gathering, model, oracle
 from swarm_ppo.config import ComputeConfig, ConfigError, EnvConfig, ModelConfig, obs_channels, validate
 from swarm_ppo.cost_to_go import cost_to_go
 from swarm_ppo.env import SwarmEnv
@@ -180,19 +181,26 @@ def test_ego_swarm_channels_hand_computed_brute_forced_and_read_by_the_network(t
     check_a_policy_without_the_key_refuses(tmp_path, "env.ego_swarm")
 
 
-def test_shaping_telescopes_to_the_potential_difference():
+@pytest.mark.parametrize("potential", ["sum", "compaction"])
+def test_shaping_telescopes_to_the_potential_difference(potential):
     """sum_t gamma^t F_t = gamma^T Phi(s_T) - Phi(s_0) along any trajectory (Ng et al. 1999)."""
     rng = np.random.default_rng(3)
-    grid = rng.random((1, 6, 6, 6)) < 0.25
+    size = (6, 6, 6) if potential == "sum" else (4, 3, 3)  # the compaction reference searches joint states
+    grid = rng.random((1, *size)) < 0.25
     grid[0, 0, 0, 0] = grid[0, -1, -1, -1] = False
     starts = [[(0, 0, 0), (0, 1, 0), (1, 0, 0)]]
     gamma = 0.9
     plain = ego_env(grid, starts, max_steps=500)
-    shaped = ego_env(grid, starts, max_steps=500, reward_potential=1.0, potential_gamma=gamma)
+    shaped = ego_env(grid, starts, max_steps=500, reward_potential=1.0, potential_gamma=gamma, potential=potential)
     plain.reset(), shaped.reset()
     field = cost_to_go(torch.from_numpy(grid), plain.moves, "pass", 10.0)[0]
 
     def phi(env):
+        if potential == "compaction":
+            target = tuple(n - 1 for n in size)
+            at = [target if done else tuple(q) for q, done in zip(env.positions[0].tolist(), env.delivered[0].tolist(),
+                                                                  strict=True)]
+            return compaction_potential_reference(env, grid[0], at, target)
         return -field[(env.positions * env.strides).sum(-1)].sum().item()
 
     phi_start, total = phi(shaped), 0.0
@@ -208,6 +216,74 @@ def test_shaping_telescopes_to_the_potential_difference():
         horizon, phi_end = len(actions), phi(shaped)
     assert horizon > 1
     assert math.isclose(total, gamma**horizon * phi_end - phi_start, rel_tol=1e-5, abs_tol=1e-4)
+
+
+def brute_force_pushes(swarm: list[tuple], corner: tuple, size: tuple, moves: np.ndarray) -> int:
+    """Fewest uniform moves that clamp every particle of `swarm` onto `corner` of an obstacle-free map, by
+    breadth-first search over the joint state (obstacles do not stop particles in pass mode; the target does not
+    absorb here, as in the potential's pushes)."""
+    upper = np.array(size) - 1
+    frontier, seen, depth = {tuple(swarm)}, {tuple(swarm)}, 0
+    while True:
+        if any(all(q == corner for q in state) for state in frontier):
+            return depth
+        depth, following = depth + 1, set()
+        for state in frontier:
+            for m in moves:
+                moved = tuple(tuple(int(c) for c in np.clip(np.array(q) + m, 0, upper)) for q in state)
+                if moved not in seen:
+                    seen.add(moved), following.add(moved)
+        frontier = following
+
+
+def compaction_potential_reference(env: SwarmEnv, grid: np.ndarray, positions: list[tuple], target: tuple) -> float:
+    """Phi by its definition (EnvConfig.potential), one corner and one particle at a time: the push of
+    `gathering.push_sequence` (its length checked against a breadth-first search), replayed particle by particle
+    with the movement rule written out, D from the env's field."""
+    field, w = env.cost_flat.view(env.size), env.cfg.potential_collision_cost
+    moves, upper = env.moves.numpy(), np.array(env.size) - 1
+    active = [q for q in positions if q != target]
+    plans = [len(active) * field[active[0]].item()] if active and len(set(active)) == 1 else []
+    for corner in itertools.product(*[(0, u) for u in upper]):
+        signs = np.where(np.array(corner) > 0, 1, -1)
+        need = tuple(int(n) for n in np.abs(np.array(corner) - np.array(active or [corner])).max(0))
+        push = gathering.push_sequence(moves * signs, need)
+        if active:
+            assert len(push) == brute_force_pushes(active, corner, env.size, moves)
+        cost = 0.0
+        for q in active:
+            q = np.array(q)
+            for a in push:
+                if tuple(q) == target:  # the target absorbs it
+                    break
+                q = np.clip(q + moves[a], 0, upper)
+                cost += 1 + w * grid[tuple(q)]
+            if tuple(q) != target:
+                cost += field[tuple(q)].item()  # q is the corner now
+        plans.append(cost)
+    return -min(plans)
+
+
+def test_compaction_potential_matches_a_reference():
+    rng = np.random.default_rng(5)
+    grid = rng.random((1, 4, 3, 3)) < 0.3
+    grid[0, 0, 0, 0] = grid[0, 3, 2, 2] = False
+    target = (3, 2, 2)
+    env = ego_env(grid, [[(0, 0, 0)] * 3], reward_potential=1.0, potential="compaction")
+    env.reset()
+    field = env.cost_flat.view(env.size)
+    one = torch.zeros(1, dtype=torch.long)
+    # hand-computed: three particles stacked on a voxel pay D there each (no push is cheaper: D is optimal)
+    stack = torch.tensor([[[1, 0, 0]] * 3])
+    assert env.potential(stack, torch.ones(1, 3, dtype=torch.bool), one).item() == -3 * field[1, 0, 0].item()
+    for _ in range(60):  # random swarms, delivered particles (on t) among them, some with all delivered
+        positions = [tuple(int(c) for c in rng.integers(0, (4, 3, 3))) for _ in range(3)]
+        positions = [target if rng.random() < 0.25 else q for q in positions]
+        at = torch.tensor([positions])
+        active = torch.tensor([[q != target for q in positions]])
+        got = env.potential(at, active, one).item()
+        assert math.isclose(got, compaction_potential_reference(env, grid[0], positions, target), abs_tol=1e-4), \
+            positions
 
 
 def test_ego_network_ignores_particle_order_and_delivered_particles():
@@ -279,6 +355,9 @@ def test_particle_min_actor_adds_the_lowest_active_particles_score():
     ("env.reward_potential=1 env.potential_gamma=0.9", "must equal ppo.gamma"),
     ("env.reward_potential=nan", "env.reward_potential"),
     ("env.potential_collision_cost=-1", "env.potential_collision_cost"),
+    ("env.potential=joint", "env.potential='joint' is not allowed; choose one of sum, compaction"),
+    ("env.potential=compaction env.reward_potential=0", "env.potential=compaction needs env.reward_potential > 0"),
+    ("env.potential=compaction env.obstacles=block", "env.potential=compaction needs"),
     ("env.ego_radius=0", "env.ego_radius"),
     ("env.obs=ego env.ego_radius=1 model.kernel_size=3", "model.kernel_size"),
 ])
