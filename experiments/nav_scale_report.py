@@ -30,14 +30,21 @@ BASELINES = ("follow_path", "corner", "descend", "descend_shield", "compaction",
 FAMILIES = {
     "nav5 (crowded 10³ only)": ("nav5", "nav5_amd_seed1", "nav5_amd_seed2"),
     "nav5, `eval.shield`": ("nav5_shield", "nav5_amd_seed1_shield", "nav5_amd_seed2_shield"),
+    # at 40^3 seed 0 is its rerun on the AVX2 EPYC (the first run's checkpoint was lost; float rounding differs from
+    # the first step on, so it is another sample of seed 0, evaluated only where the first run was not)
     "nav_mixed + `ppo.shield`, `eval.shield`": ("nav_mixed_shield_seed0_shield", "nav_mixed_shield_seed1_shield",
-                                                "nav_mixed_shield_seed2_shield"),
+                                                "nav_mixed_shield_seed2_shield", "nav_mixed_shield_rerun_seed0_shield"),
     "compaction's clone (nav_mixed maps)": ("nav_mixed_compaction2",),
     "compaction's clone, `eval.shield`": ("nav_mixed_compaction2_shield",),
     "compaction's clone with `env.ego_position`, `eval.shield`": ("nav_mixed_compaction2pos_shield",),
     "nav_mixed + `ppo.shield` + `env.ego_swarm`, `eval.shield`": ("nav_mixed_shield_swarm_seed0_shield",),
     "compaction's clone with `env.ego_position` + `env.ego_swarm`, `eval.shield`": (
         "nav_mixed_compaction2possw_shield",),
+    "nav_mixed + `ppo.shield` + `env.ego_swarm` + `env.potential=compaction`, `eval.shield`": (
+        "nav_mixed_shield_cpot_seed0_shield",),
+    # seed 2 as trained, its ego views computed at evaluation from D with env.potential_collision_cost=100 (the
+    # free-path distance on these maps) instead of the 10 it was trained with
+    "nav_mixed + `ppo.shield`, `eval.shield`, views of the free-path field": ("nav_mixed_shield_seed2_free_shield",),
 }
 
 
@@ -64,8 +71,11 @@ def check_same_maps(setting: str, results: dict[str, dict]) -> None:
     """Every file of a setting must come from the same maps, start seed, env and data settings: a file kept from an
     earlier version of nav_scale_eval.sh would otherwise be paired with the others."""
     def key(result):
-        # num_particles: evaluate sets it per row; the observation keys change what a policy reads, not the task
-        env = {k: v for k, v in result["env"].items() if k != "num_particles" and k not in OBSERVATION_KEYS}
+        # num_particles: evaluate sets it per row; the observation keys change what a policy reads, not the task, and
+        # so do the shaping's keys: its potential (files before it existed lack it) and the collision cost of the
+        # field D that the ego views show
+        env = {k: v for k, v in result["env"].items()
+               if k not in ("num_particles", "potential", "potential_collision_cost") and k not in OBSERVATION_KEYS}
         return json.dumps([result["maps"], env, result["data"]], sort_keys=True)
     reference_name, reference = next(iter(results.items()))
     for name, result in results.items():

@@ -27,6 +27,11 @@ TARGET1 = ("experiment=target1", f"eval.checkpoint={TARGET1_MODEL}", "eval.num_m
 TARGET5_BLOCK_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "target5_block.pt"
 TARGET5_BLOCK = ("experiment=target5_block", f"eval.checkpoint={TARGET5_BLOCK_MODEL}", "eval.num_maps=60",
                  "eval.avoid_revisits=true", *QUIET)
+# nav_mixed under ppo.shield, seed 2 (60,000 episodes; experiments/nav_scale.md), evaluated as trained: under the
+# one-step shield, 10 particles on nav_mixed's held-out mixed 20^3 maps (blobs, buildings, vessels)
+NAV_MIXED_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "nav_mixed.pt"
+NAV_MIXED = ("experiment=nav_mixed", f"eval.checkpoint={NAV_MIXED_MODEL}", "eval.num_maps=60", "eval.particles=[10]",
+             "eval.shield=true", *QUIET)
 
 
 def compose_config(*overrides):
@@ -96,6 +101,11 @@ def target1_model_outcome(run_dir, *overrides) -> dict:
 def target5_block_model_outcome(run_dir, *overrides) -> dict:
     """The shipped target5_block.pt under eval.avoid_revisits on 60 held-out maps and their targets (no training)."""
     return shipped_model_outcome(run_dir, TARGET5_BLOCK, *overrides)
+
+
+def nav_mixed_model_outcome(run_dir, *overrides) -> dict:
+    """The shipped nav_mixed.pt under eval.shield on 60 held-out mixed maps, 10 particles (no training)."""
+    return shipped_model_outcome(run_dir, NAV_MIXED, *overrides)
 
 
 def shipped_model_outcome(run_dir, setting, *overrides) -> dict:

@@ -372,6 +372,20 @@ def test_paper_experiments_keep_the_paper_reward_and_observation():
         assert env.reward_potential == 0.0 and env.obs == "paper"
 
 
+def test_shipped_nav_mixed_policy_delivers_on_mixed_maps(tmp_path):
+    """experiments/models/nav_mixed.pt (nav_mixed under ppo.shield, seed 2; experiments/nav_scale.md) under
+    eval.shield on 60 held-out mixed 20^3 maps (blobs, buildings, vessels) with 10 particles, env seed 1. Measured
+    (docs/reliability.md, `python experiments/learning_margins.py nav_mixed_model`): over seeds 0-4 and seed 0 with
+    oneDNN off, one thread and bf16, every swarm delivered on 0.850-0.883 of the maps sampled and 0.833-0.850 greedy,
+    collision-free on 1.000 each time. The bounds leave 0.10 / 0.13 / 0.05 of room; the buildings are most of what
+    it misses (experiments/nav_scale.md)."""
+    from tests.learning import nav_mixed_model_outcome
+
+    outcome = nav_mixed_model_outcome(tmp_path, "seed=1")
+    assert outcome["reached"] >= 0.75 and outcome["reached_greedy"] >= 0.70, outcome
+    assert outcome["free_learned"] >= 0.95, outcome
+
+
 def test_short_nav1_run_reads_the_map(tmp_path):
     """The learning regression test: nav1's full 30,000 episodes (fixed seed, about a minute on 2 cores), then
     the greedy policy on 300 held-out maps beside `corner` and its own action sequences replayed blind.
