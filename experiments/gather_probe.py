@@ -48,12 +48,12 @@ def probe(name: str, overrides: list[str], particles: int = 10) -> dict:
             positions[info.done_index] = info.final_positions
             delivered[info.done_index] = info.final_delivered
         active = ~delivered
-        flat = torch.where(active, (positions * env.strides).sum(-1), -1)
-        distinct = torch.tensor([len(set(row[row >= 0].tolist())) for row in flat])
+        # distinct voxels of the undelivered: the env.ego_swarm spread (distinct / count) times the count
+        distinct = (env._swarm_extent(positions, active)[:, 0, 6] * active.sum(1)).round()
         newly = ~done & (stacked_at < 0) & (distinct <= 1)
         stacked_at[newly] = step
         ending = ~done & (terminated | truncated)
-        spread_end[ending] = distinct[ending].float()
+        spread_end[ending] = distinct[ending]
         cost = env._lookup(env.cost_flat, positions, env.map_index) * active
         cost_end[ending] = (cost.sum(1) / active.sum(1).clamp(min=1))[ending]
         reached |= ~done & terminated

@@ -42,10 +42,10 @@ FAMILIES = {
         "nav_mixed_compaction2possw_shield",),
     "nav_mixed + `ppo.shield` + `env.ego_swarm` + `env.potential=compaction`, `eval.shield`": (
         "nav_mixed_shield_cpot_seed0_shield",),
-    # seed 2 as trained, its ego views computed at evaluation from D with env.potential_collision_cost=100 (the
-    # free-path distance on these maps) instead of the 10 it was trained with
     "nav_mixed + `ppo.shield` trained on the free-path field (`env.potential_collision_cost=100`), `eval.shield`": (
         "nav_mixed_shield_free_seed0_shield",),
+    # seed 2 and the seed-0 rerun as trained, their ego views computed at evaluation from D with
+    # env.potential_collision_cost=100 (the free-path distance on these maps) instead of the 10 they were trained with
     "nav_mixed + `ppo.shield`, `eval.shield`, views of the free-path field": (
         "nav_mixed_shield_seed2_free_shield", "nav_mixed_shield_rerun_seed0_free_shield"),
 }

@@ -101,10 +101,11 @@ class EnvConfig:
     # Potential-based shaping F = w * (gamma * Phi(s') - Phi(s)), Phi(s) = -sum over particles of the cost-to-go
     # D (steps + potential_collision_cost * collisions to t, one particle alone); 0: off (the paper)
     reward_potential: float = 0.0
-    # the potential's kind. sum: Phi above. compaction (ours, issue 21): Phi(s) = -k * J(s) for the k undelivered
-    # particles, J the cost of corner compaction's plan from s: D of the stack's voxel once every undelivered particle
-    # shares one, else the cheapest over the map's corners of (fewest pushes that stack the swarm there + D there);
-    # so gathering before a door earns what the sum of D charges for it (pass mode only)
+    # the potential's kind. sum: Phi above. compaction (ours, issue 21): minus the cost of corner compaction's plan
+    # from s, summed over the undelivered particles: k D(p) once all k share the voxel p, else the cheapest over the
+    # map's corners of its fewest pushes into the corner (a step plus potential_collision_cost per collision for each
+    # particle still moving) and then D of the corner for each particle left; so gathering before a door earns what
+    # the sum of D charges for it (pass mode only)
     potential: str = "sum"
     potential_gamma: float = 0.99  # the gamma of F; must equal ppo.gamma for the shaping to keep the optimal policy
     potential_collision_cost: float = 10.0  # cost of one collision in D, in steps (shaping and obs=ego)

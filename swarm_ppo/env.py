@@ -105,9 +105,10 @@ class SwarmEnv:
             # (gathering.corner_push_tables); the corners (8, 3)
             fewest, choice = (torch.from_numpy(t).to(dev) for t in corner_push_tables(move_set(cfg.moves), self.size))
             self.corners = torch.tensor(list(itertools.product(*[(0, u) for u in self.upper.tolist()])), device=dev)
+            self.corner_sign = torch.where(self.corners > 0, 1, -1)  # (8, 3): +1 where the corner is on the upper side
             self.push_fewest = fewest.reshape(-1)
             # the push's move in the corner's frame (0 once done) and the flat index of the need it leaves
-            sign = torch.where(self.corners > 0, 1, -1).view(8, 1, 1, 1, 3)
+            sign = self.corner_sign.view(8, 1, 1, 1, 3)
             step = torch.where((choice >= 0)[..., None], sign * self.moves[choice.clamp(min=0)], 0)  # (8, X, Y, Z, 3)
             need = torch.stack(torch.meshgrid(*[torch.arange(n, device=dev) for n in self.size], indexing="ij"), -1)
             rest = (need - step).clamp(min=0)  # (8, X, Y, Z, 3)
@@ -182,6 +183,14 @@ class SwarmEnv:
         flat = batch_map * self.voxels + (positions * self.strides).sum(-1)
         return table.index_select(0, flat.reshape(-1)).view(flat.shape)
 
+    @staticmethod
+    def _active_box(positions: torch.Tensor, active: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B, 3) lowest and highest coordinates of the `active` (B, P) particles at `positions` (B, P, 3); with
+        nobody active, low is the dtype's maximum and high -1."""
+        low = torch.where(active[..., None], positions, torch.iinfo(positions.dtype).max).amin(1)
+        high = torch.where(active[..., None], positions, -1).amax(1)
+        return low, high
+
     def potential(self, positions: torch.Tensor, active: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
         """(B,) the shaping potential Phi of particles at `positions` (B, P, 3), `active` (B, P) the undelivered ones,
         on the maps `map_index` (B,) (with env.target=random: the envs' own states, in order).
@@ -193,27 +202,25 @@ class SwarmEnv:
         if self.cfg.potential == "sum":
             return -cost.sum(1)
         k = active.sum(1)
-        low = torch.where(active[..., None], positions, torch.iinfo(positions.dtype).max).amin(1)  # (B, 3)
-        high = torch.where(active[..., None], positions, -1).amax(1)
+        low, high = self._active_box(positions, active)  # (B, 3)
         stacked = (low == high).all(1)  # also false with nobody left, whose corner plans all cost 0
         stack = torch.where(stacked, k * cost.gather(1, active.int().argmax(1, keepdim=True))[:, 0], torch.inf)
-        return -torch.minimum(stack, self._compaction_costs(positions, active, map_index, rows).amin(1))
+        corners = self._compaction_costs(positions, active, low, high, map_index, rows)
+        return -torch.minimum(stack, corners.amin(1))
 
-    def _compaction_costs(self, positions: torch.Tensor, active: torch.Tensor, map_index: torch.Tensor,
-                          rows: torch.Tensor) -> torch.Tensor:
+    def _compaction_costs(self, positions: torch.Tensor, active: torch.Tensor, low: torch.Tensor, high: torch.Tensor,
+                          map_index: torch.Tensor, rows: torch.Tensor) -> torch.Tensor:
         """(B, 8) the cost of corner compaction's plan into each corner (`gathering.compaction_plan`, counted in the
         units of D, summed over particles): push the swarm into the corner with the plan's fewest pushes (its order of
         moves, `gathering._cover`), every moving particle paying a step per push and potential_collision_cost per
         collision (delivered ones and those the target absorbs stop), then D of the corner for each particle left."""
         b, p = positions.shape[:2]
         corners = len(self.corners)
-        low = torch.where(active[..., None], positions, torch.iinfo(positions.dtype).max).amin(1)
-        high = torch.where(active[..., None], positions, -1).amax(1)
         anyone = active.any(1)[:, None]
         low, high = torch.where(anyone, low, 0), torch.where(anyone, high, 0)  # nobody left: nothing to push
         # Work in each corner's frame, y = s x + (s < 0) upper: every push moves y up, so a particle's y after j
         # pushes is min(y_0 + (the first j pushes' sum), upper) in closed form, and only the pushes need a loop.
-        sign = torch.where(self.corners > 0, 1, -1)  # (8, 3)
+        sign = self.corner_sign  # (8, 3)
         shift = (sign < 0) * self.upper
         need = self.upper - (sign * torch.where(sign > 0, low[:, None], high[:, None]) + shift)  # (B, 8, 3)
         at = (torch.arange(corners, device=self.device)[None] * self.voxels + (need * self.strides).sum(-1)).view(-1)
@@ -319,11 +326,10 @@ class SwarmEnv:
         their count, in (0, 1]: 1 when no two share a voxel, 1/n for one stack. A swarm with nobody left reads
         a box of zero extent at each particle and a spread of 1."""
         b, p = positions.shape[:2]
-        mask = active[..., None]  # (B, P, 1)
-        low = torch.where(mask, positions, torch.iinfo(positions.dtype).max).amin(1, keepdim=True)  # (B, 1, 3)
-        high = torch.where(mask, positions, -1).amax(1, keepdim=True)
+        low, high = self._active_box(positions, active)  # (B, 3)
         anyone = active.any(1)  # (B,)
-        low, high = (torch.where(anyone[:, None, None], bound, positions) for bound in (low, high))  # (B, P, 3)
+        # (B, P, 3); with nobody left, each particle's own voxel: a box of zero extent
+        low, high = (torch.where(anyone[:, None, None], bound[:, None], positions) for bound in (low, high))
         box = torch.cat([low - positions, high - positions], -1) / self.position_scale.repeat(2)  # (B, P, 6)
         # distinct voxels: sort each env's flat indices (-1 for the delivered) and count where the value changes
         flat = torch.where(active, (positions * self.strides).sum(-1), -1).sort(1).values  # (B, P)
