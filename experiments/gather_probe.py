@@ -2,10 +2,13 @@
 rooms20 map, when the undelivered swarm first stands on one voxel (stacked), and where the failed episodes end.
 
     python experiments/gather_probe.py NAME [override ...]   # e.g. eval.checkpoint=... eval.shield=true
+    python experiments/gather_probe.py --summary NAME [experiments/results/nav_scale/rooms20/oracle.json]
 Writes experiments/results/nav_scale/gather_probe/NAME.json: per map, reached-all, the step the swarm first stacked
-(null: never), its distinct voxels at the end, and D of its particles at the end (mean)."""
+(null: never), its distinct voxels at the end, and the mean D of its undelivered particles after every step until
+the episode ends (the last entry: at the end), from which the summary reads whether a lost swarm stalls or wanders."""
 
 import dataclasses
+import json
 import sys
 from pathlib import Path
 
@@ -39,7 +42,7 @@ def probe(name: str, overrides: list[str], particles: int = 10) -> dict:
     done = torch.zeros(b, dtype=torch.bool)
     reached = torch.zeros(b, dtype=torch.bool)
     spread_end = torch.zeros(b)
-    cost_end = torch.zeros(b)
+    cost_by_step = []  # per step (B,): mean D of the undelivered after it, NaN once the episode has ended
     for step in range(1, env.max_steps + 1):
         obs, _, terminated, truncated, info = env.step(controller(env, obs))
         # the state after this step, before any reset: info's final views hold the finished rows
@@ -55,17 +58,21 @@ def probe(name: str, overrides: list[str], particles: int = 10) -> dict:
         ending = ~done & (terminated | truncated)
         spread_end[ending] = distinct[ending]
         cost = env._lookup(env.cost_flat, positions, env.map_index) * active
-        cost_end[ending] = (cost.sum(1) / active.sum(1).clamp(min=1))[ending]
+        cost_by_step.append(torch.where(done, float("nan"), cost.sum(1) / active.sum(1).clamp(min=1)))
         reached |= ~done & terminated
         done |= ending
         if done.all():
             break
+    by_episode = torch.stack(cost_by_step, 1)  # (B, steps)
+    trajectories = [[round(float(c), 3) for c in row[~row.isnan()]] for row in by_episode]
     return {"name": name, "overrides": overrides, "particles": particles,
             "reached_all": reached.float().tolist(), "stacked_at": [None if s < 0 else int(s) for s in stacked_at],
-            "distinct_at_end": spread_end.tolist(), "mean_cost_to_go_at_end": cost_end.tolist()}
+            "distinct_at_end": spread_end.tolist(), "mean_cost_to_go_by_step": trajectories}
 
 
-def summary(result: dict) -> str:
+def summary(result: dict, oracle: dict | None = None) -> str:
+    """Where the episodes were lost; with oracle (an evaluate JSON of the oracle on the same maps and start sets,
+    results/nav_scale/rooms20/oracle.json) also on how many of the failed maps the oracle delivers cleanly."""
     reached = np.array(result["reached_all"]) > 0
     stacked = np.array([s is not None for s in result["stacked_at"]])
     failed = ~reached
@@ -73,17 +80,41 @@ def summary(result: dict) -> str:
     def mean(values, where):
         return float(np.mean(np.asarray(values, dtype=float)[where])) if where.any() else float("nan")
 
-    return (f"{result['name']}: delivered {reached.mean():.3f}; stacked at some step {stacked.mean():.3f} "
-            f"(delivered ones {mean(stacked, reached):.3f}, failed {mean(stacked, failed):.3f}); failed episodes end "
-            f"on {mean(result['distinct_at_end'], failed):.1f} voxels, mean D "
-            f"{mean(result['mean_cost_to_go_at_end'], failed):.1f}")
+    paths = result["mean_cost_to_go_by_step"]
+    # when the swarm last came closer: the step its mean D last fell below every earlier value
+    last_gain = [max([0] + [i + 1 for i in range(1, len(path)) if path[i] < min(path[:i])]) for path in paths]
+    # a stack moves as one particle, so every step after it formed on which D did not fall was lost
+    lost = [np.nan if s is None else int((np.diff(path[s - 1:]) >= 0).sum())
+            for path, s in zip(paths, result["stacked_at"], strict=True)]
+    first, last, length = ([p[0] for p in paths], [p[-1] for p in paths], [len(p) for p in paths])
+    lines = [f"{result['name']}: delivered {reached.mean():.3f}; stacked at some step {stacked.mean():.3f} (delivered "
+             f"ones {mean(stacked, reached):.3f}, failed {mean(stacked, failed):.3f})",
+             f"  mean D after the first step: delivered {mean(first, reached):.1f}, failed {mean(first, failed):.1f}; "
+             f"failed episodes end on {mean(result['distinct_at_end'], failed):.1f} voxels with mean D "
+             f"{mean(last, failed):.1f}, last came closer at step {mean(last_gain, failed):.1f} of "
+             f"{mean(length, failed):.0f}",
+             f"  steps lost after stacking (D did not fall): delivered {mean(lost, reached & stacked):.1f}, failed "
+             f"{mean(lost, failed & stacked):.1f}"]
+    if oracle is not None:
+        row = next(r for r in oracle["rows"] if r["num_particles"] == result["particles"])["episodes"]
+        clean = (np.array(row["reached_all"]) > 0) & (np.array(row["collisions"]) == 0)
+        def count(where):
+            return f"{int((where & clean).sum())} of the {int(where.sum())}"
+
+        lines.append(f"  the oracle delivers cleanly on {count(failed)} failed maps: {count(failed & ~stacked)} never "
+                     f"stacked, {count(failed & stacked)} stacked")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
+    out_dir = Path(__file__).resolve().parent / "results" / "nav_scale" / "gather_probe"
+    if sys.argv[1] == "--summary":  # --summary NAME [ORACLE_JSON]: the report of a committed probe, no rerun
+        oracle = json.loads(Path(sys.argv[3]).read_text()) if len(sys.argv) > 3 else None
+        print(summary(json.loads((out_dir / f"{sys.argv[2]}.json").read_text()), oracle))
+        sys.exit()
     name, overrides = sys.argv[1], sys.argv[2:]
     result = probe(name, overrides)
-    out = Path(__file__).resolve().parent / "results" / "nav_scale" / "gather_probe" / f"{name}.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with atomic_write(out) as f:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with atomic_write(out_dir / f"{name}.json") as f:
         f.write(strict_json(result).encode())
     print(summary(result))
