@@ -9,6 +9,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import io
+import logging
 import os
 from collections.abc import Collection
 from pathlib import Path
@@ -17,6 +18,8 @@ import torch
 
 from swarm_ppo.atomic import atomic_write
 from swarm_ppo.config import dotted_leaves
+
+log = logging.getLogger(__name__)
 
 FORMAT = "swarm_ppo.checkpoint"
 VERSION = 2
@@ -30,6 +33,10 @@ POLICY_KEYS = ("data.size", "env.moves", "env.obs", "env.ego_radius", "env.ego_o
 # An env.obs=ego network sees one fixed-size view per particle and pools over the particles, never the whole map:
 # it runs on maps of any size and shape (issue 21). The grid observations' Linear layer fixes the map size.
 EGO_MAY_CHANGE = ("data.size",)
+# Keys that change what the ego views show without changing the network: a policy may be run with other values
+# (issue 21 evaluates a policy trained on D priced at 10 per collision with the free-path field), but silently
+# showing it another field than it learned from is a trap, so a difference is logged.
+VIEW_FIELD_KEYS = ("env.potential_collision_cost",)
 # The config group of how the network and the update compute, not what (ComputeConfig): a resume or an
 # evaluation may pick any of its keys afresh.
 COMPUTE = "compute."
@@ -164,6 +171,12 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
         check_compatible(state, config, resolve(path), POLICY_KEYS,
                          f"; a network of env.obs={saved['env']['obs']} reads the whole map and runs only on maps of "
                          f"its data.size (env.obs=ego networks run on any size)")
+    if saved["env"]["obs"] == "ego" and saved["env"]["ego_field"]:
+        given = dotted_leaves(config)
+        for key in VIEW_FIELD_KEYS:
+            if key in given and given[key] != _get(saved, key):
+                log.warning("%s: %s is %s here but %s in training: its views show another cost-to-go field than the "
+                            "one it learned from", resolve(path), key, given[key], _get(saved, key))
     trained_target = saved["env"].get("target", "corner")
     run_target = config.get("env", {}).get("target", "corner")
     if saved["env"]["obs"] != "ego" and (trained_target == "corner") != (run_target == "corner"):

@@ -27,11 +27,12 @@ TARGET1 = ("experiment=target1", f"eval.checkpoint={TARGET1_MODEL}", "eval.num_m
 TARGET5_BLOCK_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "target5_block.pt"
 TARGET5_BLOCK = ("experiment=target5_block", f"eval.checkpoint={TARGET5_BLOCK_MODEL}", "eval.num_maps=60",
                  "eval.avoid_revisits=true", *QUIET)
-# nav_mixed under ppo.shield, seed 2 (60,000 episodes; experiments/nav_scale.md), evaluated as trained: under the
-# one-step shield, 10 particles on nav_mixed's held-out mixed 20^3 maps (blobs, buildings, vessels)
+# nav_mixed under ppo.shield on the free-path field (env.potential_collision_cost=100), seed 1 (60,000 episodes;
+# experiments/nav_scale.md), evaluated as trained: the same field, under the one-step shield, 10 particles on
+# nav_mixed's held-out mixed 20^3 maps (blobs, buildings, vessels)
 NAV_MIXED_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "nav_mixed.pt"
 NAV_MIXED = ("experiment=nav_mixed", f"eval.checkpoint={NAV_MIXED_MODEL}", "eval.num_maps=60", "eval.particles=[10]",
-             "eval.shield=true", *QUIET)
+             "eval.shield=true", "env.potential_collision_cost=100", *QUIET)
 
 
 def compose_config(*overrides):

@@ -373,16 +373,16 @@ def test_paper_experiments_keep_the_paper_reward_and_observation():
 
 
 def test_shipped_nav_mixed_policy_delivers_on_mixed_maps(tmp_path):
-    """experiments/models/nav_mixed.pt (nav_mixed under ppo.shield, seed 2; experiments/nav_scale.md) under
-    eval.shield on 60 held-out mixed 20^3 maps (blobs, buildings, vessels) with 10 particles, env seed 1. Measured
-    (docs/reliability.md, `python experiments/learning_margins.py nav_mixed_model`): over seeds 0-4 and seed 0 with
-    oneDNN off, one thread and bf16, every swarm delivered on 0.850-0.883 of the maps sampled and 0.833-0.850 greedy,
-    collision-free on 1.000 each time. The bounds leave 0.10 / 0.13 / 0.05 of room; the buildings are most of what
-    it misses (experiments/nav_scale.md)."""
+    """experiments/models/nav_mixed.pt (nav_mixed under ppo.shield on the free-path field, seed 1;
+    experiments/nav_scale.md) under eval.shield with the field it was trained on, on 60 held-out mixed 20^3 maps
+    (blobs, buildings, vessels) with 10 particles, env seed 1. Measured (docs/reliability.md, `python
+    experiments/learning_margins.py nav_mixed_model`): over seeds 0-4 and seed 0 with oneDNN off, one thread and
+    bf16, every swarm delivered on 0.933-0.950 of the maps sampled and 0.800 greedy, collision-free on 1.000 each
+    time. The bounds leave 0.10 / 0.10 / 0.05 of room; the buildings are most of what it misses."""
     from tests.learning import nav_mixed_model_outcome
 
     outcome = nav_mixed_model_outcome(tmp_path, "seed=1")
-    assert outcome["reached"] >= 0.75 and outcome["reached_greedy"] >= 0.70, outcome
+    assert outcome["reached"] >= 0.83 and outcome["reached_greedy"] >= 0.70, outcome
     assert outcome["free_learned"] >= 0.95, outcome
 
 
@@ -467,3 +467,16 @@ def test_a_grid_policy_still_refuses_maps_of_another_size(tmp_path):
         checkpoint.load_policy(tmp_path / "run", config)
     ego = dataclasses.asdict(validate(compose_config("experiment=nav1", "data.size=[12,12,12]")))
     assert checkpoint.load_policy(SHIPPED_NAV1, ego).features is not None  # the same key passes for ego
+
+
+def test_a_policy_shown_another_field_than_it_trained_on_is_warned_about(caplog):
+    """nav1.pt learned from D priced at 10 per collision; the free-path field (100) runs, with a warning naming
+    the key and both values, and the same price runs silently."""
+    ego = dataclasses.asdict(validate(compose_config("experiment=nav1", "env.potential_collision_cost=100")))
+    with caplog.at_level("WARNING", logger="swarm_ppo.checkpoint"):
+        checkpoint.load_policy(SHIPPED_NAV1, ego)
+    assert "env.potential_collision_cost is 100.0 here but 10.0 in training" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="swarm_ppo.checkpoint"):
+        checkpoint.load_policy(SHIPPED_NAV1, dataclasses.asdict(validate(compose_config("experiment=nav1"))))
+    assert "cost-to-go field" not in caplog.text
