@@ -45,6 +45,10 @@ FAMILIES = {
     "nav_mixed + `ppo.shield` trained on the free-path field (`env.potential_collision_cost=100`), `eval.shield`": (
         "nav_mixed_shield_free_seed0_shield", "nav_mixed_shield_free_seed1_shield",
         "nav_mixed_shield_free_seed2_shield"),
+    "nav_mixed + `ppo.shield` on the free-path field + `env.ego_swarm`, `eval.shield`": (
+        "nav_mixed_shield_free_swarm_seed0_shield",),
+    "nav_mixed + `ppo.shield` on the free-path field + `env.potential=compaction`, `eval.shield`": (
+        "nav_mixed_shield_free_cpot_seed0_shield",),
     # seed 2 and the seed-0 rerun as trained, their ego views computed at evaluation from D with
     # env.potential_collision_cost=100 (the free-path distance on these maps) instead of the 10 they were trained with
     "nav_mixed + `ppo.shield`, `eval.shield`, views of the free-path field": (
