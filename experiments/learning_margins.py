@@ -2,9 +2,9 @@
 
     python experiments/learning_margins.py nav1 --seeds 0 1 2 3 4 --perturb none
     python experiments/learning_margins.py nav1 --seeds 0 1 2 --perturb mkldnn_off threads1 bf16
-    python experiments/learning_margins.py target1_model --perturb none mkldnn_off threads1 bf16  # the shipped model
-    python experiments/learning_margins.py target5_block_model --perturb none mkldnn_off threads1 bf16
-    python experiments/learning_margins.py nav_mixed_model --perturb none mkldnn_off threads1 bf16
+    python experiments/learning_margins.py target1_model --perturb none           # a shipped model, seeds 0-4
+    python experiments/learning_margins.py target1_model --seeds 0 --perturb mkldnn_off threads1 bf16
+    (the same two for target5_block_model and nav_mixed_model)
     python experiments/learning_margins.py summary   # the table of docs/reliability.md
 
 Each run appends one JSON line {test, seed, perturb, outcome, seconds} to
