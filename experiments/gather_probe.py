@@ -1,9 +1,11 @@
 """How a swarm moves through the 20³ buildings (issue 21): per controller, over the first episode of each held-out
-rooms20 map, when the undelivered swarm first stands on one voxel (stacked), and where the failed episodes end.
+rooms20 map (10 particles unless --particles), when the undelivered swarm first stands on one voxel (stacked), and
+where the failed episodes end.
 
-    python experiments/gather_probe.py NAME [override ...]   # e.g. eval.checkpoint=... eval.shield=true
+    python experiments/gather_probe.py [--particles N] NAME [override ...]   # e.g. eval.checkpoint=... eval.shield=true
     python experiments/gather_probe.py --summary NAME [experiments/results/nav_scale/rooms20/oracle.json]
-Writes experiments/results/nav_scale/gather_probe/NAME.json: per map, reached-all, the step the swarm first stacked
+Writes experiments/results/nav_scale/gather_probe/NAME.json: the maps' record (as evaluate writes it; the summary
+refuses an oracle file of other maps), per map, reached-all, the step the swarm first stacked
 (null: never), its distinct voxels at the end, and the mean D of its undelivered particles after every step until
 the episode ends (the last entry: at the end), from which the summary reads whether a lost swarm stalls or wanders."""
 
@@ -20,7 +22,7 @@ from swarm_ppo.atomic import atomic_write, strict_json  # noqa: E402
 from swarm_ppo.config import validate  # noqa: E402
 from swarm_ppo.controllers import make_controller  # noqa: E402
 from swarm_ppo.env import SwarmEnv  # noqa: E402
-from swarm_ppo.evaluate import held_out_maps, with_start_sets  # noqa: E402
+from swarm_ppo.evaluate import held_out_maps, maps_record, with_start_sets  # noqa: E402
 from tests.learning import compose_config  # noqa: E402
 
 ROOMS20 = ("experiment=nav5", "data.generator=rooms", "data.size=[20,20,20]", "env.max_steps=null",
@@ -65,7 +67,7 @@ def probe(name: str, overrides: list[str], particles: int = 10) -> dict:
             break
     by_episode = torch.stack(cost_by_step, 1)  # (B, steps)
     trajectories = [[round(float(c), 3) for c in row[~row.isnan()]] for row in by_episode]
-    return {"name": name, "overrides": overrides, "particles": particles,
+    return {"name": name, "overrides": overrides, "particles": particles, "maps": maps_record(config, maps),
             "reached_all": reached.float().tolist(), "stacked_at": [None if s < 0 else int(s) for s in stacked_at],
             "distinct_at_end": spread_end.tolist(), "mean_cost_to_go_by_step": trajectories}
 
@@ -96,6 +98,9 @@ def summary(result: dict, oracle: dict | None = None) -> str:
              f"  steps lost after stacking (D did not fall): delivered {mean(lost, reached & stacked):.1f}, failed "
              f"{mean(lost, failed & stacked):.1f}"]
     if oracle is not None:
+        if result.get("maps") != oracle["maps"]:  # episode i is paired with the oracle's map i
+            raise SystemExit(f"{result['name']} and the oracle's file were run on different maps or start sets "
+                             f"({result.get('maps')} vs {oracle['maps']}); rerun the probe")
         row = next(r for r in oracle["rows"] if r["num_particles"] == result["particles"])["episodes"]
         clean = (np.array(row["reached_all"]) > 0) & (np.array(row["collisions"]) == 0)
         def count(where):
@@ -112,8 +117,11 @@ if __name__ == "__main__":
         oracle = json.loads(Path(sys.argv[3]).read_text()) if len(sys.argv) > 3 else None
         print(summary(json.loads((out_dir / f"{sys.argv[2]}.json").read_text()), oracle))
         sys.exit()
+    particles = 10
+    if sys.argv[1] == "--particles":  # --particles N NAME [override ...]: another swarm size than 10
+        particles, sys.argv = int(sys.argv[2]), sys.argv[:1] + sys.argv[3:]
     name, overrides = sys.argv[1], sys.argv[2:]
-    result = probe(name, overrides)
+    result = probe(name, overrides, particles)
     out_dir.mkdir(parents=True, exist_ok=True)
     with atomic_write(out_dir / f"{name}.json") as f:
         f.write(strict_json(result).encode())

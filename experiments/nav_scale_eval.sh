@@ -7,6 +7,9 @@
 #   OVERRIDES="model.ego_actor=particle_min" bash experiments/nav_scale_eval.sh nav5_pmin outputs/nav/nav5_pmin_seed0
 # and a policy under the one-step shield (eval.shield: no move that makes an undelivered particle collide):
 #   OVERRIDES="eval.shield=true" bash experiments/nav_scale_eval.sh nav5_shield experiments/models/nav5.pt
+# and the shipped nav_mixed.pt on the field it trained on, under every decision-time rule (experiments/nav_scale.md):
+#   OVERRIDES="eval.shield=true env.potential_collision_cost=100 eval.stack_descend=true eval.avoid_revisits=true" \
+#     bash experiments/nav_scale_eval.sh nav_mixed_shield_free_seed1_shield_sdar experiments/models/nav_mixed.pt
 # Settings (all on nav5's recipe and network; the maps are generated from eval.data_seed, so every controller
 # meets the same maps and start sets):
 #   crowded10    nav5's own crowded 10^3 maps, 10 and 20 particles

@@ -49,12 +49,33 @@ FAMILIES = {
         "nav_mixed_shield_free_swarm_seed0_shield",),
     "nav_mixed + `ppo.shield` on the free-path field + `env.potential=compaction`, `eval.shield`": (
         "nav_mixed_shield_free_cpot_seed0_shield",),
+    # the free-path seeds under the decision-time rules (docs/baselines.md): a stack descends the field, no revisits
+    "free-path field, `eval.shield` + `eval.stack_descend`": tuple(
+        f"nav_mixed_shield_free_seed{s}_shield_sd" for s in range(3)),
+    "free-path field, `eval.shield` + `eval.avoid_revisits`": tuple(
+        f"nav_mixed_shield_free_seed{s}_shield_ar" for s in range(3)),
+    "free-path field, `eval.shield` + `eval.stack_descend` + `eval.avoid_revisits`": tuple(
+        f"nav_mixed_shield_free_seed{s}_shield_sdar" for s in range(3)),
+    # trained with the hand-off (ppo.stack_descend), evaluated under all three rules
+    "free-path field trained with `ppo.stack_descend`, `eval.shield` + `eval.stack_descend` + `eval.avoid_revisits`": (
+        "nav_mixed_shield_free_sdtrain_seed1_shield_sdar",),
     # seed 2 and the seed-0 rerun as trained, their ego views computed at evaluation from D with
     # env.potential_collision_cost=100 (the free-path distance on these maps) instead of the 10 they were trained with
     "nav_mixed + `ppo.shield`, `eval.shield`, views of the free-path field": (
         "nav_mixed_shield_seed2_free_shield", "nav_mixed_shield_rerun_seed0_free_shield"),
 }
 
+# The shipped recipe (nav_mixed + ppo.shield on the free-path field, 3 seeds) under each set of decision-time rules
+# (short column label: family)
+RULES = {
+    "`eval.shield`": "nav_mixed + `ppo.shield` trained on the free-path field (`env.potential_collision_cost=100`), "
+                     "`eval.shield`",
+    "+ `stack_descend`": "free-path field, `eval.shield` + `eval.stack_descend`",
+    "+ `avoid_revisits`": "free-path field, `eval.shield` + `eval.avoid_revisits`",
+    "+ both": "free-path field, `eval.shield` + `eval.stack_descend` + `eval.avoid_revisits`",
+    "trained with `ppo.stack_descend`, + both": "free-path field trained with `ppo.stack_descend`, `eval.shield` + "
+                                                "`eval.stack_descend` + `eval.avoid_revisits`",
+}
 
 def clean_delivery(row: dict) -> np.ndarray:
     """Per map: 1 where every particle was delivered with no collision, else 0."""
@@ -151,13 +172,14 @@ def clean_rate(row: dict, oracle_row: dict) -> float:
     return float(clean_delivery(row).mean())
 
 
-def family_table(out, oracle_column: str, oracle_cell, measure, sign: str, needs_records: bool) -> None:
+def family_table(out, oracle_column: str, oracle_cell, measure, sign: str, needs_records: bool,
+                 families: dict[str, tuple[str, ...]] = FAMILIES) -> None:
     """One row per setting and particle count: `oracle_cell(oracle, oracle_row)`, then the best baseline's
     `measure` and each family's over its seeds (sampled / greedy). `needs_records`: skip settings whose oracle file
     predates the per-map search records."""
     print(f"| setting | P | {oracle_column} | best baseline | " +
-          " | ".join(f"{family}: sampled / greedy" for family in FAMILIES) + " |", file=out)
-    print("|---|---|---|---|" + "---|" * len(FAMILIES), file=out)
+          " | ".join(f"{family}: sampled / greedy" for family in families) + " |", file=out)
+    print("|---|---|---|---|" + "---|" * len(families), file=out)
     for setting in SETTINGS:
         folder = RESULTS / setting
         oracle = load(folder / "oracle.json")
@@ -168,18 +190,20 @@ def family_table(out, oracle_column: str, oracle_cell, measure, sign: str, needs
                        default=None)
             best_cell = "—" if best is None else f"{best[0]:{sign}.3f} (`{best[1]}`)"
             cells = [" / ".join(seed_range([v for s in stems for v in measured(folder, f"{s}_{mode}", orow, measure)],
-                                           sign) for mode in ("sampled", "greedy")) for stems in FAMILIES.values()]
+                                           sign) for mode in ("sampled", "greedy")) for stems in families.values()]
             print(f"| {setting} | {orow['num_particles']} | {oracle_cell(oracle, orow)} | {best_cell} | " +
                   " | ".join(cells) + " |", file=out)
 
 
-def summary_table(out) -> None:
+def solved_share(oracle: dict, orow: dict) -> str:
+    ep = orow["episodes"]
+    return f"{np.mean((np.array(ep['oracle_optimal']) > 0) & (np.array(ep['oracle_planned']) > 0)):.2f} of maps"
+
+
+def summary_table(out, families: dict[str, tuple[str, ...]] = FAMILIES) -> None:
     """On the maps where the oracle found its optimum: clean delivery minus the oracle's, the numbers the issue's
     targets judge."""
-    def solved(oracle, orow):
-        ep = orow["episodes"]
-        return f"{np.mean((np.array(ep['oracle_optimal']) > 0) & (np.array(ep['oracle_planned']) > 0)):.2f} of maps"
-    family_table(out, "oracle's optimum on", solved, gap_to_oracle, "+", needs_records=True)
+    family_table(out, "oracle's optimum on", solved_share, gap_to_oracle, "+", needs_records=True, families=families)
 
 
 def clean_table(out) -> None:
@@ -197,6 +221,9 @@ def result_budget(result: dict) -> str:
 
 def report() -> str:
     out = io.StringIO()
+    print("\n#### The shipped recipe under each decision-time rule: clean delivery minus the oracle's, per map, where "
+          "it found its optimum\n", file=out)
+    summary_table(out, {label: FAMILIES[family] for label, family in RULES.items()})
     print("\n#### Against the targets: clean delivery minus the oracle's, per map, where it found its optimum\n",
           file=out)
     summary_table(out)

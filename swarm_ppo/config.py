@@ -170,6 +170,10 @@ class PPOConfig:
     # Train under the one-step shield (ours; eval.shield's rule, swarm_ppo/shield.py): actions are sampled among the
     # safe ones and the update masks the same actions, so the ratio and entropy are those of the policy that acted.
     shield: bool = False
+    # Train with eval.stack_descend's hand-off (ours, issue 21; env.obs=ego): while the undelivered particles stand on
+    # one voxel, the only action allowed is the descent of the field the views show, through the same mask as the
+    # shield, so those steps carry no gradient to the actor and the policy is trained on the gathering alone.
+    stack_descend: bool = False
 
 
 @dataclass
@@ -246,6 +250,10 @@ class EvalConfig:
     # checkpoint, descend: rule out every action that leads back to a state of the episode, wherever one leads to a
     # new state, so a greedy controller cannot loop until the time limit (ours, issue 22; swarm_ppo/revisits.py)
     avoid_revisits: bool = False
+    # checkpoint with env.obs=ego: once the undelivered particles stand on one voxel, hand the stack to the descent of
+    # the cost-to-go field the views show (among the shield's safe moves): a stack moves as one particle, for which
+    # that descent is optimal (ours, issue 21; the policy lost ~8 steps per stack on the 20^3 buildings)
+    stack_descend: bool = False
     num_maps: int = 100  # held-out maps per setting; each is run once from its data-set start set
     data_seed: int = 1_000_003  # generator seed of the held-out maps; training uses data.seed
     particles: list[int] = field(default_factory=list)  # particle counts to evaluate; empty: env.num_particles
@@ -505,6 +513,13 @@ def validate(cfg: Config | DictConfig) -> Config:
             allowed = ", ".join(SHIELDED_CONTROLLERS)
             raise ConfigError(f"eval.{key}=true needs a controller that scores every action ({allowed}); "
                               f"eval.controller={ev.controller} does not")
+    if p.stack_descend and e.obs != "ego":
+        raise ConfigError(f"ppo.stack_descend=true hands stacks to the descent of the field the ego views show: it "
+                          f"needs env.obs=ego (got env.obs={e.obs})")
+    if ev.stack_descend and (ev.controller != "checkpoint" or e.obs != "ego"):
+        raise ConfigError("eval.stack_descend=true hands a stacked swarm from an ego policy to the descent of the "
+                          f"field its views show: it needs eval.controller=checkpoint and env.obs=ego (got "
+                          f"eval.controller={ev.controller}, env.obs={e.obs})")
     if e.target != "corner" and ev.controller in CORNER_CONTROLLERS:
         others = ", ".join(c for c in CONTROLLERS if c not in CORNER_CONTROLLERS)
         raise ConfigError(f"eval.controller={ev.controller} steers toward the paper's corner t; with env.target="

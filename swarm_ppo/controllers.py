@@ -323,20 +323,40 @@ def _plans(env, idx: torch.Tensor, planner) -> tuple[torch.Tensor, torch.Tensor]
     return torch.from_numpy(padded).to(env.device), lengths
 
 
+def stack_descent(env, allowed: torch.Tensor | None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(B,) bool whether the undelivered particles stand on one voxel, and (B,) the action that descends the env's
+    cost-to-go field (`env.cost_flat`, what the ego views show) from there: the lowest Bellman value, its collisions
+    (env.potential_collision_cost each) plus the cost after the move, among the `allowed` (B, A) actions (None: all;
+    ties: lowest action index). A stack moves as one particle, and for one particle this descent is an optimal path."""
+    stacked, voxel = env.stack()  # (B,), (B, 3)
+    dest, hit = env.successors(voxel[:, None, :], env.map_index, env.moves)  # (B, A, 3), (B, A)
+    value = env.cost_at(dest) + env.cfg.potential_collision_cost * hit
+    if allowed is not None:
+        value = value.masked_fill(~allowed, torch.inf)
+    return stacked, value.argmin(1)
+
+
 class PolicyController:
     """A trained network as a controller: greedy (argmax) or sampled actions. With `shield` (eval.shield) the
     actions that `safe_actions` rules out get probability 0 and the rest keep their ratios: the policy's own
     choice among the safe moves. With `avoid_revisits` (eval.avoid_revisits) the actions that lead back to a state of
-    the episode are ruled out the same way, wherever another action leads to a new one (`revisits.RevisitGuard`)."""
+    the episode are ruled out the same way, wherever another action leads to a new one (`revisits.RevisitGuard`).
+    With `stack_descend` (eval.stack_descend) a swarm stacked on one voxel takes `stack_descent`'s action instead of
+    the network's (the network still acts, so the random stream is the same with and without it)."""
 
-    def __init__(self, model: torch.nn.Module, greedy: bool, shield: bool = False, avoid_revisits: bool = False):
-        self.model, self.greedy, self.shield = model, greedy, shield
+    def __init__(self, model: torch.nn.Module, greedy: bool, shield: bool = False, avoid_revisits: bool = False,
+                 stack_descend: bool = False):
+        self.model, self.greedy, self.shield, self.stack_descend = model, greedy, shield, stack_descend
         self.guard = RevisitGuard() if avoid_revisits else None
 
     @torch.no_grad()
     def __call__(self, env, obs: torch.Tensor) -> torch.Tensor:
         allowed = _allowed(env, self.shield, self.guard)
-        return self.model.act(obs, greedy=self.greedy, safe=allowed)[0]
+        actions = self.model.act(obs, greedy=self.greedy, safe=allowed)[0]
+        if not self.stack_descend:
+            return actions
+        stacked, descent = stack_descent(env, allowed)
+        return torch.where(stacked, descent, actions)
 
 
 # The baselines by name; with "checkpoint" (a trained policy) they are config.CONTROLLERS, the values
@@ -370,7 +390,7 @@ def make_controller(config: Config):
         if not ev.checkpoint:
             raise ConfigError("eval.controller=checkpoint needs eval.checkpoint=RUN_DIR_OR_FILE")
         model = checkpoint.load_policy(ev.checkpoint, dataclasses.asdict(config), torch.device(config.device))
-        return PolicyController(model, ev.greedy, ev.shield, ev.avoid_revisits)
+        return PolicyController(model, ev.greedy, ev.shield, ev.avoid_revisits, ev.stack_descend)
     kwargs = {"oracle": {"budget": ev.oracle_budget, "objective": ev.oracle_objective},
               "random": {"seed": config.seed},
               "descend": {"shield": ev.shield, "avoid_revisits": ev.avoid_revisits}}.get(ev.controller, {})

@@ -191,6 +191,18 @@ class SwarmEnv:
         high = torch.where(active[..., None], positions, -1).amax(1)
         return low, high
 
+    def stack(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(B,) bool whether the undelivered particles all stand on one voxel (false with nobody left), and (B, 3) that
+        voxel where they do, (0, 0, 0) elsewhere."""
+        low, high = self._active_box(self.positions, ~self.delivered)
+        stacked = (low == high).all(1)
+        return stacked, torch.where(stacked[:, None], low, 0)
+
+    def cost_at(self, positions: torch.Tensor) -> torch.Tensor:
+        """(B, ...) the single-particle cost-to-go D of each env's map and target (what the ego views show, the shaping
+        potential's field) at `positions` (B, ..., 3); it exists with env.obs=ego or a shaping potential."""
+        return self._lookup(self.cost_flat, positions, self.table_rows(self.map_index))
+
     def potential(self, positions: torch.Tensor, active: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
         """(B,) the shaping potential Phi of particles at `positions` (B, P, 3), `active` (B, P) the undelivered ones,
         on the maps `map_index` (B,) (with env.target=random: the envs' own states, in order).

@@ -259,7 +259,8 @@ def episode_maps(config: Config, which: str = "heldout") -> MapSet:
 
 def controller_label(config: Config) -> str:
     ev = config.eval
-    shield = (", shielded" if ev.shield else "") + (", no revisits" if ev.avoid_revisits else "")
+    shield = (", shielded" if ev.shield else "") + (", no revisits" if ev.avoid_revisits else "") + \
+        (", stacks descend" if ev.stack_descend else "")
     if ev.controller != "checkpoint":
         return f"controller {ev.controller}{shield}"
     path = Path(ev.checkpoint)

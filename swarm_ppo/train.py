@@ -35,6 +35,7 @@ from swarm_ppo import checkpoint, dataset, model, precision, process
 from swarm_ppo.atomic import LockedError, atomic_write, exclusive_lock, strict_json
 from swarm_ppo.cli import CONFIG_DIR, Stopped, compose_config, given_keys, hydra_entry, hydra_value, unwritable
 from swarm_ppo.config import Config, ConfigError, TrainingError, dotted_leaves, validate
+from swarm_ppo.controllers import stack_descent
 from swarm_ppo.env import SwarmEnv
 from swarm_ppo.ppo import ReturnNormalizer, gae, normalize_advantages, ppo_loss
 from swarm_ppo.sections import Sections
@@ -68,7 +69,7 @@ class Rollout:
     positions: torch.Tensor | None  # (T, B, P, 3) int64
     map_index: torch.Tensor | None  # (T, B) int64
     init_log_probs: torch.Tensor | None  # (T, B, A): log pi_init(.|obs), where ppo.init_kl_coef > 0
-    safe: torch.Tensor | None  # (T, B, A) bool: the actions the shield allowed, where ppo.shield
+    safe: torch.Tensor | None  # (T, B, A) bool: the actions allowed, where ppo.shield or ppo.stack_descend
 
     @classmethod
     def allocate(cls, steps: int, env: SwarmEnv, storage: str, keep_init_log_probs: bool = False,
@@ -129,7 +130,8 @@ class Trainer:
         # not a second build, draws no random numbers: the run samples as one with the coefficient 0 would.
         self.initial_model = copy.deepcopy(self.model).requires_grad_(False) if p.init_kl_coef > 0 else None
         self.rollout = Rollout.allocate(p.rollout_steps, self.env, config.compute.rollout_storage,
-                                        keep_init_log_probs=self.initial_model is not None, keep_safe=p.shield)
+                                        keep_init_log_probs=self.initial_model is not None,
+                                        keep_safe=p.shield or p.stack_descend)
         self.obs = self.env.reset()
         b = p.num_envs
         self.episode_acc = torch.zeros(b, 3, dtype=torch.float64, device=self.device)  # reward, collisions, length
@@ -189,9 +191,13 @@ class Trainer:
         for t in range(p.rollout_steps):
             ro.store_observation(t, self.obs, env)
             with section("forward"):
-                safe = None
-                if ro.safe is not None:  # ppo.shield
-                    safe = ro.safe[t] = safe_actions(env)
+                safe = safe_actions(env) if p.shield else None
+                if p.stack_descend:  # a stack may take the field's descent only: probability 1, no actor gradient
+                    stacked, descent = stack_descent(env, safe)
+                    only_descent = torch.nn.functional.one_hot(descent, env.num_actions).bool()
+                    safe = torch.where(stacked[:, None], only_descent, True if safe is None else safe)
+                if ro.safe is not None:  # the mask the update applies again
+                    ro.safe[t] = safe
                 action, log_prob, value = self.model.act(self.obs, safe=safe)
                 if self.initial_model is not None:  # the term's target, once per sample rather than per epoch
                     initial = self.initial_model(self.obs)[0]

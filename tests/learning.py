@@ -33,6 +33,8 @@ TARGET5_BLOCK = ("experiment=target5_block", f"eval.checkpoint={TARGET5_BLOCK_MO
 NAV_MIXED_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "nav_mixed.pt"
 NAV_MIXED = ("experiment=nav_mixed", f"eval.checkpoint={NAV_MIXED_MODEL}", "eval.num_maps=60", "eval.particles=[10]",
              "eval.shield=true", "env.potential_collision_cost=100", *QUIET)
+# the same under the two other decision-time rules: a stack descends the field, no return to a visited state
+NAV_MIXED_HYBRID = (*NAV_MIXED, "eval.stack_descend=true", "eval.avoid_revisits=true")
 
 
 def compose_config(*overrides):
@@ -107,6 +109,11 @@ def target5_block_model_outcome(run_dir, *overrides) -> dict:
 def nav_mixed_model_outcome(run_dir, *overrides) -> dict:
     """The shipped nav_mixed.pt under eval.shield on 60 held-out mixed maps, 10 particles (no training)."""
     return shipped_model_outcome(run_dir, NAV_MIXED, *overrides)
+
+
+def nav_mixed_hybrid_model_outcome(run_dir, *overrides) -> dict:
+    """nav_mixed.pt as nav_mixed_model_outcome, also under eval.stack_descend and eval.avoid_revisits."""
+    return shipped_model_outcome(run_dir, NAV_MIXED_HYBRID, *overrides)
 
 
 def shipped_model_outcome(run_dir, setting, *overrides) -> dict:

@@ -106,6 +106,7 @@ def test_bench_decide_json(capsys):
         assert r["episodes"] == 2 and r["max_steps"] == 3 * r["size"] + 20  # env.max_steps=null: n + m + l + 20
         assert r["policy_ms_per_step"] > 0 and r["prepare_ms_per_map"] > 0 and r["oracle_s_per_episode"] > 0
         assert r["shielded_ms_per_step"] > 0 and r["compaction_s_per_episode"] > 0  # nav1 is pass mode
+        assert r["all_rules_ms_per_step"] > 0
         assert 0 <= r["policy_delivered"] <= 2 and 1 <= r["policy_steps_median"] <= r["max_steps"]
         # in pass mode the corner push always delivers, so the exact search always finds a plan
         assert r["oracle_delivered"] == 2 and r["oracle_steps_median"] <= r["max_steps"]

@@ -494,3 +494,59 @@ def test_descend_hand_trace_and_its_shield():
     # move stays or goes back (staying: 3 + w, lowest index -x). It never collides and never arrives: the price
     # of a one-step shield behind a wall the swarm must cross.
     assert descend_trace(True, 6) == ([FACE6["+y"], FACE6["+z"], *[FACE6["-x"]] * 4], 0, False)
+
+
+def stacked_env(seed: int, num_envs: int = 8):
+    """Random 7^3 maps, pass mode, ego views of the free-path field, 4 particles stacked on one free voxel per map
+    that has an obstacle-free path to t; returns env, obs and each map's fewest free moves to t (scipy Dijkstra)."""
+    rng = np.random.default_rng(seed)
+    moves = MOVES["paper12"]
+    grids, starts, lengths = [], [], []
+    while len(grids) < num_envs:
+        grid = rng.random((7, 7, 7)) < 0.25
+        grid[-1, -1, -1] = False
+        free = np.flatnonzero(~grid.reshape(-1))
+        start = np.unravel_index(rng.choice(free), grid.shape)
+        # distances *to* t: from t over the reversed moves
+        to_target = dijkstra(grid_graph(~grid, -moves), indices=grid.size - 1)
+        length = to_target[np.ravel_multi_index(start, grid.shape)]
+        if np.isfinite(length) and length > 0:
+            grids.append(grid)
+            starts.append([start] * 4)
+            lengths.append(int(length))
+    cfg = EnvConfig(num_particles=4, start_box=6, starts="dataset", obs="ego", potential_collision_cost=1000.0,
+                    max_steps=60)
+    env = SwarmEnv(cfg, make_mapset(np.stack(grids), [[(0, 0, 0)]] * num_envs, starts), num_envs=num_envs)
+    return env, env.reset(), lengths
+
+
+def test_a_stack_handed_to_the_descent_reaches_t_along_a_free_shortest_path():
+    # The network always asks for the same move (mostly a useless one); once stacked (here: from the first step), the
+    # swarm must instead arrive in exactly the fewest obstacle-free moves to t, with no collision.
+    env, obs, lengths = stacked_env(seed=3)
+    policy = PolicyController(FixedLogits([5.0] + [0.0] * 11), greedy=True, stack_descend=True)
+    arrived, collisions = torch.full((env.num_envs,), -1), torch.zeros(env.num_envs)
+    for step in range(1, env.max_steps + 1):
+        obs, _, terminated, truncated, info = env.step(policy(env, obs))
+        collisions += torch.where(arrived < 0, info.collisions, 0)
+        arrived = torch.where((arrived < 0) & terminated, step, arrived)
+    assert arrived.tolist() == lengths and (collisions == 0).all()
+
+
+def test_stack_descend_leaves_a_spread_swarm_to_the_network_and_its_random_stream():
+    env, obs, _ = stacked_env(seed=4)
+    env.positions[:, 1] = (env.positions[:, 0] + 1).clamp(max=6)  # particle 1 beside the others: not stacked
+    env.positions[:, 1] = torch.where(env.positions[:, 1] == env.positions[:, 0], 0, env.positions[:, 1])
+    net = FixedLogits([1.0, 0.5, 2.0] + [0.0] * 9)
+    torch.manual_seed(0)
+    plain = PolicyController(net, greedy=False)(env, obs)
+    torch.manual_seed(0)
+    assert torch.equal(PolicyController(net, greedy=False, stack_descend=True)(env, obs), plain)
+
+
+def test_stack_descend_needs_an_ego_policy():
+    assert validate(Config(env=EnvConfig(obs="ego"), eval=EvalConfig(stack_descend=True))).eval.stack_descend
+    for env, controller in [(EnvConfig(obs="ego"), "descend"), (EnvConfig(), "checkpoint")]:
+        with pytest.raises(ConfigError, match=r"^eval.stack_descend=true .* needs eval.controller=checkpoint and "
+                                              r"env.obs=ego"):
+            validate(Config(env=env, eval=EvalConfig(controller=controller, stack_descend=True)))

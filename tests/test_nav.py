@@ -386,6 +386,19 @@ def test_shipped_nav_mixed_policy_delivers_on_mixed_maps(tmp_path):
     assert outcome["free_learned"] >= 0.95, outcome
 
 
+def test_shipped_nav_mixed_policy_under_every_rule(tmp_path):
+    """The same model and maps as above, also under eval.stack_descend (a stacked swarm descends the field) and
+    eval.avoid_revisits (docs/baselines.md). Measured (docs/reliability.md, `python experiments/learning_margins.py
+    nav_mixed_hybrid_model`): over seeds 0-4 and seed 0 with oneDNN off, one thread and bf16, every swarm delivered on
+    0.967-0.983 of the maps sampled and 0.983 greedy, collision-free on 1.000. The greedy bound, 0.88, is above the
+    0.800 the network reaches greedy without the two rules (the test above), so a rule that stopped acting fails it."""
+    from tests.learning import nav_mixed_hybrid_model_outcome
+
+    outcome = nav_mixed_hybrid_model_outcome(tmp_path, "seed=1")
+    assert outcome["reached"] >= 0.88 and outcome["reached_greedy"] >= 0.88, outcome
+    assert outcome["free_learned"] >= 0.95, outcome
+
+
 def test_short_nav1_run_reads_the_map(tmp_path):
     """The learning regression test: nav1's full 30,000 episodes (fixed seed, about a minute on 2 cores), then
     the greedy policy on 300 held-out maps beside `corner` and its own action sequences replayed blind.

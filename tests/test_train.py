@@ -196,6 +196,8 @@ def test_checkpoint_from_other_config_is_refused(tmp_path):
     ("ppo.critic_warmup_iterations=-1", "ppo.critic_warmup_iterations=-1 must be >= 0"),
     ("ppo.init_kl_coef=-0.5", "ppo.init_kl_coef=-0.5 must be >= 0"),
     ("ppo.init_kl_coef=nan", "ppo.init_kl_coef=nan must be a finite number"),
+    ("ppo.stack_descend=true", "ppo.stack_descend=true hands stacks to the descent of the field the ego views show: it "
+                               "needs env.obs=ego (got env.obs=paper)"),
 ])
 def test_incompatible_values_are_rejected(override, needle):
     with pytest.raises(ConfigError, match=re.escape(needle)):
@@ -225,3 +227,32 @@ def test_training_under_the_shield_acts_safely_and_updates_the_distribution_that
     assert (~ro.safe).any()
     stats = trainer.update()
     assert abs(stats["approx_kl"]) < 1e-6 and stats["clip_fraction"] == 0.0, stats
+
+
+def test_training_with_the_stack_hand_off_trains_the_actor_only_where_the_swarm_is_spread(tmp_path):
+    """ppo.stack_descend: with one particle the swarm is always a stack, so every step of the rollout may take one
+    action only; on the first step it is one of lowest Bellman value (collisions priced as in D, plus D after the move,
+    over all moves), and the update leaves the actor head exactly as it was: those steps carry no gradient to it.
+    With two particles the spread steps keep the policy's choice among all moves."""
+    def trainer_for(particles):
+        cfg = validate(compose_config("experiment=nav1", "ppo.stack_descend=true", f"env.num_particles={particles}",
+                                      "ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.epochs=1", "ppo.minibatches=1",
+                                      "data.num_maps=16", "logger.tensorboard=false"))
+        return Trainer(cfg, tmp_path / str(particles))
+
+    trainer = trainer_for(1)
+    env = trainer.env
+    positions, maps = env.positions.clone(), env.map_index.clone()  # the first step's state: collect moves on
+    dest, hit = env.successors(positions[:, :, None, :], maps, env.moves)  # (B, 1, A, 3), (B, 1, A)
+    value = env.cost_at(dest[:, 0]) + env.cfg.potential_collision_cost * hit[:, 0]  # (B, A)
+    trainer.collect()
+    ro = trainer.rollout
+    assert (ro.safe.sum(2) == 1).all() and ro.safe.gather(2, ro.actions[..., None]).all()
+    assert torch.equal(value.gather(1, ro.actions[0][:, None])[:, 0], value.min(1).values)
+    actor = [param.clone() for param in trainer.model.actor.parameters()]
+    trainer.update()
+    assert all(torch.equal(a, b) for a, b in zip(actor, trainer.model.actor.parameters(), strict=True))
+
+    spread = trainer_for(2)
+    spread.collect()
+    assert (spread.rollout.safe.sum(2) > 1).any()  # spread steps: the policy's own choice among all moves

@@ -1,9 +1,9 @@
 """`python -m swarm_ppo.bench decide`: what one decision costs as the map grows (issue 21). Per map size: an ego
 policy's time per step for one swarm (its views rendered and the network run, greedy), the per-map cost-to-go
-field the views read (computed once per map), the same policy's time under eval.shield on the same states, the
-exact oracle's planning time per episode with its budget, and the corner-compaction plan's (the strongest classical
-baseline, `pass` mode), on the same maps and start sets. An ego network runs on
-any map size, so one checkpoint serves every row."""
+field the views read (computed once per map), the same policy's time on the same states under eval.shield and under
+all three decision-time rules (eval.shield, eval.avoid_revisits, eval.stack_descend), the exact oracle's planning
+time per episode with its budget, and the corner-compaction plan's (the strongest classical baseline, `pass` mode),
+on the same maps and start sets. An ego network runs on any map size, so one checkpoint serves every row."""
 
 from __future__ import annotations
 
@@ -65,7 +65,8 @@ def _row(config, generator: str, side: int, args) -> dict:
     env_cfg = dataclasses.replace(config.env, starts="dataset")
     policy = PolicyController(load_policy(config.eval.checkpoint, dataclasses.asdict(config)), greedy=True)
     shielded = PolicyController(policy.model, greedy=True, shield=True)  # eval.shield: timed on the same states
-    prepare_s, step_s, shielded_s, oracle_s, steps, delivered = [], [], [], [], [], []
+    hybrid = PolicyController(policy.model, greedy=True, shield=True, avoid_revisits=True, stack_descend=True)
+    prepare_s, step_s, shielded_s, hybrid_s, oracle_s, steps, delivered = [], [], [], [], [], [], []
     planned, optimal, oracle_steps, compaction_s = [], [], [], []
     for m in range(maps.num_maps):
         t0 = time.perf_counter()  # the per-map work an ego policy needs: its cost-to-go field and view table
@@ -80,6 +81,9 @@ def _row(config, generator: str, side: int, args) -> dict:
             t0 = time.perf_counter()
             shielded(env, env.observe(env.positions, env.map_index))
             shielded_s.append(time.perf_counter() - t0)
+            t0 = time.perf_counter()  # its revisit guard records the state: called once on every state, in order
+            hybrid(env, env.observe(env.positions, env.map_index))
+            hybrid_s.append(time.perf_counter() - t0)
             _, _, terminated, truncated, _ = env.step(action)
             done, taken = bool(terminated[0] or truncated[0]), taken + 1
         steps.append(taken)
@@ -102,6 +106,7 @@ def _row(config, generator: str, side: int, args) -> dict:
     return {"generator": generator, "size": side, "episodes": maps.num_maps, "max_steps": env.max_steps,
             "policy_ms_per_step": round(1e3 * med(step_s), 3),
             "shielded_ms_per_step": round(1e3 * med(shielded_s), 3),
+            "all_rules_ms_per_step": round(1e3 * med(hybrid_s), 3),
             "policy_ms_per_episode": round(1e3 * med(step_s) * med(steps), 2),
             "prepare_ms_per_map": round(1e3 * med(prepare_s), 2),
             "policy_delivered": sum(delivered), "policy_steps_median": med(steps),
