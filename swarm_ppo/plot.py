@@ -14,6 +14,7 @@ import argparse
 import dataclasses
 import sys
 import tempfile
+import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -174,8 +175,8 @@ def episode_figure(episodes: Episode | list[Episode], label: str = ""):
     fig = Figure(figsize=(5.6 * len(episodes), 5.8), layout="constrained")
     for i, episode in enumerate(episodes):
         draw_episode(fig.add_subplot(1, len(episodes), i + 1, projection="3d"), episode, legend=i == 0)
-    if label:
-        fig.suptitle(label)
+    if label:  # a policy under every decision-time rule is a long label: wrapped to the figure's width
+        fig.suptitle(textwrap.fill(label, 60 * len(episodes)))
     return fig
 
 
@@ -195,7 +196,7 @@ def animate_episode(episode: Episode, out: str | Path, label: str = "", fps: int
     fig = Figure(figsize=(5.6, 5.8), layout="constrained")
     ax = fig.add_subplot(projection="3d")
     if label:
-        fig.suptitle(label)
+        fig.suptitle(textwrap.fill(label, 60))
     writer = PillowWriter(fps=fps)
     out = Path(out)
     # PillowWriter saves by file name and picks the format from its suffix: render into a temporary
@@ -264,7 +265,9 @@ def controller_label(config: Config) -> str:
     if ev.controller != "checkpoint":
         return f"controller {ev.controller}{shield}"
     path = Path(ev.checkpoint)
-    run = path.parent.parent.name if path.parent.name == "checkpoints" else path.stem
+    # a run's checkpoints/FILE, an exported RUN/policy.pt (nav_runs.sh's layout), or a named file such as nav5.pt
+    run = path.parent.parent.name if path.parent.name == "checkpoints" else \
+        path.parent.name if path.stem == "policy" else path.stem
     return f"policy {run} ({'greedy' if ev.greedy else 'sampled'} actions{shield})"
 
 

@@ -160,3 +160,8 @@ def test_the_figure_title_says_which_controller_acted_and_whether_shielded():
     assert controller_label(Config(eval=EvalConfig(controller="corner"))) == "controller corner"
     run = Config(eval=EvalConfig(checkpoint="outputs/nav5/checkpoints/latest.pt", greedy=True, shield=True))
     assert controller_label(run) == "policy nav5 (greedy actions, shielded)"
+    exported = Config(eval=EvalConfig(checkpoint="experiments/results/nav/run7/policy.pt", avoid_revisits=True,
+                                      stack_descend=True))
+    assert controller_label(exported) == "policy run7 (sampled actions, no revisits, stacks descend)"
+    assert controller_label(Config(eval=EvalConfig(checkpoint="experiments/models/nav5.pt"))) == \
+        "policy nav5 (sampled actions)"
