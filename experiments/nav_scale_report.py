@@ -59,6 +59,8 @@ FAMILIES = {
     # trained with the hand-off (ppo.stack_descend), evaluated under all three rules
     "free-path field trained with `ppo.stack_descend`, `eval.shield` + `eval.stack_descend` + `eval.avoid_revisits`":
         tuple(f"nav_mixed_shield_free_sdtrain_seed{s}_shield_sdar" for s in range(3)),
+    "free-path field trained with `ppo.stack_descend`, `eval.shield` + `eval.stack_descend`": (
+        "nav_mixed_shield_free_sdtrain_seed1_shield_sd",),
     # seed 2 and the seed-0 rerun as trained, their ego views computed at evaluation from D with
     # env.potential_collision_cost=100 (the free-path distance on these maps) instead of the 10 they were trained with
     "nav_mixed + `ppo.shield`, `eval.shield`, views of the free-path field": (
