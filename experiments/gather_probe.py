@@ -1,14 +1,15 @@
-"""How a swarm moves through the 20³ buildings (issue 21): per controller, over the first episode of each held-out
-rooms20 map (10 particles unless --particles), when the undelivered swarm first stands on one voxel (stacked), and
-where the failed episodes end.
+"""How a swarm moves through the buildings (issue 21): per controller, over the first episode of each held-out
+rooms20 map (or rooms40long's, --setting; 10 particles unless --particles), when the undelivered swarm first stands
+on one voxel (stacked), and where the failed episodes end.
 
-    python experiments/gather_probe.py [--particles N] NAME [override ...]   # e.g. eval.checkpoint=... eval.shield=true
-    python experiments/gather_probe.py --summary NAME [experiments/results/nav_scale/rooms20/oracle.json]
+    python experiments/gather_probe.py [--particles N] [--setting S] NAME [override ...]  # e.g. eval.checkpoint=...
+    python experiments/gather_probe.py --summary NAME [experiments/results/nav_scale/SETTING/oracle.json]
 Writes experiments/results/nav_scale/gather_probe/NAME.json: the maps' record (as evaluate writes it; the summary
 refuses an oracle file of other maps), per map, reached-all, the step the swarm first stacked
 (null: never), its distinct voxels at the end, and the mean D of its undelivered particles after every step until
 the episode ends (the last entry: at the end), from which the summary reads whether a lost swarm stalls or wanders."""
 
+import argparse
 import dataclasses
 import json
 import sys
@@ -25,12 +26,14 @@ from swarm_ppo.env import SwarmEnv  # noqa: E402
 from swarm_ppo.evaluate import held_out_maps, maps_record, with_start_sets  # noqa: E402
 from tests.learning import compose_config  # noqa: E402
 
-ROOMS20 = ("experiment=nav5", "data.generator=rooms", "data.size=[20,20,20]", "env.max_steps=null",
-           "eval.num_maps=200", "torch_threads=1", "logger.progress=false")
+# the held-out maps of experiments/nav_scale_eval.sh's settings of the same names (the oracle's files pair with them)
+SETTINGS = {"rooms20": ("data.size=[20,20,20]", "env.max_steps=null", "eval.num_maps=200"),
+            "rooms40long": ("data.size=[40,40,40]", "env.max_steps=400", "eval.num_maps=100")}
 
 
-def probe(name: str, overrides: list[str], particles: int = 10) -> dict:
-    config = validate(compose_config(*ROOMS20, f"eval.particles=[{particles}]", *overrides))
+def probe(name: str, overrides: list[str], particles: int = 10, setting: str = "rooms20") -> dict:
+    config = validate(compose_config("experiment=nav5", "data.generator=rooms", *SETTINGS[setting], "torch_threads=1",
+                                     "logger.progress=false", f"eval.particles=[{particles}]", *overrides))
     torch.set_num_threads(1)
     torch.manual_seed(config.seed)
     maps = held_out_maps(config, [particles])
@@ -46,6 +49,7 @@ def probe(name: str, overrides: list[str], particles: int = 10) -> dict:
     spread_end = torch.zeros(b)
     cost_by_step = []  # per step (B,): mean D of the undelivered after it, NaN once the episode has ended
     for step in range(1, env.max_steps + 1):
+        episode_maps = env.map_index.clone()  # an auto-reset may move a finished env to another map
         obs, _, terminated, truncated, info = env.step(controller(env, obs))
         # the state after this step, before any reset: info's final views hold the finished rows
         positions, delivered = env.positions.clone(), env.delivered.clone()
@@ -59,7 +63,7 @@ def probe(name: str, overrides: list[str], particles: int = 10) -> dict:
         stacked_at[newly] = step
         ending = ~done & (terminated | truncated)
         spread_end[ending] = distinct[ending]
-        cost = env._lookup(env.cost_flat, positions, env.map_index) * active
+        cost = env.cost_at(positions, episode_maps) * active
         cost_by_step.append(torch.where(done, float("nan"), cost.sum(1) / active.sum(1).clamp(min=1)))
         reached |= ~done & terminated
         done |= ending
@@ -67,7 +71,8 @@ def probe(name: str, overrides: list[str], particles: int = 10) -> dict:
             break
     by_episode = torch.stack(cost_by_step, 1)  # (B, steps)
     trajectories = [[round(float(c), 3) for c in row[~row.isnan()]] for row in by_episode]
-    return {"name": name, "overrides": overrides, "particles": particles, "maps": maps_record(config, maps),
+    return {"name": name, "setting": setting, "overrides": overrides, "particles": particles,
+            "maps": maps_record(config, maps),
             "reached_all": reached.float().tolist(), "stacked_at": [None if s < 0 else int(s) for s in stacked_at],
             "distinct_at_end": spread_end.tolist(), "mean_cost_to_go_by_step": trajectories}
 
@@ -111,18 +116,25 @@ def summary(result: dict, oracle: dict | None = None) -> str:
     return "\n".join(lines)
 
 
-if __name__ == "__main__":
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--summary", action="store_true", help="report a committed probe NAME, no rerun")
+    parser.add_argument("--particles", type=int, default=10)
+    parser.add_argument("--setting", choices=sorted(SETTINGS), default="rooms20")
+    parser.add_argument("name")
+    parser.add_argument("rest", nargs="*", help="overrides (with --summary: an oracle JSON of the same maps)")
+    args = parser.parse_args()
     out_dir = Path(__file__).resolve().parent / "results" / "nav_scale" / "gather_probe"
-    if sys.argv[1] == "--summary":  # --summary NAME [ORACLE_JSON]: the report of a committed probe, no rerun
-        oracle = json.loads(Path(sys.argv[3]).read_text()) if len(sys.argv) > 3 else None
-        print(summary(json.loads((out_dir / f"{sys.argv[2]}.json").read_text()), oracle))
-        sys.exit()
-    particles = 10
-    if sys.argv[1] == "--particles":  # --particles N NAME [override ...]: another swarm size than 10
-        particles, sys.argv = int(sys.argv[2]), sys.argv[:1] + sys.argv[3:]
-    name, overrides = sys.argv[1], sys.argv[2:]
-    result = probe(name, overrides, particles)
+    if args.summary:
+        oracle = json.loads(Path(args.rest[0]).read_text()) if args.rest else None
+        print(summary(json.loads((out_dir / f"{args.name}.json").read_text()), oracle))
+        return
+    result = probe(args.name, args.rest, args.particles, args.setting)
     out_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_write(out_dir / f"{name}.json") as f:
+    with atomic_write(out_dir / f"{args.name}.json") as f:
         f.write(strict_json(result).encode())
     print(summary(result))
+
+
+if __name__ == "__main__":
+    main()

@@ -57,8 +57,13 @@ FAMILIES = {
     "free-path field, `eval.shield` + `eval.stack_descend` + `eval.avoid_revisits`": tuple(
         f"nav_mixed_shield_free_seed{s}_shield_sdar" for s in range(3)),
     # trained with the hand-off (ppo.stack_descend), evaluated under all three rules
-    "free-path field trained with `ppo.stack_descend`, `eval.shield` + `eval.stack_descend` + `eval.avoid_revisits`":
+    "`experiment=nav_scale`: free-path field trained with `ppo.stack_descend`, `eval.shield` + `eval.stack_descend` "
+    "+ `eval.avoid_revisits` (seed 1 = nav_scale.pt)":
         tuple(f"nav_mixed_shield_free_sdtrain_seed{s}_shield_sdar" for s in range(3)),
+    # the same networks on a field priced at 1,000 per collision at evaluation: above every detour of the 40^3
+    # buildings (at 20^3 the same D on every free voxel, the same episodes)
+    "`experiment=nav_scale`, evaluated with `env.potential_collision_cost=1000`": tuple(
+        f"nav_mixed_shield_free_sdtrain_seed{s}_shield_sdar_c1000" for s in range(3)),
     "free-path field trained with `ppo.stack_descend`, `eval.shield` + `eval.stack_descend`": (
         "nav_mixed_shield_free_sdtrain_seed1_shield_sd",),
     # seed 2 and the seed-0 rerun as trained, their ego views computed at evaluation from D with
@@ -67,16 +72,17 @@ FAMILIES = {
         "nav_mixed_shield_seed2_free_shield", "nav_mixed_shield_rerun_seed0_free_shield"),
 }
 
-# The shipped recipe (nav_mixed + ppo.shield on the free-path field, 3 seeds) under each set of decision-time rules
-# (short column label: family)
+# The free-path recipe (nav_mixed + ppo.shield on the free-path field, 3 seeds) under each set of decision-time rules,
+# and trained with the hand-off (experiment=nav_scale, the shipped nav_scale.pt's recipe) (short column label: family)
 RULES = {
     "`eval.shield`": "nav_mixed + `ppo.shield` trained on the free-path field (`env.potential_collision_cost=100`), "
                      "`eval.shield`",
     "+ `stack_descend`": "free-path field, `eval.shield` + `eval.stack_descend`",
     "+ `avoid_revisits`": "free-path field, `eval.shield` + `eval.avoid_revisits`",
     "+ both": "free-path field, `eval.shield` + `eval.stack_descend` + `eval.avoid_revisits`",
-    "trained with `ppo.stack_descend`, + both": "free-path field trained with `ppo.stack_descend`, `eval.shield` + "
-                                                "`eval.stack_descend` + `eval.avoid_revisits`",
+    "`experiment=nav_scale` (trained with `ppo.stack_descend`), + both": next(
+        family for family in FAMILIES if family.startswith("`experiment=nav_scale`:")),
+    "nav_scale, priced at 1,000": "`experiment=nav_scale`, evaluated with `env.potential_collision_cost=1000`",
 }
 
 def clean_delivery(row: dict) -> np.ndarray:
@@ -223,8 +229,8 @@ def result_budget(result: dict) -> str:
 
 def report() -> str:
     out = io.StringIO()
-    print("\n#### The shipped recipe under each decision-time rule: clean delivery minus the oracle's, per map, where "
-          "it found its optimum\n", file=out)
+    print("\n#### The free-path recipe under each decision-time rule, and nav_scale: clean delivery minus the "
+          "oracle's, per map, where it found its optimum\n", file=out)
     summary_table(out, {label: FAMILIES[family] for label, family in RULES.items()})
     print("\n#### Against the targets: clean delivery minus the oracle's, per map, where it found its optimum\n",
           file=out)

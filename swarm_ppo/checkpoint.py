@@ -177,6 +177,10 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
             if key in given and given[key] != _get(saved, key):
                 log.warning("%s: %s is %s here but %s in training: its views show another cost-to-go field than the "
                             "one it learned from", resolve(path), key, given[key], _get(saved, key))
+    if saved["ppo"]["stack_descend"] and not config.get("eval", {}).get("stack_descend", False):
+        # trained with the hand-off, the network never chose the moves of a stacked swarm: alone it stalls there
+        log.warning("%s was trained with ppo.stack_descend (stacked swarms descend the field): it never learned to "
+                    "move a stack; run it with eval.stack_descend=true", resolve(path))
     trained_target = saved["env"].get("target", "corner")
     run_target = config.get("env", {}).get("target", "corner")
     if saved["env"]["obs"] != "ego" and (trained_target == "corner") != (run_target == "corner"):

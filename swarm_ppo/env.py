@@ -198,10 +198,13 @@ class SwarmEnv:
         stacked = (low == high).all(1)
         return stacked, torch.where(stacked[:, None], low, 0)
 
-    def cost_at(self, positions: torch.Tensor) -> torch.Tensor:
+    def cost_at(self, positions: torch.Tensor, map_index: torch.Tensor | None = None) -> torch.Tensor:
         """(B, ...) the single-particle cost-to-go D of each env's map and target (what the ego views show, the shaping
-        potential's field) at `positions` (B, ..., 3); it exists with env.obs=ego or a shaping potential."""
-        return self._lookup(self.cost_flat, positions, self.table_rows(self.map_index))
+        potential's field) at `positions` (B, ..., 3); it exists with env.obs=ego or a shaping potential.
+        `map_index` (B,): the maps the envs were on (default: the current ones; after an auto-reset the episode
+        that just ended was on the one before)."""
+        return self._lookup(self.cost_flat, positions, self.table_rows(self.map_index if map_index is None
+                                                                       else map_index))
 
     def potential(self, positions: torch.Tensor, active: torch.Tensor, map_index: torch.Tensor) -> torch.Tensor:
         """(B,) the shaping potential Phi of particles at `positions` (B, P, 3), `active` (B, P) the undelivered ones,

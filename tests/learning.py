@@ -35,6 +35,11 @@ NAV_MIXED = ("experiment=nav_mixed", f"eval.checkpoint={NAV_MIXED_MODEL}", "eval
              "eval.shield=true", "env.potential_collision_cost=100", *QUIET)
 # the same under the two other decision-time rules: a stack descends the field, no return to a visited state
 NAV_MIXED_HYBRID = (*NAV_MIXED, "eval.stack_descend=true", "eval.avoid_revisits=true")
+# nav_mixed trained also with the hand-off (ppo.stack_descend), seed 1: experiment=nav_scale, whose eval keys are
+# every rule; the same held-out maps and swarm size as NAV_MIXED
+NAV_SCALE_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "nav_scale.pt"
+NAV_SCALE = ("experiment=nav_scale", f"eval.checkpoint={NAV_SCALE_MODEL}", "eval.num_maps=60", "eval.particles=[10]",
+             *QUIET)
 
 
 def compose_config(*overrides):
@@ -114,6 +119,11 @@ def nav_mixed_model_outcome(run_dir, *overrides) -> dict:
 def nav_mixed_hybrid_model_outcome(run_dir, *overrides) -> dict:
     """nav_mixed.pt as nav_mixed_model_outcome, also under eval.stack_descend and eval.avoid_revisits."""
     return shipped_model_outcome(run_dir, NAV_MIXED_HYBRID, *overrides)
+
+
+def nav_scale_model_outcome(run_dir, *overrides) -> dict:
+    """The shipped nav_scale.pt under its experiment's rules on NAV_MIXED's maps (no training)."""
+    return shipped_model_outcome(run_dir, NAV_SCALE, *overrides)
 
 
 def shipped_model_outcome(run_dir, setting, *overrides) -> dict:

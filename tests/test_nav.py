@@ -57,6 +57,26 @@ def test_cost_to_go_matches_dijkstra_on_random_maps(mode, moves):
             assert np.all(ours[g][~finite] > ref[finite].max())
 
 
+def test_env_cost_at_reads_the_field_of_the_map_it_is_given():
+    """SwarmEnv.cost_at on one env with four maps: by default the map the env is on, with `map_index` any other
+    one (how a probe prices the last state of an episode after the auto-reset moved on), each against scipy."""
+    rng = np.random.default_rng(3)
+    grids = rng.random((4, 5, 5, 5)) < 0.25
+    grids[:, 0, 0, 0] = grids[:, -1, -1, -1] = False
+    grids[:, :2, :2, :2] = False  # room for the start set
+    starts = np.zeros((4, 1, 3), dtype=np.int16)
+    env = SwarmEnv(EnvConfig(num_particles=1, obs="ego", reward_potential=1.0), make_mapset(
+        grids, [[(0, 0, 0)]] * 4, starts), num_envs=1, seed=0)
+    env.reset()
+    voxels = torch.from_numpy(np.argwhere(~grids[0]).astype(np.int64))[None]  # (1, V, 3): free voxels of map 0
+    flat = (voxels[0] * torch.tensor([25, 5, 1])).sum(1).numpy()
+    for k in range(4):
+        want = reference_cost_to_go(grids[k], MOVES["paper12"], "pass", EnvConfig().potential_collision_cost)
+        np.testing.assert_allclose(env.cost_at(voxels, torch.tensor([k]))[0].numpy(), want[flat])
+    current = int(env.map_index[0])
+    torch.testing.assert_close(env.cost_at(voxels), env.cost_at(voxels, torch.tensor([current])))
+
+
 def test_cost_to_go_hand_computed():
     grid = np.zeros((1, 3, 3, 3), dtype=bool)
     moves = torch.from_numpy(MOVES["paper12"])
@@ -399,6 +419,33 @@ def test_shipped_nav_mixed_policy_under_every_rule(tmp_path):
     assert outcome["free_learned"] >= 0.95, outcome
 
 
+def test_shipped_nav_scale_policy_under_its_rules(tmp_path):
+    """experiments/models/nav_scale.pt (experiment=nav_scale, seed 1: nav_mixed trained under the shield with the
+    hand-off, 60,000 episodes) on the same maps as the two tests above, under its experiment's rules. Measured
+    (docs/reliability.md, `python experiments/learning_margins.py nav_scale_model`): over seeds 0-4 and seed 0 with
+    oneDNN off, one thread and bf16, every swarm delivered on 0.967-0.983 of the maps sampled and 0.983 greedy,
+    collision-free on 1.000. Without eval.stack_descend the network delivers nothing (it never moved a stack), so
+    the 0.88 fails if the hand-off stops acting."""
+    from tests.learning import nav_scale_model_outcome
+
+    outcome = nav_scale_model_outcome(tmp_path, "seed=1")
+    assert outcome["reached"] >= 0.88 and outcome["reached_greedy"] >= 0.88, outcome
+    assert outcome["free_learned"] >= 0.95, outcome
+
+
+def test_nav_scale_experiment_trains_the_shipped_nav_scale_policy():
+    """`experiment=nav_scale seed=1` is the config nav_scale.pt was trained with: as a resume of it, it differs in no
+    key training reads; nav_mixed's own config (another cost-to-go field, no shield, no hand-off) is refused."""
+    from tests.learning import NAV_SCALE_MODEL
+
+    state = checkpoint.load(NAV_SCALE_MODEL)
+    ours = dataclasses.asdict(validate(compose_config("experiment=nav_scale", "seed=1")))
+    assert checkpoint.resume_config(state, ours, NAV_SCALE_MODEL)["ppo"]["stack_descend"]
+    nav_mixed = dataclasses.asdict(validate(compose_config("experiment=nav_mixed", "seed=1")))
+    with pytest.raises(checkpoint.CheckpointError, match="potential_collision_cost.*ppo.shield.*ppo.stack_descend"):
+        checkpoint.resume_config(state, nav_mixed, NAV_SCALE_MODEL)
+
+
 def test_short_nav1_run_reads_the_map(tmp_path):
     """The learning regression test: nav1's full 30,000 episodes (fixed seed, about a minute on 2 cores), then
     the greedy policy on 300 held-out maps beside `corner` and its own action sequences replayed blind.
@@ -480,6 +527,21 @@ def test_a_grid_policy_still_refuses_maps_of_another_size(tmp_path):
         checkpoint.load_policy(tmp_path / "run", config)
     ego = dataclasses.asdict(validate(compose_config("experiment=nav1", "data.size=[12,12,12]")))
     assert checkpoint.load_policy(SHIPPED_NAV1, ego).features is not None  # the same key passes for ego
+
+
+def test_a_policy_trained_with_the_hand_off_warns_without_it(caplog):
+    """nav_scale.pt never chose a stacked swarm's moves (ppo.stack_descend): loaded for a run without
+    eval.stack_descend it is warned about, with it (its experiment's default) it loads silently."""
+    from tests.learning import NAV_SCALE_MODEL
+
+    without = dataclasses.asdict(validate(compose_config("experiment=nav_scale", "eval.stack_descend=false")))
+    with caplog.at_level("WARNING", logger="swarm_ppo.checkpoint"):
+        checkpoint.load_policy(NAV_SCALE_MODEL, without)
+    assert "trained with ppo.stack_descend" in caplog.text and "eval.stack_descend=true" in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="swarm_ppo.checkpoint"):
+        checkpoint.load_policy(NAV_SCALE_MODEL, dataclasses.asdict(validate(compose_config("experiment=nav_scale"))))
+    assert caplog.text == ""
 
 
 def test_a_policy_shown_another_field_than_it_trained_on_is_warned_about(caplog):

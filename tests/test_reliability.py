@@ -200,10 +200,11 @@ def test_same_seed_is_byte_identical_and_seeds_differ(tmp_path):
 # Runs you can trust (issue 12): held-out maps, resume from the run alone, graceful stops, no silent typos, one
 # line instead of a traceback. docs/reliability.md lists each case with its test.
 
-# Short enough for a subprocess test, long enough to be stopped twice after the checks that run while it trains
-# (15 iterations of ~10 episodes, about 1.2 s on a quiet machine; the checks take two or three); no periodic
-# checkpoint, so a checkpoint that is there after a stop was written by the stop.
-STOPPABLE = ["experiment=exp1", "ppo.total_episodes=150", "ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.epochs=1",
+# Short enough for a subprocess test, long enough to be stopped twice after the checks that run while it trains:
+# ~200 iterations of ~10 episodes, about 6 s of training on a quiet 2-core machine, against the 1-2 s the checks
+# take (at 150 episodes, 0.4 s, the resumed run sometimes finished during them and the signal met the default
+# handler); no periodic checkpoint, so a checkpoint that is there after a stop was written by the stop.
+STOPPABLE = ["experiment=exp1", "ppo.total_episodes=2000", "ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.epochs=1",
              "ppo.minibatches=2", "env.max_steps=12", "data.num_maps=16", "logger.progress=false",
              "logger.log_every_episodes=5", "logger.tensorboard=false", "logger.checkpoint_every_iterations=1000"]
 
