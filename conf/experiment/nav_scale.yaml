@@ -5,6 +5,8 @@
 # moves (ppo.shield) and hands a stacked swarm to the field's descent (ppo.stack_descend), so the network learns
 # the gathering; evaluation applies the same two rules and never returns to a state it has seen
 # (eval.avoid_revisits). The network never learned to move a stack: run it with eval.stack_descend=true.
+# Where a detour can be longer than the 100 steps a collision is priced at (40^3 buildings), evaluate with
+# env.potential_collision_cost=1000: D's descent at 100 leads into walls there; at 20^3 both give the same episodes.
 defaults:
   - nav_mixed
   - _self_
