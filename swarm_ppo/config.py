@@ -252,7 +252,7 @@ class EvalConfig:
     avoid_revisits: bool = False
     # checkpoint with env.obs=ego: once the undelivered particles stand on one voxel, hand the stack to the descent of
     # the cost-to-go field the views show (among the shield's safe moves): a stack moves as one particle, for which
-    # that descent is optimal (ours, issue 21; the policy lost ~8 steps per stack on the 20^3 buildings)
+    # that descent is optimal (ours, issue 21; the policy lost 7-9 steps per failed stack on the 20^3 buildings)
     stack_descend: bool = False
     num_maps: int = 100  # held-out maps per setting; each is run once from its data-set start set
     data_seed: int = 1_000_003  # generator seed of the held-out maps; training uses data.seed
