@@ -1,5 +1,5 @@
-"""Training-curve numbers of a run's metrics.jsonl (one line per 100 episodes), as the paper-vs-ours tables of
-experiments/exp2.md and exp3.md quote them:
+"""Training-curve numbers of a run's metrics.jsonl (one line per 100 episodes), as the headline tables of
+experiments/exp1.md, exp2.md and exp3.md (paper_eval_table.py --write) and the tables of their appendices quote them:
 
     python experiments/curve_stats.py experiments/results/exp3_p10_20_160k_seed0 --spans 2000 20000 80000 160000
 

@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from swarm_ppo import evaluate  # noqa: E402
-from swarm_ppo.config import validate  # noqa: E402
+from swarm_ppo.core.config import validate  # noqa: E402
+from swarm_ppo.evaluation import evaluate  # noqa: E402
 from tests.learning import compose_config  # noqa: E402
 
 LARGER = ["env.max_steps=null", "eval.particles=[3,10]"]

@@ -19,11 +19,11 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from swarm_ppo.atomic import atomic_write, strict_json  # noqa: E402
-from swarm_ppo.config import validate  # noqa: E402
-from swarm_ppo.controllers import make_controller  # noqa: E402
-from swarm_ppo.env import SwarmEnv  # noqa: E402
-from swarm_ppo.evaluate import held_out_maps, maps_record, with_start_sets  # noqa: E402
+from swarm_ppo.core.atomic import atomic_write, strict_json  # noqa: E402
+from swarm_ppo.core.config import validate  # noqa: E402
+from swarm_ppo.env.swarm import SwarmEnv  # noqa: E402
+from swarm_ppo.evaluation.evaluate import held_out_maps, maps_record, with_start_sets  # noqa: E402
+from swarm_ppo.evaluation.factory import make_controller  # noqa: E402
 from tests.learning import compose_config  # noqa: E402
 
 # the held-out maps of experiments/nav_scale_eval.sh's settings of the same names (the oracle's files pair with them)
@@ -57,8 +57,9 @@ def probe(name: str, overrides: list[str], particles: int = 10, setting: str = "
             positions[info.done_index] = info.final_positions
             delivered[info.done_index] = info.final_delivered
         active = ~delivered
-        # distinct voxels of the undelivered: the env.ego_swarm spread (distinct / count) times the count
-        distinct = (env._swarm_extent(positions, active)[:, 0, 6] * active.sum(1)).round()
+        # distinct voxels of the undelivered: sort each env's flat indices (-1 for the delivered), count the changes
+        flat = torch.where(active, (positions * env.strides).sum(-1), -1).sort(1).values  # (B, P)
+        distinct = (flat[:, 1:] != flat[:, :-1]).logical_and(flat[:, 1:] >= 0).sum(1) + (flat[:, 0] >= 0)
         newly = ~done & (stacked_at < 0) & (distinct <= 1)
         stacked_at[newly] = step
         ending = ~done & (terminated | truncated)

@@ -141,9 +141,9 @@ import torch
 from hydra import compose, initialize_config_dir
 from torch.utils._python_dispatch import TorchDispatchMode
 
-from swarm_ppo.cli import CONFIG_DIR
-from swarm_ppo.config import validate
-from swarm_ppo.train import Trainer
+from swarm_ppo.core.cli import CONFIG_DIR
+from swarm_ppo.core.config import validate
+from swarm_ppo.learn.train import Trainer
 
 device, out, sizes = sys.argv[1], Path(sys.argv[2]), sys.argv[3:]
 READ_BACK = {"_local_scalar_dense", "nonzero", "masked_select", "_unique2", "equal"}  # .item(), bool(t), masks

@@ -1,13 +1,11 @@
 #!/usr/bin/env bash
-# Learning from the oracle, then PPO from the imitated network (the imitation levers of experiments/targets.md):
-#   [GROUP=targets] [FINETUNE="override ..." | FINETUNE=none] bash experiments/imitate_runs.sh SETTING LEVER SEED [imitate override ...]
+# Learning from the oracle (the imitation levers of experiments/targets.md):
+#   [GROUP=targets] bash experiments/imitate_runs.sh SETTING LEVER SEED [imitate override ...]
 #   GROUP=targets bash experiments/imitate_runs.sh target5 dagger2 0 imitate.dagger_rounds=2
-#   FINETUNE=none bash experiments/imitate_runs.sh nav_mixed compaction2 0 imitate.expert=compaction imitate.dagger_rounds=2
 # (env.* and model.* overrides are passed on to the evaluation too: the policy's inputs depend on them)
-# 1. `python -m swarm_ppo.imitate experiment=SETTING` into outputs/GROUP/SETTING_LEVER_seedSEED; its policy is
-#    evaluated on the 200 held-out maps (sampled and greedy) into experiments/results/GROUP/SETTING_LEVER_seedSEED;
-# 2. PPO from that policy (ppo.init_policy, plus FINETUNE's overrides) through experiments/nav_runs.sh, as the run
-#    SETTING_LEVERft_seedSEED (not with FINETUNE=none). Safe to rerun: finished pieces are skipped (an interrupted imitation starts over).
+# `python -m swarm_ppo.imitate experiment=SETTING` into outputs/GROUP/SETTING_LEVER_seedSEED; its policy is
+# evaluated on the 200 held-out maps (sampled and greedy) into experiments/results/GROUP/SETTING_LEVER_seedSEED.
+# Safe to rerun: finished pieces are skipped (an interrupted imitation starts over).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -36,7 +34,3 @@ for mode in sampled greedy; do
     eval.num_maps=200 eval.greedy=$greedy eval.out="$PWD/$out/eval_$mode.json" \
     hydra.run.dir="outputs/$GROUP/eval/$name/$mode" | tail -n +3
 done
-[[ ${FINETUNE:-} == none ]] && exit 0
-read -r -a finetune <<< "${FINETUNE:-}"
-bash experiments/nav_runs.sh "${setting}_${lever}ft_seed$seed" "$setting" "$seed" "${threads[@]}" \
-  ppo.init_policy="$PWD/$run/policy.pt" "${finetune[@]}"

@@ -24,8 +24,8 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-from swarm_ppo.config import validate  # noqa: E402
-from swarm_ppo.timing import cpu_model  # noqa: E402
+from swarm_ppo.core.config import validate  # noqa: E402
+from swarm_ppo.evaluation.timing import cpu_model  # noqa: E402
 from tests.learning import (  # noqa: E402
     EXP1,
     EXP2,

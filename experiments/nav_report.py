@@ -1,5 +1,6 @@
-"""Tables of experiments/nav.md, computed from the JSON files under experiments/results/nav/ (nothing typed
-by hand): `python experiments/nav_report.py` prints them, `--write` puts them into nav.md.
+"""Tables of experiments/nav.md and its appendix experiments/nav/appendix.md, computed from the JSON files under
+experiments/results/nav/ (nothing typed by hand): `python experiments/nav_report.py` prints them, `--write` puts the
+headline table into nav.md and the full tables into nav/appendix.md, each between its markers.
 
 Per setting: each training seed's held-out result (sampled and greedy), the mean over seeds with its spread
 (min-max and sample standard deviation), the baselines on the same maps, the per-map gap to the oracle, and
@@ -15,7 +16,10 @@ import statistics
 import sys
 from pathlib import Path
 
-RESULTS = Path(__file__).resolve().parent / "results" / "nav"
+HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results" / "nav"
+REPORT = HERE / "nav.md"
+APPENDIX = HERE / "nav" / "appendix.md"
 
 
 def load(path: Path) -> dict | None:
@@ -202,8 +206,16 @@ def replace_generated(text: str, name: str, block: str, source: Path) -> str:
     return re.sub(pattern, lambda _: f"{begin}\n{block.strip()}\n{end}", text, flags=re.S)
 
 
-def write_report(path: Path) -> None:
-    """Replace the generated blocks of nav.md (between `<!-- NAME:start -->` and `<!-- NAME:end -->`)."""
+def write_blocks(path: Path, blocks: dict[str, str]) -> None:
+    """Replace each generated block NAME of the report `path` by `blocks[NAME]` (`replace_generated`)."""
+    text = path.read_text()
+    for name, block in blocks.items():
+        text = replace_generated(text, name, block, path)
+    path.write_text(text)
+
+
+def write_report(path: Path = APPENDIX) -> None:
+    """Replace the generated blocks of nav/appendix.md (between `<!-- NAME:start -->` and `<!-- NAME:end -->`)."""
     sections = {"replay": io.StringIO(), "tables": io.StringIO(), "ablation": io.StringIO(),
                 "block1000": io.StringIO(), "block10000": io.StringIO(), "block10000_60k": io.StringIO()}
     replay_table(sections["replay"])
@@ -213,10 +225,53 @@ def write_report(path: Path) -> None:
     settings(sections["tables"])
     ablation_table("nav1", "nav1_seed0", sections["ablation"])
     ablation_table("nav5", "nav5_30k_seed0", sections["ablation"])
-    text = path.read_text()
-    for name, block in sections.items():
-        text = replace_generated(text, name, block.getvalue(), path)
-    path.write_text(text)
+    write_blocks(path, {name: block.getvalue() for name, block in sections.items()})
+
+
+# The headline table of nav.md: per setting, its run prefix, the baselines' file tag, the issue's target, and where
+# the held-out files are (None: the setting's seed directories, eval_{sampled,greedy}.json; else a folder of
+# seedN_{sampled,greedy}.json files evaluated on the baselines of `tag`)
+HEADLINE = (("nav1: exp1's maps", "nav1", "nav1", "≥ 0.97", None),
+            ("nav3: exp1's maps", "nav3", "nav3", "≥ 0.85", None),
+            ("nav2: 20³", "nav2", "nav2", "≥ 0.95, above `follow_path`", None),
+            ("nav5: crowded 10³", "nav5", "nav5", "≥ 0.80 at 10 particles", None),
+            ("nav5, `block` mode, 30,000 episodes", "nav5_block", "nav5_block", "above the best baseline", None),
+            ("nav1, `block` mode, 60,000 episodes", "nav1_block60k", "nav1_block", "above the best baseline", None),
+            ("the same, on 10,000 maps", "block10000_60k", "nav1_block10000", "above the best baseline",
+             "block10000_60k"))
+HEADLINE_BASELINES = ("corner", "follow_path", "static_shortest_path", "move_to_extremum")
+
+
+def seed_results(prefix: str, folder: str | None) -> dict[str, list[dict]]:
+    """Per action mode, each seed's held-out result."""
+    if folder is not None:
+        return {mode: [load(p) for p in sorted((RESULTS / folder).glob(f"seed*_{mode}.json"))]
+                for mode in ("sampled", "greedy")}
+    seeds = sorted((s for s in RESULTS.glob(f"{prefix}_seed*") if (s / "eval_greedy.json").is_file()), key=seed_label)
+    return {mode: [load(s / f"eval_{mode}.json") for s in seeds] for mode in ("sampled", "greedy")}
+
+
+def headline_table(out) -> None:
+    """One row per setting and particle count: the seeds' held-out collision-free rate (mean, min-max) sampled and
+    greedy, the lowest reached-all of any seed, the best baseline on the same maps and the oracle."""
+    print("| setting | P | target (issue 15), collision-free | policy, sampled: mean over seeds (min–max) | "
+          "policy, greedy | reached-all, lowest seed: sampled / greedy | best baseline | oracle |", file=out)
+    print("|---|---|---|---|---|---|---|---|", file=out)
+    for label, prefix, tag, target, folder in HEADLINE:
+        results = seed_results(prefix, folder)
+        label = f"{label} ({len(results['sampled'])} seeds)"
+        bases = {name: load(RESULTS / "baselines" / f"{tag}_{name}.json") for name in HEADLINE_BASELINES}
+        bases = {name: per_count(b) for name, b in bases.items() if b is not None}
+        oracle = per_count(load(RESULTS / "baselines" / f"{tag}_oracle.json"))
+        for p in per_count(results["sampled"][0]):
+            rows = {mode: [per_count(r)[p]["summary"] for r in rs] for mode, rs in results.items()}
+            free = {mode: [s["collision_free_rate"]["mean"] for s in summaries] for mode, summaries in rows.items()}
+            cells = [f"{statistics.mean(v):.3f} ({min(v):.3f}–{max(v):.3f})" for v in free.values()]
+            reached = " / ".join(f"{min(s['reached_all_rate']['mean'] for s in summaries):.3f}"
+                                 for summaries in rows.values())
+            best = max((b[p]["summary"]["collision_free_rate"]["mean"], name) for name, b in bases.items() if p in b)
+            print(f"| {label} | {p} | {target} | {cells[0]} | {cells[1]} | {reached} | {best[0]:.3f} (`{best[1]}`) | "
+                  f"{oracle[p]['summary']['collision_free_rate']['mean']:.3f} |", file=out)
 
 
 def settings(out) -> None:
@@ -233,11 +288,19 @@ def settings(out) -> None:
                       for mode in ("sampled", "greedy")], rival, out)
 
 
+def headline() -> str:
+    out = io.StringIO()
+    headline_table(out)
+    return out.getvalue()
+
+
 def main() -> None:
     if sys.argv[1:] == ["--write"]:
-        write_report(Path(__file__).resolve().parent / "nav.md")
+        write_report()
+        write_blocks(REPORT, {"headline": headline()})
         return
     out = sys.stdout
+    print(headline(), file=out)
     replay_table(out)
     settings(out)
     ablation_table("nav1", "nav1_seed0", out)

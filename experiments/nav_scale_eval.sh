@@ -3,9 +3,7 @@
 # each result one JSON file in experiments/results/nav_scale/SETTING/ (a file already there is kept):
 #   bash experiments/nav_scale_eval.sh baselines [SETTING ...]           # follow_path, corner, descend, compaction, oracle
 #   bash experiments/nav_scale_eval.sh NAME CHECKPOINT [SETTING ...]     # the policy, sampled and greedy
-# A policy trained with other model keys needs them given, e.g.
-#   OVERRIDES="model.ego_actor=particle_min" bash experiments/nav_scale_eval.sh nav5_pmin outputs/nav/nav5_pmin_seed0
-# and a policy under the one-step shield (eval.shield: no move that makes an undelivered particle collide):
+# A policy trained with other env or model keys needs them given in OVERRIDES, e.g. a policy under the one-step shield (eval.shield: no move that makes an undelivered particle collide):
 #   OVERRIDES="eval.shield=true" bash experiments/nav_scale_eval.sh nav5_shield experiments/models/nav5.pt
 # and the shipped nav_mixed.pt on the field it trained on, under every decision-time rule (experiments/nav_scale.md):
 #   OVERRIDES="eval.shield=true env.potential_collision_cost=100 eval.stack_descend=true eval.avoid_revisits=true" \

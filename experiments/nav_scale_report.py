@@ -1,7 +1,8 @@
-"""Tables of experiments/nav_scale.md (issue 21), computed from the JSON files that experiments/nav_scale_eval.sh
-writes under experiments/results/nav_scale/SETTING/ (nothing typed by hand):
+"""Tables of experiments/nav_scale.md (issue 21) and its appendix experiments/nav_scale/tables.md, computed from the
+JSON files that experiments/nav_scale_eval.sh writes under experiments/results/nav_scale/SETTING/ (nothing typed by
+hand):
     python experiments/nav_scale_report.py            # print
-    python experiments/nav_scale_report.py --write    # replace the tables in nav_scale.md
+    python experiments/nav_scale_report.py --write    # the headline table into nav_scale.md, the rest into tables.md
 
 Per setting and particle count: each policy's held-out rates (sampled and greedy), the baselines and the oracle on
 the same maps and start sets, the share of maps where the oracle's search finished within its budget, and each
@@ -19,11 +20,12 @@ from pathlib import Path
 import numpy as np
 from nav_report import load, rate, replace_generated
 
-from swarm_ppo.stats import mean_normal_ci
+from swarm_ppo.core.stats import mean_normal_ci
 
 HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results" / "nav_scale"
 REPORT = HERE / "nav_scale.md"
+TABLES = HERE / "nav_scale" / "tables.md"
 SETTINGS = ("crowded10", "blobs20", "rooms20", "tunnels20", "blobs40", "rooms40", "tunnels40", "rooms40long")
 BASELINES = ("follow_path", "corner", "descend", "descend_shield", "compaction", "oracle")
 # The summary table's policies: one trained recipe each, its seeds' file stems in every setting folder
@@ -84,6 +86,43 @@ RULES = {
         family for family in FAMILIES if family.startswith("`experiment=nav_scale`:")),
     "nav_scale, priced at 1,000": "`experiment=nav_scale`, evaluated with `env.potential_collision_cost=1000`",
 }
+
+# The appendix's summary tables, one per group of families (at most six, so that no table is wider than 10 columns)
+FAMILY_GROUPS = {
+    "nav5, and nav_mixed + `ppo.shield` on the usual field": (
+        "nav5 (crowded 10³ only)", "nav5, `eval.shield`", "nav_mixed + `ppo.shield`, `eval.shield`",
+        "nav_mixed + `ppo.shield`, `eval.shield`, views of the free-path field"),
+    "compaction's clones": (
+        "compaction's clone (nav_mixed maps)", "compaction's clone, `eval.shield`",
+        "compaction's clone with `env.ego_position`, `eval.shield`",
+        "compaction's clone with `env.ego_position` + `env.ego_swarm`, `eval.shield`"),
+    "levers on nav_mixed + `ppo.shield`: views, potential, the free-path field": (
+        "nav_mixed + `ppo.shield` + `env.ego_swarm`, `eval.shield`",
+        "nav_mixed + `ppo.shield` + `env.ego_swarm` + `env.potential=compaction`, `eval.shield`",
+        "nav_mixed + `ppo.shield` trained on the free-path field (`env.potential_collision_cost=100`), `eval.shield`",
+        "nav_mixed + `ppo.shield` on the free-path field + `env.ego_swarm`, `eval.shield`",
+        "nav_mixed + `ppo.shield` on the free-path field + `env.potential=compaction`, `eval.shield`"),
+    "the free-path field under the decision-time rules, and trained with the hand-off (`experiment=nav_scale`)": (
+        "free-path field, `eval.shield` + `eval.stack_descend`",
+        "free-path field, `eval.shield` + `eval.avoid_revisits`",
+        "free-path field, `eval.shield` + `eval.stack_descend` + `eval.avoid_revisits`",
+        next(family for family in FAMILIES if family.startswith("`experiment=nav_scale`:")),
+        "`experiment=nav_scale`, evaluated with `env.potential_collision_cost=1000`",
+        "free-path field trained with `ppo.stack_descend`, `eval.shield` + `eval.stack_descend`"),
+}
+assert sorted(f for group in FAMILY_GROUPS.values() for f in group) == sorted(FAMILIES), "every family in one group"
+assert all(len(group) <= 6 for group in FAMILY_GROUPS.values())
+
+# The headline table of nav_scale.md: the recipe that answers the issue, and the free-path seeds it started from
+HEADLINE = {
+    "free-path seeds, `eval.shield` + `eval.stack_descend` + `eval.avoid_revisits`":
+        "free-path field, `eval.shield` + `eval.stack_descend` + `eval.avoid_revisits`",
+    "`experiment=nav_scale` (seed 1 = `models/nav_scale.pt`)":
+        next(family for family in FAMILIES if family.startswith("`experiment=nav_scale`:")),
+    "`experiment=nav_scale`, D priced at 1,000 per collision":
+        "`experiment=nav_scale`, evaluated with `env.potential_collision_cost=1000`",
+}
+
 
 def clean_delivery(row: dict) -> np.ndarray:
     """Per map: 1 where every particle was delivered with no collision, else 0."""
@@ -214,12 +253,12 @@ def summary_table(out, families: dict[str, tuple[str, ...]] = FAMILIES) -> None:
     family_table(out, "oracle's optimum on", solved_share, gap_to_oracle, "+", needs_records=True, families=families)
 
 
-def clean_table(out) -> None:
+def clean_table(out, families: dict[str, tuple[str, ...]] = FAMILIES) -> None:
     """Clean delivery on every map, for the settings where the oracle's search often does not finish: there the
     issue asks for the policy beside the best baseline, with the oracle's budget stated."""
     def oracle_clean(oracle, orow):
         return f"{float(clean_delivery(orow).mean()):.3f} ({result_budget(oracle)})"
-    family_table(out, "oracle (budget)", oracle_clean, clean_rate, "", needs_records=False)
+    family_table(out, "oracle (budget)", oracle_clean, clean_rate, "", needs_records=False, families=families)
 
 
 def result_budget(result: dict) -> str:
@@ -232,22 +271,31 @@ def report() -> str:
     print("\n#### The free-path recipe under each decision-time rule, and nav_scale: clean delivery minus the "
           "oracle's, per map, where it found its optimum\n", file=out)
     summary_table(out, {label: FAMILIES[family] for label, family in RULES.items()})
-    print("\n#### Against the targets: clean delivery minus the oracle's, per map, where it found its optimum\n",
-          file=out)
-    summary_table(out)
-    print("\n#### Clean delivery on every map (every particle delivered, no collision)\n", file=out)
-    clean_table(out)
+    for title, group in FAMILY_GROUPS.items():
+        print(f"\n#### Against the targets, {title}: clean delivery minus the oracle's, per map, where it found its "
+              "optimum\n", file=out)
+        summary_table(out, {family: FAMILIES[family] for family in group})
+    for title, group in FAMILY_GROUPS.items():
+        print(f"\n#### Clean delivery on every map (every particle delivered, no collision), {title}\n", file=out)
+        clean_table(out, {family: FAMILIES[family] for family in group})
     for setting in SETTINGS:
         setting_table(setting, out)
     return out.getvalue()
 
 
+def headline() -> str:
+    out = io.StringIO()
+    summary_table(out, {label: FAMILIES[family] for label, family in HEADLINE.items()})
+    return out.getvalue()
+
+
 def main() -> None:
-    text = report()
     if "--write" not in sys.argv:
-        print(text)
+        print(headline())
+        print(report())
         return
-    REPORT.write_text(replace_generated(REPORT.read_text(), "tables", text, REPORT))
+    TABLES.write_text(replace_generated(TABLES.read_text(), "tables", report(), TABLES))
+    REPORT.write_text(replace_generated(REPORT.read_text(), "headline", headline(), REPORT))
 
 
 if __name__ == "__main__":

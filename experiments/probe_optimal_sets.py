@@ -12,12 +12,12 @@ import time
 import numpy as np
 import torch
 
-import swarm_ppo.oracle as oracle
-from swarm_ppo.cli import compose_config
-from swarm_ppo.controllers import OracleController
-from swarm_ppo.dataset import training_maps
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.imitate import drive, oracle_labels_along_its_plans
+import swarm_ppo.planning.oracle as oracle
+from swarm_ppo.control.baselines import OracleController
+from swarm_ppo.core.cli import compose_config
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.learn.imitate import drive, oracle_labels_along_its_plans
+from swarm_ppo.maps.dataset import training_maps
 
 
 def sets_searching_the_steps_left(tables, starts, horizon, budget):

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import torch
 
-from swarm_ppo import windows
 from swarm_ppo.bench import variants
-from swarm_ppo.train import Trainer
+from swarm_ppo.learn import windows
+from swarm_ppo.learn.train import Trainer
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--threads", type=int, default=2)

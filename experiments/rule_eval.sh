@@ -6,7 +6,7 @@
 #     norevisit eval.avoid_revisits=true
 # evaluates outputs/GROUP/RUN/policy.pt (or CHECKPOINT) on the setting's 200 held-out maps, sampled and greedy, into
 # experiments/results/GROUP/<RUN without _seedS>_LEVER_seedS, with README.txt (the command) and the run's config.yaml.
-# The overrides go to evaluate: the rules, and the env.* keys the policy was trained with (e.g. env.ego_position=true).
+# The overrides go to evaluate: the rules, and the env.* keys the policy was trained with (e.g. env.potential_collision_cost=100).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}

@@ -6,8 +6,10 @@
 #   bash experiments/run_160k.sh exp3_p5_20 0 rerun torch_threads=1         # resume it on one core
 #   bash experiments/run_160k.sh exp2 1 - torch_threads=1                   # NAME "-": the experiment's own name
 # starts the run, or resumes it exactly where it stopped. The run lives in outputs/NAME_160k/seedSEED (NAME is
-# the experiment unless given; checkpoints stay out of git); its config, metrics and log are copied to
-# experiments/results/NAME_160k_seedSEED every minute, so a stopped session loses nothing a report quotes.
+# the experiment unless given); its config, metrics and log are copied to experiments/results/NAME_160k_seedSEED
+# every minute, so a stopped session loses nothing a report quotes, and its latest checkpoint to that folder's
+# checkpoint/latest.pt: a session's checkout (outputs/ is not in git) ends with the session, and a later checkout
+# restores the run from that copy (commit it when a session stops with the run unfinished).
 # A start from scratch where that folder already has a log keeps the old one as metrics_before_<time>.jsonl.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -18,6 +20,12 @@ extra=("${@:4}")
 run=outputs/${name}_160k/seed$seed
 keep=experiments/results/${name}_160k_seed$seed
 mkdir -p "$keep"
+if [ ! -f "$run/checkpoints/latest.pt" ] && [ -f "$keep/checkpoint/latest.pt" ]; then  # a new checkout: restore
+  mkdir -p "$run/checkpoints"
+  cp "$keep/checkpoint/latest.pt" "$run/checkpoints/latest.pt"
+  cp "$keep/config.yaml" "$keep/metrics.jsonl" "$run/"
+  echo "restored $(date -u +%FT%TZ) from $keep/checkpoint/latest.pt" >> "$keep/legs.txt"
+fi
 if [ -f "$run/checkpoints/latest.pt" ]; then
   args=("resume=$run" "${extra[@]}")  # on a resume only what the run may change: torch_threads, compute.*, logger.*
 else
@@ -26,12 +34,19 @@ else
   fi
   args=("experiment=$experiment" compute=fast "seed=$seed" logger.progress=false "hydra.run.dir=$run" "${extra[@]}")
 fi
-( while sleep 60; do cp "$run/config.yaml" "$run/metrics.jsonl" "$keep/" 2>/dev/null || true; done ) &
+keep_copies() {
+  cp "$run/config.yaml" "$run/metrics.jsonl" "$keep/" 2>/dev/null || true
+  local src=$run/checkpoints/latest.pt dst=$keep/checkpoint/latest.pt
+  if [ -f "$src" ] && [ "$src" -nt "$dst" ]; then  # whole or not at all: copy beside, then rename
+    mkdir -p "$keep/checkpoint" && cp "$src" "$dst.tmp" && mv "$dst.tmp" "$dst" || true
+  fi
+}
+( while sleep 60; do keep_copies; done ) &
 copier=$!
 trap 'kill $copier' EXIT
 echo "start $(date -u +%FT%TZ) ${args[*]}" >> "$keep/legs.txt"
 status=0
 /usr/bin/time -v .venv/bin/python -m swarm_ppo.train "${args[@]}" 2>&1 | tee -a "$keep/train.log" || status=$?
 echo "end $(date -u +%FT%TZ) exit $status" >> "$keep/legs.txt"  # 130: stopped by SIGINT, resumable
-cp "$run/config.yaml" "$run/metrics.jsonl" "$keep/"
+keep_copies
 exit $status

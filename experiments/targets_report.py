@@ -1,6 +1,6 @@
-"""Tables of experiments/targets.md, computed from the JSON files under experiments/results/targets/ (nothing typed
-by hand): `python experiments/targets_report.py` prints them, `--write` puts them into targets.md between its
-markers.
+"""Tables of experiments/targets.md and its appendix experiments/targets/appendix.md, computed from the JSON files
+under experiments/results/targets/ (nothing typed by hand): `python experiments/targets_report.py` prints them,
+`--write` puts the headline table into targets.md and the full tables into targets/appendix.md, between their markers.
 
 Per setting (target1, target1_block, target5, target5_block): each training seed's held-out result, sampled and
 greedy, beside every baseline on the same maps, start sets and targets; steps against the oracle's minimum per map
@@ -17,6 +17,7 @@ from nav_report import load, per_count, rate, replace_generated, seed_label, spr
 
 RESULTS = Path(__file__).resolve().parent / "results" / "targets"
 REPORT = Path(__file__).resolve().parent / "targets.md"
+APPENDIX = Path(__file__).resolve().parent / "targets" / "appendix.md"
 SETTINGS = ("target1", "target1_block", "target5", "target5_block")
 # descend_*: descend under the decision-time rules the policies get (eval.shield, eval.avoid_revisits), so that a rule's
 # gain is measured on the classical controller too
@@ -173,6 +174,65 @@ def lever_table(setting: str, out) -> None:
             target_summary(setting, runs, oracle, out)
 
 
+# The headline table of targets.md: per setting, the best recipe (a lever of LEVERS, every seed) and what it is
+HEADLINE = {"target1": ("120k_rerun_shield_norevisit", "PPO, 120,000 episodes, `eval.shield` + `eval.avoid_revisits`"),
+            "target1_block": ("120k_rerun_norevisit", "PPO, 120,000 episodes, `eval.avoid_revisits`"),
+            "target5": ("dagger3ssets_shield_norevisit", "oracle clone, set labels, 3 shielded DAgger rounds, "
+                                                          "`eval.shield` + `eval.avoid_revisits`"),
+            "target5_block": ("dagger1sets_norevisit", "oracle clone, set labels, 1 DAgger round, "
+                                                      "`eval.avoid_revisits`; seed 1 shipped")}
+
+
+def headline_data() -> dict[str, dict]:
+    """Per setting of HEADLINE: its runs, and per action mode the means over them (delivered, steps / oracle's,
+    median steps, collision-free), with the best classical baselines that deliver >= 0.98 (`target_summary`'s)."""
+    data = {}
+    for setting, (lever, what) in HEADLINE.items():
+        runs = sorted((r for r in RESULTS.glob(f"{setting}_{lever}_seed*") if (r / "eval_greedy.json").is_file()),
+                      key=seed_label)
+        oracle = episodes(load(RESULTS / "baselines" / f"{setting}_oracle.json"))
+        classical = {n: load(RESULTS / "baselines" / f"{setting}_{n}.json") for n in CLASSICAL}
+        classical = {n: b for n, b in classical.items() if b is not None and
+                     next(iter(per_count(b).values()))["summary"]["reached_all_rate"]["mean"] >= 0.98}
+        modes = {}
+        for mode in ("sampled", "greedy"):
+            results = [load(r / f"eval_{mode}.json") for r in runs]
+            summaries = [next(iter(per_count(r).values()))["summary"] for r in results]
+            modes[mode] = {"delivered": statistics.mean(s["reached_all_rate"]["mean"] for s in summaries),
+                           "ratio": statistics.mean(steps_ratio(episodes(r), oracle) for r in results),
+                           "median": statistics.mean(median_steps(episodes(r)) for r in results),
+                           "free": statistics.mean(s["collision_free_rate"]["mean"] for s in summaries)}
+        free = {n: next(iter(per_count(b).values()))["summary"]["collision_free_rate"]["mean"]
+                for n, b in classical.items()}
+        data[setting] = {"lever": lever, "what": what, "seeds": len(runs), "modes": modes,
+                         "best_steps": min((median_steps(episodes(b)), n) for n, b in classical.items()),
+                         "best_free": max((v, n) for n, v in free.items())}
+    return data
+
+
+def headline_table(out) -> None:
+    """One row per setting: the best recipe's seeds (mean over seeds, sampled / greedy) against the issue's targets and
+    the best classical baseline that delivers >= 0.98."""
+    print("| setting | recipe (run) | all delivered, sampled / greedy (≥ 0.98) | steps / oracle's, sampled / greedy "
+          "(≤ 1.2) | median steps, sampled / greedy, vs best classical baseline | collision-free, sampled / greedy, "
+          "vs best baseline |", file=out)
+    print("|---|---|---|---|---|---|", file=out)
+    for setting, d in headline_data().items():
+        cells = {key: " / ".join(f"{m[key]:{'.1f' if key == 'median' else '.3f'}}" for m in d["modes"].values())
+                 for key in ("delivered", "ratio", "median", "free")}
+        best_steps, best_free = d["best_steps"], d["best_free"]
+        # in block mode a "collision" is a refused move, how the swarm gathers: no collision target there
+        free = "—" if "block" in setting else f"{cells['free']} vs {best_free[0]:.3f} (`{best_free[1]}`)"
+        print(f"| `{setting}` | {d['what']} (`{d['lever']}`, {d['seeds']} seeds) | {cells['delivered']} | "
+              f"{cells['ratio']} | {cells['median']} vs {best_steps[0]:.1f} (`{best_steps[1]}`) | {free} |", file=out)
+
+
+def headline() -> str:
+    out = io.StringIO()
+    headline_table(out)
+    return out.getvalue()
+
+
 def tables() -> str:
     out = io.StringIO()
     for setting in SETTINGS:
@@ -182,11 +242,12 @@ def tables() -> str:
 
 
 def main() -> None:
-    text = tables()
     if "--write" not in sys.argv:
-        print(text)
+        print(headline())
+        print(tables())
         return
-    REPORT.write_text(replace_generated(REPORT.read_text(), "tables", text, REPORT))
+    APPENDIX.write_text(replace_generated(APPENDIX.read_text(), "tables", tables(), APPENDIX))
+    REPORT.write_text(replace_generated(REPORT.read_text(), "headline", headline(), REPORT))
 
 
 if __name__ == "__main__":

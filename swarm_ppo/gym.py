@@ -35,11 +35,11 @@ from gymnasium.vector.utils import batch_space
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from swarm_ppo import dataset
-from swarm_ppo.cli import describe
-from swarm_ppo.config import Config, ConfigError, DataConfig, EnvConfig, validate
-from swarm_ppo.dataset import MapSet, training_maps
-from swarm_ppo.env import SwarmEnv
+from swarm_ppo.core.cli import describe
+from swarm_ppo.core.config import Config, ConfigError, DataConfig, EnvConfig, validate
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.maps import dataset
+from swarm_ppo.maps.dataset import MapSet, training_maps
 
 ENV_ID = "SwarmNav-v0"
 TERMS = ("target", "on_path", "collisions", "distance")  # eq. 8 terms a, b, c, d summed over particles
@@ -85,17 +85,13 @@ def _observation_space(swarm: SwarmEnv) -> spaces.Box:
     """uint8 (C, X, Y, Z) with the tightest bounds of `SwarmEnv.observe`'s encoding; for env.obs=ego float32
     (P, C, k, k, k) views with each channel's bounds."""
     if swarm.cfg.obs == "ego":
-        swarm_low, swarm_high = [-1] * 6 + [0], [1] * 7  # env.ego_swarm: the box relative to the particle, spread
-        low = [0, 0, -3, 0, 0] + [0] * swarm.cfg.ego_others + [0, 0, 0] * swarm.cfg.ego_position + \
-            swarm_low * swarm.cfg.ego_swarm
+        low = [0, 0, -3, 0, 0] + [-1] * 3 * swarm.cfg.ego_flow  # env.ego_flow: a carry per axis in [-1, 1]
         # the largest D(p) / max_steps on these maps; for random targets a bound over all targets: a cheapest
         # plan visits each voxel at most once, at 1 + w per move (unreachable voxels get at most that too)
         most = swarm.voxels * (1 + swarm.cfg.potential_collision_cost) if swarm.per_episode else \
             float(swarm.cost_flat.max())
         own = most / swarm.max_steps
-        others = swarm.num_particles - 1  # env.ego_others: at most every other particle on one voxel
-        high = [1, 1, 3, 1, own] + [others] * swarm.cfg.ego_others + [1, 1, 1] * swarm.cfg.ego_position + \
-            swarm_high * swarm.cfg.ego_swarm
+        high = [1, 1, 3, 1, own] + [1] * 3 * swarm.cfg.ego_flow
         low, high = (np.array(b, dtype=np.float32)[None, :, None, None, None] for b in (low, high))
         return spaces.Box(np.broadcast_to(low, swarm.obs_shape), np.broadcast_to(high, swarm.obs_shape),
                           dtype=np.float32)
@@ -286,7 +282,7 @@ def render_frame(obs: np.ndarray, maps: MapSet, map_index: int, env: EnvConfig) 
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from swarm_ppo.plot import draw_map
+    from swarm_ppo.figures.plot import draw_map
 
     obstacles = maps.obstacles[map_index]
     counts = obs[1] if env.obs == "channels" else obs[0] // 2  # paper encoding: obstacle 1 + 2 per particle

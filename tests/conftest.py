@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import torch
 
-from swarm_ppo import process
-from swarm_ppo.dataset import MapSet
+from swarm_ppo.core import process
+from swarm_ppo.maps.dataset import MapSet
 
 
 def pytest_xdist_auto_num_workers(config):

@@ -8,13 +8,16 @@ from pathlib import Path
 import torch
 from hydra import compose, initialize_config_dir
 
-from swarm_ppo import checkpoint, controllers, evaluate
-from swarm_ppo.cli import CONFIG_DIR
-from swarm_ppo.config import validate
-from swarm_ppo.dataset import training_maps
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.replay import OpenLoopReplay, Recorder
-from swarm_ppo.train import train
+from swarm_ppo.control.baselines import make_baseline
+from swarm_ppo.control.policy import PolicyController
+from swarm_ppo.core.cli import CONFIG_DIR
+from swarm_ppo.core.config import validate
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.evaluation import evaluate
+from swarm_ppo.evaluation.replay import OpenLoopReplay, Recorder
+from swarm_ppo.learn import checkpoint
+from swarm_ppo.learn.train import train
+from swarm_ppo.maps.dataset import training_maps
 
 QUIET = ("logger.progress=false", "logger.tensorboard=false")
 NAV1 = ("experiment=nav1", *QUIET)  # the experiment's own 30,000 episodes
@@ -65,12 +68,12 @@ def nav1_outcome(run_dir, *overrides) -> dict:
     overrides = (*NAV1, f"eval.num_maps={NAV1_EVAL_MAPS}", *overrides)
     train(compose_config(*overrides), run_dir)
     config = validate(compose_config(*overrides, f"eval.checkpoint={run_dir}"))
-    policy = controllers.PolicyController(checkpoint.load_policy(run_dir, dataclasses.asdict(config)), True)
+    policy = PolicyController(checkpoint.load_policy(run_dir, dataclasses.asdict(config)), True)
     n = NAV1_EVAL_MAPS
     recorder = Recorder(policy, n, config.env.max_steps, torch.device("cpu"))
     learned = run_held_out(config, recorder, n)
     blind = run_held_out(config, OpenLoopReplay(recorder.actions), n)
-    corner = run_held_out(config, controllers.make_baseline("corner"), n)
+    corner = run_held_out(config, make_baseline("corner"), n)
     outcome = {"reached": learned["reached_all_rate"]["mean"]}
     for name, result in (("learned", learned), ("blind", blind), ("corner", corner)):
         outcome[f"free_{name}"] = result["collision_free_rate"]["mean"]

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from swarm_ppo.aggregate import FINAL_METRICS, main, markdown_table, summarize_runs
-from swarm_ppo.config import Config
+from swarm_ppo.core.config import Config
+from swarm_ppo.figures.aggregate import FINAL_METRICS, main, markdown_table, summarize_runs
 
 T_975_2 = 4.302652729911275  # t_{0.975} with 2 degrees of freedom, from a t table
 SEEDS = itertools.count()
@@ -116,7 +116,6 @@ def test_runs_of_other_configurations_or_twice_are_refused(tmp_path, capsys):
     # seeds, logging, the data set file generate writes, the length of the run: still one configuration
     same = Config(seed=7)
     same.data.seed, same.data.out, same.logger.progress, same.ppo.total_episodes = 3, "elsewhere.npz", False, 10
-    same.ppo.init_policy = "imitated_seed7/policy.pt"  # a fine-tune's seed starts from its own seed's clone
     assert summarize_runs([base, write_run(tmp_path / "same", 3, config=same)])["n"] == 2
     other = Config(seed=8)
     other.model.value_head, other.ppo.learning_rate = "linear", 1e-3

@@ -7,12 +7,12 @@ import json
 import pytest
 import torch
 
-from swarm_ppo import precision
 from swarm_ppo.bench import env, train, variants
 from swarm_ppo.bench.__main__ import main
-from swarm_ppo.config import ModelConfig
-from swarm_ppo.model import ActorCritic
-from swarm_ppo.sections import Sections, exclusive
+from swarm_ppo.core.config import ModelConfig
+from swarm_ppo.core.sections import Sections, exclusive
+from swarm_ppo.learn import precision
+from swarm_ppo.learn.model import ActorCritic
 
 
 def test_bench_env_json(capsys, tmp_path):
@@ -80,7 +80,7 @@ def test_sections_nest_and_partition_time():
 
 
 def test_bench_memory_and_eval(capsys, tmp_path):
-    from swarm_ppo.train import train as run_training
+    from swarm_ppo.learn.train import train as run_training
     from tests.test_train import SMOKE, compose_config
 
     main(["memory", "--experiment", "exp1", "--variants", "compute.rollout_storage=state", "--episodes", "16"])

@@ -9,22 +9,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components, dijkstra
 
-from swarm_ppo.config import CONTROLLERS, Config, ConfigError, DataConfig, EnvConfig, EvalConfig, validate
-from swarm_ppo.controllers import (
-    BASELINES,
-    OracleController,
-    PolicyController,
-    RandomController,
-    make_baseline,
-    make_controller,
-)
-from swarm_ppo.dataset import generate
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.gathering import corner_sequence
-from swarm_ppo.model import ActorCritic
-from swarm_ppo.moves import MOVES
-from swarm_ppo.reference import ReferenceSwarmEnv, grid_graph
-from swarm_ppo.shield import safe_actions
+from swarm_ppo.control.baselines import BASELINES, OracleController, RandomController, make_baseline
+from swarm_ppo.control.policy import PolicyController
+from swarm_ppo.control.shield import safe_actions
+from swarm_ppo.core.config import CONTROLLERS, Config, ConfigError, DataConfig, EnvConfig, EvalConfig, validate
+from swarm_ppo.core.moves import MOVES
+from swarm_ppo.env.reference import ReferenceSwarmEnv, grid_graph
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.evaluation.factory import make_controller
+from swarm_ppo.learn.model import ActorCritic
+from swarm_ppo.maps.dataset import generate
+from swarm_ppo.planning.gathering import corner_sequence
 from tests.conftest import make_mapset
 
 FACE6 = {"+x": 0, "-x": 1, "+y": 2, "-y": 3, "+z": 4, "-z": 5}
@@ -74,7 +69,7 @@ def test_corner_sequence_is_the_shortest_of_all_sequences(moves_name, size):
 def test_push_sequences_do_not_depend_on_what_was_asked_before(moves_name):
     """gathering keeps one table of fewest pushes per move set and grows it to the largest requirement asked; the
     sequence for a requirement must be the one computed with every cache emptied, whatever came before it."""
-    from swarm_ppo import gathering
+    from swarm_ppo.planning import gathering
 
     needs = [tuple(int(n) for n in need) for need in np.random.default_rng(0).integers(0, 7, (12, 3))]
 

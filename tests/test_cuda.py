@@ -12,13 +12,13 @@ import dataclasses
 import pytest
 import torch
 
-from swarm_ppo import checkpoint
-from swarm_ppo.config import validate
-from swarm_ppo.controllers import CornerController
-from swarm_ppo.dataset import training_maps
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.evaluate import evaluate
-from swarm_ppo.train import Rollout, Trainer, train
+from swarm_ppo.control.baselines import CornerController
+from swarm_ppo.core.config import validate
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.evaluation.evaluate import evaluate
+from swarm_ppo.learn import checkpoint
+from swarm_ppo.learn.train import Rollout, Trainer, train
+from swarm_ppo.maps.dataset import training_maps
 from tests.learning import compose_config, random_policy_reached_rate, read_metrics
 from tests.test_train import SMOKE
 

@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from swarm_ppo.curves import comparison_figure, episode_ticks, main, plot_runs, running_mean
+from swarm_ppo.figures.curves import comparison_figure, episode_ticks, main, plot_runs, running_mean
 
 
 def write_run(path, seed):

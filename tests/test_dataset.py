@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from scipy.ndimage import label
 
-from swarm_ppo import dataset
-from swarm_ppo.config import DataConfig, EnvConfig
-from swarm_ppo.maps import grow_blobs, random_obstacles
-from swarm_ppo.moves import MOVES
-from swarm_ppo.pathfinding import walkable_mask
+from swarm_ppo.core.config import DataConfig, EnvConfig
+from swarm_ppo.core.moves import MOVES
+from swarm_ppo.maps import dataset
+from swarm_ppo.maps.blobs import grow_blobs, random_obstacles
+from swarm_ppo.planning.pathfinding import walkable_mask
 from tests.test_pathfinding import reference_distance
 
 FACE_STRUCTURE = np.array([[[0, 0, 0], [0, 1, 0], [0, 0, 0]], [[0, 1, 0], [1, 1, 1], [0, 1, 0]],
@@ -141,8 +141,8 @@ def test_hopeless_settings_fail_after_the_first_round(monkeypatch):
 
 
 def test_generation_shows_progress(capsys, monkeypatch):
-    from swarm_ppo.config import Config
-    from swarm_ppo.dataset import training_maps
+    from swarm_ppo.core.config import Config
+    from swarm_ppo.maps.dataset import training_maps
 
     monkeypatch.setattr(dataset, "PROGRESS_DELAY_S", 0)  # the bar waits a second before it shows; not here
     training_maps(Config(data=DataConfig(num_maps=30)))  # training shows it with logger.progress=true, the default

@@ -9,10 +9,10 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_ppo.config import ConfigError, EnvConfig
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.moves import MOVES
-from swarm_ppo.reference import ReferenceSwarmEnv
+from swarm_ppo.core.config import ConfigError, EnvConfig
+from swarm_ppo.core.moves import MOVES
+from swarm_ppo.env.reference import ReferenceSwarmEnv
+from swarm_ppo.env.swarm import SwarmEnv
 from tests.conftest import make_mapset
 
 # paper12 action indices used in the traces

@@ -8,13 +8,13 @@ import sys
 import pytest
 import torch
 
-from swarm_ppo.config import Config, DataConfig, EvalConfig, validate
-from swarm_ppo.dataset import training_maps
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.evaluate import held_out_maps, run_episodes, summarize_episodes, with_start_sets
-from swarm_ppo.moves import MOVES
-from swarm_ppo.reference import ReferenceSwarmEnv
-from swarm_ppo.train import train
+from swarm_ppo.core.config import Config, DataConfig, EvalConfig, validate
+from swarm_ppo.core.moves import MOVES
+from swarm_ppo.env.reference import ReferenceSwarmEnv
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.evaluation.evaluate import held_out_maps, run_episodes, summarize_episodes, with_start_sets
+from swarm_ppo.learn.train import train
+from swarm_ppo.maps.dataset import training_maps
 from tests.test_train import SMOKE, compose_config
 
 EVALUATE = [sys.executable, "-m", "swarm_ppo.evaluate", "experiment=exp1"]
@@ -82,8 +82,8 @@ def test_oracle_evaluation_records_where_each_search_finished(tmp_path):
     on that map and start set, checked by solving each again (5 environments for 12 maps, so most episodes run on
     an environment that ran another map before). The budget is set between the searches' sizes on
     these maps, so that some finish and some do not; a budget of 1 state finishes nowhere."""
-    from swarm_ppo.evaluate import evaluate
-    from swarm_ppo.oracle import solve
+    from swarm_ppo.evaluation.evaluate import evaluate
+    from swarm_ppo.planning.oracle import solve
 
     base = ["experiment=exp3_p5_10", "eval.controller=oracle", "eval.num_maps=12", "eval.num_envs=5",  # reused envs
             f"eval.out={tmp_path}/e.json"]

@@ -13,10 +13,10 @@ from gymnasium.utils.env_checker import check_env
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-from swarm_ppo import dataset
-from swarm_ppo.config import ConfigError, DataConfig, EnvConfig
-from swarm_ppo.env import SwarmEnv
+from swarm_ppo.core.config import ConfigError, DataConfig, EnvConfig
+from swarm_ppo.env.swarm import SwarmEnv
 from swarm_ppo.gym import ENV_ID, TERMS, SwarmNavEnv, SwarmNavVectorEnv
+from swarm_ppo.maps import dataset
 
 ROOT = Path(__file__).resolve().parent.parent
 SB3_SHAPE_WARNING = "unconventional shape"  # SB3 warns on any observation that is neither image nor vector

@@ -1,7 +1,6 @@
 """Learning from the exact oracle (swarm_ppo/imitate.py): the labels are the oracle's actions, the fitted network
 imitates them, and the written policy is one that evaluate reads."""
 
-import hashlib
 import json
 import subprocess
 import sys
@@ -10,14 +9,12 @@ import numpy as np
 import pytest
 import torch
 
-import swarm_ppo.imitate as imitation
-from swarm_ppo.checkpoint import CheckpointError
-from swarm_ppo.config import ConfigError, validate
-from swarm_ppo.controllers import CompactionController, OracleController
-from swarm_ppo.dataset import training_maps
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.evaluate import evaluate
-from swarm_ppo.imitate import (
+import swarm_ppo.learn.imitate as imitation
+from swarm_ppo.control.baselines import OracleController
+from swarm_ppo.core.config import ConfigError, validate
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.evaluation.evaluate import evaluate
+from swarm_ppo.learn.imitate import (
     drive,
     imitate,
     oracle_labels_along_its_plans,
@@ -25,7 +22,8 @@ from swarm_ppo.imitate import (
     pack_views,
     unpack_views,
 )
-from swarm_ppo.oracle import solve
+from swarm_ppo.maps.dataset import training_maps
+from swarm_ppo.planning.oracle import solve
 from tests.test_train import compose_config
 
 TINY = ["experiment=nav1", "data.num_maps=30", "ppo.num_envs=8", "logger.progress=false"]
@@ -92,7 +90,6 @@ def test_fitting_learns_the_labels(tmp_path):
 
 @pytest.mark.parametrize("override, needle", [("imitate.epochs=0", "imitate.epochs=0 must be"),
                                               ("imitate.dagger_rounds=-1", "imitate.dagger_rounds=-1 must be >= 0"),
-                                              ("imitate.expert=astar", "imitate.expert='astar' is not allowed"),
                                               ("imitate.labels=one", "imitate.labels='one' is not allowed")])
 def test_bad_imitation_settings_fail_in_one_line(override, needle, tmp_path):
     with pytest.raises(ConfigError, match=needle):
@@ -110,7 +107,7 @@ def test_labels_with_random_targets_keep_each_episodes_target_and_view():
     """With a per-episode target a label carries its own target, its first action starts an optimal plan to
     that target (a fresh solve), and the view stored with it shows that target's cost-to-go (an independent
     field from cost_to_go.distances) although the env has moved on to other episodes' targets."""
-    from swarm_ppo.cost_to_go import distances
+    from swarm_ppo.planning.cost_to_go import distances
 
     config = validate(compose_config(*TARGETS))
     env = SwarmEnv(config.env, training_maps(config), 8, seed=0)
@@ -135,16 +132,16 @@ def test_labels_with_random_targets_keep_each_episodes_target_and_view():
 
 def test_packed_views_give_back_every_observation_exactly():
     """Labels keep ego views packed (each channel constant over a view once per particle); unpacked they equal the
-    env's views bit for bit, with every optional channel on, at states of whole episodes (so the constant channels
-    really are constant over each view), in about a quarter of the memory (512 of 2,000 numbers per particle)."""
-    config = validate(compose_config(*TARGETS, "env.ego_others=true", "env.ego_position=true", "env.ego_swarm=true"))
+    env's views bit for bit, at states of whole episodes (so the constant channels really are constant over each
+    view), in three fifths of the memory (377 of 625 numbers per particle)."""
+    config = validate(compose_config(*TARGETS))
     env = SwarmEnv(config.env, training_maps(config), 4, seed=0)
     obs = env.reset()
     generator = torch.Generator().manual_seed(0)
     for _ in range(12):
         packed = pack_views(obs, config.env)
         assert torch.equal(unpack_views(packed, config.env), obs)
-        assert packed.shape[2] == 4 * 125 + 12 and obs[0, 0].numel() == 16 * 125  # 4 varying channels of 16
+        assert packed.shape[2] == 3 * 125 + 2 and obs[0, 0].numel() == 5 * 125  # 3 varying channels of 5
         obs, *_ = env.step(torch.randint(env.num_actions, (env.num_envs,), generator=generator))
     grid = validate(compose_config("experiment=exp1"))
     views = torch.randint(0, 5, (3, 1, 10, 10, 10), dtype=torch.uint8)
@@ -179,151 +176,13 @@ def test_labels_from_here_plan_to_the_episodes_target():
         assert int(labels[b]) == int(plan.actions[0])
 
 
-def test_ppo_starts_from_an_imitated_actor_and_warms_its_critic_up(tmp_path):
-    """ppo.init_policy loads the fitted network; during ppo.critic_warmup_iterations only the critic moves, after
-    them everything does."""
-    from swarm_ppo import checkpoint
-    from swarm_ppo.train import train
-
-    imitate(compose_config(*TARGETS, "imitate.episodes=16", "imitate.epochs=2"), tmp_path / "bc")
-    fitted = checkpoint.load(tmp_path / "bc" / "policy.pt")["model"]
-    smoke = [*TARGETS, f"ppo.init_policy={tmp_path}/bc/policy.pt", "ppo.rollout_steps=8", "ppo.epochs=1",
-             "ppo.minibatches=2", "logger.checkpoint_every_iterations=1"]
-
-    def moved(state):
-        return {name for name, w in state.items() if not torch.equal(w, fitted[name])}
-    train(compose_config(*smoke, "ppo.critic_warmup_iterations=1", "ppo.total_episodes=1"), tmp_path / "warm")
-    after_one = checkpoint.load(tmp_path / "warm" / "checkpoints" / "iter000001.pt")["model"]
-    assert moved(after_one) == {name for name in fitted if name.startswith("critic.")}
-    train(compose_config(*smoke, "ppo.total_episodes=1"), tmp_path / "cold")
-    assert moved(checkpoint.load(tmp_path / "cold" / "checkpoints" / "iter000001.pt")["model"]) == set(fitted)
-    # The run records the bytes it started from; a resume never reads the file, so it goes on without it.
-    record = json.loads((tmp_path / "warm" / "init_policy.json").read_text())
-    policy = tmp_path / "bc" / "policy.pt"
-    assert record == {"init_policy": str(policy.resolve()), "sha256": hashlib.sha256(policy.read_bytes()).hexdigest()}
-    policy.unlink()
-    summary = train(compose_config(*smoke, "ppo.critic_warmup_iterations=1", "ppo.total_episodes=2",
-                                   f"resume={tmp_path / 'warm'}"))  # the same command line, longer
-    assert summary["episodes"] >= 2
-
-
-def test_a_policy_of_another_network_is_refused_before_training_starts(tmp_path):
-    from swarm_ppo.train import train
-
-    imitate(compose_config(*TARGETS, "imitate.episodes=8", "imitate.epochs=1"), tmp_path / "bc")
-    r = subprocess.run([sys.executable, "-m", "swarm_ppo.train", *TARGETS, "model.feature_dim=32",
-                        f"ppo.init_policy={tmp_path}/bc/policy.pt", f"hydra.run.dir={tmp_path}/run"],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "model.feature_dim: checkpoint 64 vs run 32" in r.stderr, r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
-    with pytest.raises(CheckpointError, match=r"model.ego_actor: checkpoint pooled vs run particle_min"):
-        train(compose_config(*TARGETS, "model.ego_actor=particle_min", f"ppo.init_policy={tmp_path}/bc/policy.pt"),
-              tmp_path / "run")
-    assert not (tmp_path / "run").exists()
-    with pytest.raises(ConfigError, match=r"^ppo.init_policy=\S+/gone.pt: no such checkpoint or policy file$"):
-        train(compose_config(*TARGETS, f"ppo.init_policy={tmp_path}/gone.pt"), tmp_path / "run")
-    assert not (tmp_path / "run").exists()
-
-
-def test_the_init_kl_term_keeps_the_actor_near_the_initial_policy_and_resumes_exactly(tmp_path):
-    """ppo.init_kl_coef: the checkpoint keeps the initial network frozen beside the trained one, a run split by a
-    resume ends where the straight run does, and the coefficient (0.5) leaves the actor's policy nearer the initial
-    one than no term does (measured on the env's first observations). The bound asks for half the free run's KL;
-    measured (seed 0; seeds 1, 2; seed 3 in bf16; one thread; oneDNN off) the anchored KL is 0.004-0.019 against
-    0.037-0.55 free, 5-55x below it."""
-    from swarm_ppo import checkpoint
-    from swarm_ppo.model import build
-    from swarm_ppo.train import train
-
-    imitate(compose_config(*TARGETS, "imitate.episodes=16", "imitate.epochs=2"), tmp_path / "bc")
-    fitted = checkpoint.load(tmp_path / "bc" / "policy.pt")["model"]
-    smoke = [*TARGETS, f"ppo.init_policy={tmp_path}/bc/policy.pt", "ppo.rollout_steps=8", "ppo.epochs=2",
-             "ppo.minibatches=2", "logger.checkpoint_every_iterations=1", "logger.log_every_episodes=1",
-             "ppo.learning_rate=1e-3"]
-    with pytest.raises(ConfigError, match=r"^ppo.init_kl_coef=0.5 needs ppo.init_policy"):
-        validate(compose_config(*TARGETS, "ppo.init_kl_coef=0.5"))
-    train(compose_config(*smoke, "ppo.init_kl_coef=0.5", "ppo.total_episodes=12"), tmp_path / "straight")
-    train(compose_config(*smoke, "ppo.init_kl_coef=0.5", "ppo.total_episodes=4"), tmp_path / "split")
-    train(compose_config(*smoke, "ppo.init_kl_coef=0.5", "ppo.total_episodes=12", f"resume={tmp_path / 'split'}"))
-    straight = checkpoint.load(tmp_path / "straight" / "checkpoints" / "latest.pt")
-    split = checkpoint.load(tmp_path / "split" / "checkpoints" / "latest.pt")
-    assert straight["counters"] == split["counters"]
-    for name, w in straight["model"].items():
-        assert torch.equal(w, split["model"][name]), name
-    for name, w in fitted.items():
-        assert torch.equal(straight["initial_model"][name], w), name  # frozen: never stepped by the optimiser
-
-    config = validate(compose_config(*TARGETS))
-    env = SwarmEnv(config.env, training_maps(config), 64, seed=5)
-    obs = env.reset()
-
-    def kl_to_initial(state):
-        net = build(config.model, config.env, env.maps.size, env.num_actions, config.compute)
-        net.load_state_dict(state)
-        with torch.no_grad():
-            initial, now = (torch.log_softmax(m(obs)[0], -1) for m in (init_net, net))
-        return (initial.exp() * (initial - now)).sum(-1).mean().item()
-    init_net = build(config.model, config.env, env.maps.size, env.num_actions, config.compute)
-    init_net.load_state_dict(fitted)
-    train(compose_config(*smoke, "ppo.total_episodes=12"), tmp_path / "free")
-    free = kl_to_initial(checkpoint.load(tmp_path / "free" / "checkpoints" / "latest.pt")["model"])
-    anchored = kl_to_initial(straight["model"])
-    print(f"KL to the initial policy: anchored {anchored:.5f}, free {free:.5f}")
-    assert anchored < free / 2
-
-
-class FollowTheLabels:
-    """A controller that takes, in every state, the label `label` gives it (an expert's next action from there)."""
-
-    def __init__(self, label):
-        self.label = label
-
-    def __call__(self, env, obs):
-        action = self.label(env, torch.zeros(env.num_envs, dtype=torch.long))
-        assert (action >= 0).all()  # compaction has a plan from every state of these maps
-        return action
-
-
-@pytest.mark.parametrize("maps", ["empty", "nav1"])
-def test_compaction_expert_labels_bring_every_swarm_in(maps):
-    """imitate.expert=compaction. On empty maps with the corner target, every plan delivers with no collision: the
-    push toward t stacks every particle on t, and nothing on the way can collide. The labels along the plans are
-    the plans' own actions (one label per step until each episode ends), and a controller that always takes the
-    label from here (the first action of a fresh plan from the state it is in, over the steps left) delivers every
-    swarm too, on empty maps with no collision; on nav1's own maps (exp1's sparse blobs) it still delivers every
-    swarm, as the plans made at the start do."""
-    config = validate(compose_config(*TINY, *(["data.max_obstacles=0"] if maps == "empty" else [])))
-    env = SwarmEnv(config.env, training_maps(config), 8, seed=0)
-    expert = CompactionController()
-    labels, outcome = drive(env, expert, 8, imitation.labels_along_compaction_plans(expert), False, "")
-    assert outcome["reached_all_rate"] == 1.0
-    starts = int((labels.steps == 0).sum())
-    assert starts >= 8 and len(labels) > 2 * starts  # every episode labelled from its first state on
-    env = SwarmEnv(config.env, training_maps(config), 8, seed=1)
-    _, outcome = drive(env, FollowTheLabels(imitation.compaction_labels_from_here()), 8, lambda env, a: a, False, "")
-    assert outcome["reached_all_rate"] == 1.0
-    if maps == "empty":
-        assert outcome["collision_free_rate"] == 1.0
-
-
-def test_imitation_from_compaction_writes_a_policy_and_refuses_block_mode(tmp_path):
-    config = compose_config(*TINY, "imitate.expert=compaction", "imitate.episodes=8", "imitate.dagger_rounds=1",
-                            "imitate.dagger_episodes=8", "imitate.epochs=1")
-    rows = imitate(config, tmp_path)["rounds"]
-    assert [r["round"] for r in rows] == [0, 1] and rows[1]["labels"] > rows[0]["labels"] > 8
-    assert rows[0]["rollout_reached_all_rate"] == 1.0  # round 0's rollouts are the expert's own plans
-    assert (tmp_path / "policy.pt").is_file()
-    with pytest.raises(ConfigError, match="imitate.expert=compaction needs env.obstacles=pass"):
-        validate(compose_config(*TINY, "imitate.expert=compaction", "env.obstacles=block"))
-
-
 def test_shielded_dagger_rollouts_take_only_safe_actions(tmp_path, monkeypatch):
     """imitate.shield: every action of a DAgger rollout is one that `safe_actions` allows (where any is safe), and
     the rollouts did run; without the key the same check finds unsafe actions taken, so it can fail. Measured
     without the key: 10-25 unsafe actions in 1,200 steps over seeds 0-4, 13 for seed 0 also with one thread and
     with bf16, against the bound > 0."""
-    from swarm_ppo.controllers import PolicyController
-    from swarm_ppo.shield import safe_actions
+    from swarm_ppo.control.policy import PolicyController
+    from swarm_ppo.control.shield import safe_actions
 
     seen = {"steps": 0, "unsafe": 0}
 
@@ -395,5 +254,3 @@ def test_fitting_optimal_sets_puts_the_argmax_in_the_set(tmp_path):
     config = compose_config(*TINY, "imitate.episodes=24", "imitate.epochs=40", "imitate.labels=optimal_set")
     rows = imitate(config, tmp_path)["rounds"]
     assert rows[0]["allowed_per_label"] > 1.2 and rows[0]["accuracy"] >= 0.9, rows
-    with pytest.raises(ConfigError, match="imitate.labels=optimal_set needs imitate.expert=oracle"):
-        validate(compose_config(*TINY, "imitate.labels=optimal_set", "imitate.expert=compaction"))

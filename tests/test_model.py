@@ -2,8 +2,8 @@
 
 import torch
 
-from swarm_ppo.config import ComputeConfig, ModelConfig
-from swarm_ppo.model import ActorCritic
+from swarm_ppo.core.config import ComputeConfig, ModelConfig
+from swarm_ppo.learn.model import ActorCritic
 
 
 def test_shapes_bounds_and_parameter_count():

@@ -2,8 +2,8 @@
 solver, the ego views and the shaping term against hand-computed values and the telescoping property, the
 ego network's invariances, and the learning regression test: a short nav1 run must read the map."""
 
+import copy
 import dataclasses
-import itertools
 import math
 from pathlib import Path
 
@@ -13,13 +13,14 @@ import torch
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from swarm_ppo import checkpoint, gathering, model, oracle
-from swarm_ppo.config import ComputeConfig, ConfigError, EnvConfig, ModelConfig, obs_channels, validate
-from swarm_ppo.cost_to_go import cost_to_go
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.evaluate import evaluate
-from swarm_ppo.moves import MOVES
-from swarm_ppo.train import train
+from swarm_ppo.core.config import ConfigError, EnvConfig, ModelConfig, validate
+from swarm_ppo.core.moves import MOVES
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.evaluation.evaluate import evaluate
+from swarm_ppo.learn import checkpoint, model
+from swarm_ppo.learn.train import train
+from swarm_ppo.planning import oracle
+from swarm_ppo.planning.cost_to_go import cost_to_go
 from tests.conftest import make_mapset
 from tests.learning import nav1_outcome
 from tests.test_train import compose_config
@@ -117,110 +118,38 @@ def test_ego_view_hand_computed():
     assert blind[:, :, [2, 4]].eq(0).all() and torch.equal(blind[:, :, [0, 1, 3]], views[:, :, [0, 1, 3]])
 
 
-def check_constant_channels_are_read(env_cfg: EnvConfig, first: int) -> None:
-    """A network for `env_cfg` reads the constant channels from `first` on (changing only them changes its logits)
-    and still ignores particle order."""
-    torch.manual_seed(0)
-    net = model.build(ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16), env_cfg, (7, 5, 3), 12)
-    channels = obs_channels(env_cfg)
-    obs = torch.rand(4, 3, channels, 5, 5, 5)
-    obs[:, :, 3] = 1.0  # every particle active
-    logits, _ = net(obs)
-    moved = obs.clone()
-    moved[:, :, first:] = torch.rand(4, 3, channels - first, 1, 1, 1).expand(-1, -1, -1, 5, 5, 5)
-    assert not torch.allclose(net(moved)[0], logits)
-    torch.testing.assert_close(net(obs[:, [2, 0, 1]])[0], logits)
-
-
-def check_a_policy_without_the_key_refuses(tmp_path, key: str) -> None:
-    """A nav1 policy saved without the boolean env `key` refuses a run with it, and the key needs env.obs=ego."""
+def test_a_checkpoint_of_a_removed_lever_is_refused_with_the_commit_that_runs_it(tmp_path):
+    """env.potential, env.ego_position and env.ego_swarm left the code (docs/paper.md): a checkpoint that stores them
+    at their "off" value loads as before; one trained with a lever on is refused in one line naming the commit."""
     config = dataclasses.asdict(validate(compose_config("experiment=nav1")))
-    checkpoint.save_policy(config, model.build(ModelConfig(**config["model"]), EnvConfig(**config["env"]),
-                                               (10, 10, 10), 12).state_dict(), None, tmp_path / "plain.pt")
-    with_key = dataclasses.asdict(validate(compose_config("experiment=nav1", f"{key}=true")))
-    with pytest.raises(checkpoint.CheckpointError, match=rf"{key}: checkpoint False vs run True"):
-        checkpoint.load_policy(tmp_path / "plain.pt", with_key)
-    with pytest.raises(ConfigError, match=rf"{key}=true needs env.obs=ego"):
-        validate(compose_config("experiment=exp1", f"{key}=true"))
+    weights = model.build(ModelConfig(**config["model"]), EnvConfig(**config["env"]), (10, 10, 10), 12).state_dict()
+    old = copy.deepcopy(config)
+    old["env"].update(potential="sum", ego_position=False, ego_swarm=False)  # as every shipped model stores them
+    checkpoint.save_policy(old, weights, None, tmp_path / "old.pt")
+    checkpoint.load_policy(tmp_path / "old.pt", config)
+    for key, value in (("potential", "compaction"), ("ego_swarm", True)):
+        used = copy.deepcopy(old)
+        used["env"][key] = value
+        checkpoint.save_policy(used, weights, None, tmp_path / f"{key}.pt")
+        with pytest.raises(checkpoint.CheckpointError, match=rf"trained with env\.{key}={value}, a lever removed .*"
+                                                             rf"git checkout {checkpoint.REMOVED_AT}"):
+            checkpoint.load_policy(tmp_path / f"{key}.pt", config)
 
 
-def test_ego_position_channels_hand_computed_and_read_by_the_network(tmp_path):
-    """env.ego_position: three channels after the others' channel, each particle's x, y, z over (size - 1), constant
-    over its view, on a map that is not a cube (so an axis mix-up shows); the network reads them (changing only them
-    changes the logits) and still ignores particle order; a policy trained without them refuses a run with them."""
-    grid = np.zeros((1, 7, 5, 3), dtype=bool)
-    starts = [[(0, 0, 0), (6, 1, 2), (3, 4, 1)]]
-    env = ego_env(grid, starts, ego_others=True, ego_position=True)
-    views = env.reset()  # (1, 3, 9, 3, 3, 3)
-    assert views.shape == (1, 3, 9, 3, 3, 3)
-    want = torch.tensor([[0, 0, 0], [1, 0.25, 1], [0.5, 1, 0.5]])  # (x/6, y/4, z/2)
-    torch.testing.assert_close(views[0, :, 6:9], want[:, :, None, None, None].expand(3, 3, 3, 3, 3), rtol=0, atol=0)
-    plain = ego_env(grid, starts, ego_others=True).reset()
-    torch.testing.assert_close(views[:, :, :6], plain, rtol=0, atol=0)  # the other channels are unchanged
-
-    check_constant_channels_are_read(EnvConfig(obs="ego", ego_radius=2, ego_position=True), first=5)
-    check_a_policy_without_the_key_refuses(tmp_path, "env.ego_position")
-
-
-def test_ego_swarm_channels_hand_computed_brute_forced_and_read_by_the_network(tmp_path):
-    """env.ego_swarm: seven channels after the others', constant over each view: the undelivered particles'
-    bounding box relative to the particle over (size - 1) per axis, and their distinct voxels over their count.
-    A hand-computed case on a 7x5x3 map (so an axis mix-up shows), a brute-force check with delivered particles,
-    the network reads them, and a policy trained without them refuses a run with them."""
-    grid = np.zeros((1, 7, 5, 3), dtype=bool)
-    starts = [[(0, 0, 0), (6, 1, 2), (3, 4, 1), (0, 0, 0)]]  # two stacked at the origin; t = (6, 4, 2)
-    env = ego_env(grid, starts, ego_swarm=True)
-    views = env.reset()  # (1, 4, 12, 3, 3, 3)
-    assert views.shape == (1, 4, 12, 3, 3, 3)
-    # the box spans (0, 0, 0)..(6, 4, 2); seen from (6, 1, 2): min - p = (-6, -1, -2), max - p = (0, 3, 0), over
-    # (6, 4, 2); 3 distinct voxels hold the 4 particles
-    want = torch.tensor([-1, -0.25, -1, 0, 0.75, 0, 0.75])
-    torch.testing.assert_close(views[0, 1, 5:], want[:, None, None, None].expand(7, 3, 3, 3), rtol=0, atol=0)
-    torch.testing.assert_close(views[0, 0, 5:12, 0, 0, 0], torch.tensor([0, 0, 0, 1, 1, 1, 0.75]), rtol=0, atol=0)
-    torch.testing.assert_close(views[:, :, :5], ego_env(grid, starts).reset(), rtol=0, atol=0)  # the rest unchanged
-
-    target = torch.tensor([6, 4, 2])
-    rng = np.random.default_rng(0)
-    for _ in range(30):  # brute force, delivered particles (on t) included, some envs with all of them delivered
-        pos = torch.from_numpy(np.stack([rng.integers(0, 7, (4, 1)), rng.integers(0, 5, (4, 1)),
-                                         rng.integers(0, 3, (4, 1))], -1)[:, 0])[None]
-        pos[0, rng.random(4) < 0.3] = target
-        seen = env.observe(pos, env.map_index)[0, :, 5:, 0, 0, 0]  # (4, 7)
-        active = [tuple(q.tolist()) for q in pos[0] if not torch.equal(q, target)]
-        for i, q in enumerate(pos[0].tolist()):
-            if not active:
-                expected = [0.0] * 6 + [1.0]
-            else:
-                low = [min(a[d] for a in active) for d in range(3)]
-                high = [max(a[d] for a in active) for d in range(3)]
-                expected = ([(low[d] - q[d]) / (6, 4, 2)[d] for d in range(3)] +
-                            [(high[d] - q[d]) / (6, 4, 2)[d] for d in range(3)] + [len(set(active)) / len(active)])
-            torch.testing.assert_close(seen[i], torch.tensor(expected), rtol=0, atol=1e-6)
-
-    check_constant_channels_are_read(EnvConfig(obs="ego", ego_radius=2, ego_others=True, ego_swarm=True), first=6)
-    check_a_policy_without_the_key_refuses(tmp_path, "env.ego_swarm")
-
-
-@pytest.mark.parametrize("potential", ["sum", "compaction"])
-def test_shaping_telescopes_to_the_potential_difference(potential):
+def test_shaping_telescopes_to_the_potential_difference():
     """sum_t gamma^t F_t = gamma^T Phi(s_T) - Phi(s_0) along any trajectory (Ng et al. 1999)."""
     rng = np.random.default_rng(3)
-    size = (6, 6, 6) if potential == "sum" else (4, 3, 3)  # the compaction reference searches joint states
+    size = (6, 6, 6)
     grid = rng.random((1, *size)) < 0.25
     grid[0, 0, 0, 0] = grid[0, -1, -1, -1] = False
     starts = [[(0, 0, 0), (0, 1, 0), (1, 0, 0)]]
     gamma = 0.9
     plain = ego_env(grid, starts, max_steps=500)
-    shaped = ego_env(grid, starts, max_steps=500, reward_potential=1.0, potential_gamma=gamma, potential=potential)
+    shaped = ego_env(grid, starts, max_steps=500, reward_potential=1.0, potential_gamma=gamma)
     plain.reset(), shaped.reset()
     field = cost_to_go(torch.from_numpy(grid), plain.moves, "pass", 10.0)[0]
 
     def phi(env):
-        if potential == "compaction":
-            target = tuple(n - 1 for n in size)
-            at = [target if done else tuple(q) for q, done in zip(env.positions[0].tolist(), env.delivered[0].tolist(),
-                                                                  strict=True)]
-            return compaction_potential_reference(env, grid[0], at, target)
         return -field[(env.positions * env.strides).sum(-1)].sum().item()
 
     phi_start, total = phi(shaped), 0.0
@@ -236,74 +165,6 @@ def test_shaping_telescopes_to_the_potential_difference(potential):
         horizon, phi_end = len(actions), phi(shaped)
     assert horizon > 1
     assert math.isclose(total, gamma**horizon * phi_end - phi_start, rel_tol=1e-5, abs_tol=1e-4)
-
-
-def brute_force_pushes(swarm: list[tuple], corner: tuple, size: tuple, moves: np.ndarray) -> int:
-    """Fewest uniform moves that clamp every particle of `swarm` onto `corner` of an obstacle-free map, by
-    breadth-first search over the joint state (obstacles do not stop particles in pass mode; the target does not
-    absorb here, as in the potential's pushes)."""
-    upper = np.array(size) - 1
-    frontier, seen, depth = {tuple(swarm)}, {tuple(swarm)}, 0
-    while True:
-        if any(all(q == corner for q in state) for state in frontier):
-            return depth
-        depth, following = depth + 1, set()
-        for state in frontier:
-            for m in moves:
-                moved = tuple(tuple(int(c) for c in np.clip(np.array(q) + m, 0, upper)) for q in state)
-                if moved not in seen:
-                    seen.add(moved), following.add(moved)
-        frontier = following
-
-
-def compaction_potential_reference(env: SwarmEnv, grid: np.ndarray, positions: list[tuple], target: tuple) -> float:
-    """Phi by its definition (EnvConfig.potential), one corner and one particle at a time: the push of
-    `gathering.push_sequence` (its length checked against a breadth-first search), replayed particle by particle
-    with the movement rule written out, D from the env's field."""
-    field, w = env.cost_flat.view(env.size), env.cfg.potential_collision_cost
-    moves, upper = env.moves.numpy(), np.array(env.size) - 1
-    active = [q for q in positions if q != target]
-    plans = [len(active) * field[active[0]].item()] if active and len(set(active)) == 1 else []
-    for corner in itertools.product(*[(0, u) for u in upper]):
-        signs = np.where(np.array(corner) > 0, 1, -1)
-        need = tuple(int(n) for n in np.abs(np.array(corner) - np.array(active or [corner])).max(0))
-        push = gathering.push_sequence(moves * signs, need)
-        if active:
-            assert len(push) == brute_force_pushes(active, corner, env.size, moves)
-        cost = 0.0
-        for q in active:
-            q = np.array(q)
-            for a in push:
-                if tuple(q) == target:  # the target absorbs it
-                    break
-                q = np.clip(q + moves[a], 0, upper)
-                cost += 1 + w * grid[tuple(q)]
-            if tuple(q) != target:
-                cost += field[tuple(q)].item()  # q is the corner now
-        plans.append(cost)
-    return -min(plans)
-
-
-def test_compaction_potential_matches_a_reference():
-    rng = np.random.default_rng(5)
-    grid = rng.random((1, 4, 3, 3)) < 0.3
-    grid[0, 0, 0, 0] = grid[0, 3, 2, 2] = False
-    target = (3, 2, 2)
-    env = ego_env(grid, [[(0, 0, 0)] * 3], reward_potential=1.0, potential="compaction")
-    env.reset()
-    field = env.cost_flat.view(env.size)
-    one = torch.zeros(1, dtype=torch.long)
-    # hand-computed: three particles stacked on a voxel pay D there each (no push is cheaper: D is optimal)
-    stack = torch.tensor([[[1, 0, 0]] * 3])
-    assert env.potential(stack, torch.ones(1, 3, dtype=torch.bool), one).item() == -3 * field[1, 0, 0].item()
-    for _ in range(60):  # random swarms, delivered particles (on t) among them, some with all delivered
-        positions = [tuple(int(c) for c in rng.integers(0, (4, 3, 3))) for _ in range(3)]
-        positions = [target if rng.random() < 0.25 else q for q in positions]
-        at = torch.tensor([positions])
-        active = torch.tensor([[q != target for q in positions]])
-        got = env.potential(at, active, one).item()
-        assert math.isclose(got, compaction_potential_reference(env, grid[0], positions, target), abs_tol=1e-4), \
-            positions
 
 
 def test_ego_network_ignores_particle_order_and_delivered_particles():
@@ -326,58 +187,10 @@ def test_ego_network_ignores_particle_order_and_delivered_particles():
     torch.testing.assert_close(net(changed)[0], logits)
 
 
-def test_particle_min_actor_adds_the_lowest_active_particles_score():
-    """model.ego_actor=particle_min against a loop over the particles by hand: logits = actor(pooled) + per action
-    the minimum of the active particles' own scores, 0 once none is active; it keeps the pooled network's
-    invariances (particle order, delivered particles' views) and makes one particle's veto the swarm's."""
-    torch.manual_seed(0)
-    cfg = ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16, ego_actor="particle_min")
-    net = model.build(cfg, EnvConfig(obs="ego", ego_radius=2), (10, 10, 10), 12)
-    torch.nn.init.normal_(net.particle_actor.weight)  # scores of order 1, not the initial 0.01 gain's
-    views = torch.rand(4, 6, 5, 5, 5, 5)
-    views[:, :, 3] = (torch.rand(4, 6, 1, 1, 1) < 0.7).float()  # the active channel
-    views[:, 0, 3] = 1.0
-    views[3, :, 3] = 0.0  # sample 3: every particle delivered
-    logits, _ = net(views)
-    with torch.no_grad():
-        for b in range(4):
-            pooled = net.features(views[b:b + 1])
-            expected = net.actor(pooled)[0]
-            scores = [net.particle_actor(net.features.particles(views[b:b + 1, q:q + 1])[0][0, 0])
-                      for q in range(6) if views[b, q, 3, 2, 2, 2] > 0.5]
-            if scores:
-                expected = expected + torch.stack(scores).min(0).values
-            torch.testing.assert_close(logits[b], expected)
-    perm = torch.randperm(6)
-    torch.testing.assert_close(net(views[:, perm])[0], logits)
-    changed = views.clone()
-    inactive = changed[:, :, 3, 2, 2, 2] < 0.5
-    changed[inactive, :3] = torch.rand_like(changed[inactive, :3])
-    torch.testing.assert_close(net(changed)[0], logits)
-    # bf16 and the backward pass: the +inf fill of delivered particles never reaches a value or a gradient
-    fast = model.build(cfg, EnvConfig(obs="ego", ego_radius=2), (10, 10, 10), 12, ComputeConfig(precision="bf16"))
-    fast.load_state_dict(net.state_dict())
-    fast_logits, fast_values = fast(views)
-    torch.testing.assert_close(fast_logits, logits, rtol=0.05, atol=0.05)
-    assert torch.equal(fast_logits[3], fast.actor(fast.features(views[3:4]))[0].float())  # none active: no veto
-    (fast_logits.sum() + fast_values.sum()).backward()
-    assert all(torch.isfinite(w.grad).all() for w in fast.parameters())
-    assert fast.particle_actor.weight.grad.abs().sum() > 0
-    # the default network has no per-particle scores: its checkpoints keep their keys
-    plain = model.build(ModelConfig(conv_channels=[8, 8], feature_dim=16, head_dim=16),
-                        EnvConfig(obs="ego", ego_radius=2), (10, 10, 10), 12)
-    assert set(net.state_dict()) - set(plain.state_dict()) == {"particle_actor.weight", "particle_actor.bias"}
-    with pytest.raises(ConfigError, match=r"^model.ego_actor=particle_min needs env.obs=ego"):
-        validate(compose_config("experiment=exp1", "model.ego_actor=particle_min"))
-
-
 @pytest.mark.parametrize("override, needle", [
     ("env.reward_potential=1 env.potential_gamma=0.9", "must equal ppo.gamma"),
     ("env.reward_potential=nan", "env.reward_potential"),
     ("env.potential_collision_cost=-1", "env.potential_collision_cost"),
-    ("env.potential=joint", "env.potential='joint' is not allowed; choose one of sum, compaction"),
-    ("env.potential=compaction env.reward_potential=0", "env.potential=compaction needs env.reward_potential > 0"),
-    ("env.potential=compaction env.obstacles=block", "env.potential=compaction needs"),
     ("env.ego_radius=0", "env.ego_radius"),
     ("env.obs=ego env.ego_radius=1 model.kernel_size=3", "model.kernel_size"),
 ])
@@ -461,14 +274,12 @@ def test_short_nav1_run_reads_the_map(tmp_path):
     assert outcome["free_learned"] >= max(outcome["free_corner"], outcome["free_blind"]) + 0.08, outcome
 
 
-@pytest.mark.parametrize("actor", ["pooled", "particle_min"])
-def test_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path, actor):
+def test_exported_policy_is_small_and_acts_like_its_checkpoint(tmp_path):
     from tests.test_train import SMOKE
 
-    train(compose_config("experiment=nav1", *SMOKE, "logger.tensorboard=false", f"model.ego_actor={actor}"),
-          tmp_path / "run")
+    train(compose_config("experiment=nav1", *SMOKE, "logger.tensorboard=false"), tmp_path / "run")
     exported = checkpoint.export_policy(tmp_path / "run", tmp_path / "nav1.pt")
-    config = dataclasses.asdict(validate(compose_config("experiment=nav1", f"model.ego_actor={actor}")))
+    config = dataclasses.asdict(validate(compose_config("experiment=nav1")))
     full = checkpoint.load_policy(tmp_path / "run", config)
     small = checkpoint.load_policy(exported, config)
     views = torch.rand(7, 2, 5, 5, 5, 5)
@@ -491,9 +302,6 @@ def test_gymnasium_env_with_ego_views():
         gymnasium.make("SwarmNav-v0", render_mode="rgb_array", **kwargs)
     vector = gymnasium.make_vec("SwarmNav-v0", num_envs=3, **kwargs)
     assert vector.reset(seed=0)[0].shape == (3, 2, 5, 5, 5, 5)
-    placed = gymnasium.make("SwarmNav-v0", ego_others=True, ego_position=True, ego_swarm=True, **kwargs)
-    check_env(placed.unwrapped, skip_render_check=True)  # each channel within its bounds, the position's [0, 1]
-    assert placed.reset(seed=0)[0].shape == (2, 16, 5, 5, 5)
 
 
 SHIPPED_NAV1 = Path(__file__).resolve().parents[1] / "experiments" / "models" / "nav1.pt"
@@ -535,11 +343,11 @@ def test_a_policy_trained_with_the_hand_off_warns_without_it(caplog):
     from tests.learning import NAV_SCALE_MODEL
 
     without = dataclasses.asdict(validate(compose_config("experiment=nav_scale", "eval.stack_descend=false")))
-    with caplog.at_level("WARNING", logger="swarm_ppo.checkpoint"):
+    with caplog.at_level("WARNING", logger="swarm_ppo.learn.checkpoint"):
         checkpoint.load_policy(NAV_SCALE_MODEL, without)
     assert "trained with ppo.stack_descend" in caplog.text and "eval.stack_descend=true" in caplog.text
     caplog.clear()
-    with caplog.at_level("WARNING", logger="swarm_ppo.checkpoint"):
+    with caplog.at_level("WARNING", logger="swarm_ppo.learn.checkpoint"):
         checkpoint.load_policy(NAV_SCALE_MODEL, dataclasses.asdict(validate(compose_config("experiment=nav_scale"))))
     assert caplog.text == ""
 
@@ -548,10 +356,10 @@ def test_a_policy_shown_another_field_than_it_trained_on_is_warned_about(caplog)
     """nav1.pt learned from D priced at 10 per collision; the free-path field (100) runs, with a warning naming
     the key and both values, and the same price runs silently."""
     ego = dataclasses.asdict(validate(compose_config("experiment=nav1", "env.potential_collision_cost=100")))
-    with caplog.at_level("WARNING", logger="swarm_ppo.checkpoint"):
+    with caplog.at_level("WARNING", logger="swarm_ppo.learn.checkpoint"):
         checkpoint.load_policy(SHIPPED_NAV1, ego)
     assert "env.potential_collision_cost is 100.0 here but 10.0 in training" in caplog.text
     caplog.clear()
-    with caplog.at_level("WARNING", logger="swarm_ppo.checkpoint"):
+    with caplog.at_level("WARNING", logger="swarm_ppo.learn.checkpoint"):
         checkpoint.load_policy(SHIPPED_NAV1, dataclasses.asdict(validate(compose_config("experiment=nav1"))))
     assert "cost-to-go field" not in caplog.text

@@ -9,7 +9,7 @@ import nbclient
 import nbformat
 import pytest
 
-from swarm_ppo.train import train
+from swarm_ppo.learn.train import train
 from tests.test_train import SMOKE, compose_config
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"

@@ -7,13 +7,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components
 
-from swarm_ppo.config import DataConfig, EnvConfig
-from swarm_ppo.controllers import CornerController, FollowPathController, OracleController
-from swarm_ppo.dataset import generate
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.moves import MOVES
-from swarm_ppo.oracle import solve, transitions
-from swarm_ppo.reference import grid_graph
+from swarm_ppo.control.baselines import CornerController, FollowPathController, OracleController
+from swarm_ppo.core.config import DataConfig, EnvConfig
+from swarm_ppo.core.moves import MOVES
+from swarm_ppo.env.reference import grid_graph
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.maps.dataset import generate
+from swarm_ppo.planning.oracle import solve, transitions
 from tests.conftest import make_mapset
 
 FACE6 = {"+x": 0, "-x": 1, "+y": 2, "-y": 3}
@@ -301,7 +301,7 @@ def test_optimal_first_actions_are_those_of_enumeration(objective):
     """optimal_first_actions: an action is in the set iff plain enumeration from its successor, plus the move itself,
     reaches the enumerated optimum of the start set; the search's own plan begins with one of them. Several actions
     are optimal in many of these states (the set is not one label)."""
-    from swarm_ppo.oracle import optimal_first_actions, prepare
+    from swarm_ppo.planning.oracle import optimal_first_actions, prepare
     rng = np.random.default_rng(11 + (objective == "steps"))
     fewest_steps = objective == "steps"
     checked = several = 0

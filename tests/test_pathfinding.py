@@ -11,11 +11,19 @@ import pytest
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from swarm_ppo import dataset, pathfinding
-from swarm_ppo.config import Config, ConfigError, DataConfig, EnvConfig, validate
-from swarm_ppo.moves import MOVES
-from swarm_ppo.pathfinding import PlannerError, VoxelPlanner, heuristic, path_cost_of, shortest_path, walkable_mask
-from swarm_ppo.reference import grid_graph
+from swarm_ppo.core.config import Config, ConfigError, DataConfig, EnvConfig, validate
+from swarm_ppo.core.moves import MOVES
+from swarm_ppo.env.reference import grid_graph
+from swarm_ppo.maps import dataset
+from swarm_ppo.planning import pathfinding
+from swarm_ppo.planning.pathfinding import (
+    PlannerError,
+    VoxelPlanner,
+    heuristic,
+    path_cost_of,
+    shortest_path,
+    walkable_mask,
+)
 
 
 def reference_distance(walkable: np.ndarray, moves: np.ndarray, start, goal) -> float:
@@ -291,7 +299,7 @@ def test_one_planner_answers_many_queries_like_fresh_ones():
 
 
 def test_a_map_that_does_not_fit_memory_is_refused_before_allocating(monkeypatch):
-    monkeypatch.setattr(pathfinding, "available_memory", lambda: 10 * 2**20)
+    monkeypatch.setattr(pathfinding.planner, "available_memory", lambda: 10 * 2**20)
     walkable = np.ones((200, 200, 200), bool)  # 8 M voxels: about 0.12 GiB of workspace
     with pytest.raises(PlannerError, match=r"planning on the 200x200x200 map needs 0\.12 GiB \(16 bytes per voxel\) "
                                            r"but 0\.01 GiB of memory is available"):
@@ -392,14 +400,14 @@ def test_jump_points_in_free_space_are_the_components():
     """In a free neighbourhood the local rule keeps exactly the components of the arrival direction (1, 3 or 7
     of them): the natural successors of diagonal-first order, which the jumps are built on."""
     for corner_cutting in (False, True):
-        natural, _, _, ndim, cube_box = pathfinding._jps_tables(corner_cutting)
-        direction_cost = pathfinding._AXIS_COSTS[ndim]
+        natural, _, _, ndim, cube_box = pathfinding.jps_tables._jps_tables(corner_cutting)
+        direction_cost = pathfinding.costs._AXIS_COSTS[ndim]
         for d in range(27):
             if d == 13:
                 continue
-            mask = pathfinding._jps_mask((1 << 27) - 1, d, natural, direction_cost, cube_box)
-            offset = pathfinding._NEIGHBOURHOOD[d]
-            kept = {tuple(pathfinding._NEIGHBOURHOOD[e]) for e in range(27) if mask >> e & 1}
+            mask = pathfinding.jps_tables._jps_mask((1 << 27) - 1, d, natural, direction_cost, cube_box)
+            offset = pathfinding.grid._NEIGHBOURHOOD[d]
+            kept = {tuple(pathfinding.grid._NEIGHBOURHOOD[e]) for e in range(27) if mask >> e & 1}
             components = {c for c in itertools.product(*[(0, o) if o else (0,) for o in offset]) if any(c)}
             assert kept == components and len(kept) == 2 ** int(ndim[d]) - 1
 

@@ -6,13 +6,13 @@ import pytest
 import torch
 from PIL import Image
 
-from swarm_ppo.config import Config, DataConfig, EnvConfig, EvalConfig
-from swarm_ppo.dataset import generate
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.moves import MOVES
-from swarm_ppo.plot import controller_label, main, plot_episode, rollout_trajectory
-from swarm_ppo.reference import ReferenceSwarmEnv
-from swarm_ppo.train import train
+from swarm_ppo.core.config import Config, DataConfig, EnvConfig, EvalConfig
+from swarm_ppo.core.moves import MOVES
+from swarm_ppo.env.reference import ReferenceSwarmEnv
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.figures.plot import controller_label, main, plot_episode, rollout_trajectory
+from swarm_ppo.learn.train import train
+from swarm_ppo.maps.dataset import generate
 from tests.conftest import make_mapset
 from tests.test_train import SMOKE, compose_config
 
@@ -119,7 +119,7 @@ def test_cli_draws_a_checkpoint_episode(smoke_run, tmp_path, capsys):
 
 
 def test_cli_draws_a_baseline_controller(tmp_path, capsys):
-    pytest.importorskip("swarm_ppo.controllers")
+    pytest.importorskip("swarm_ppo.control.baselines")
     out = tmp_path / "corner.png"
     main(["--controller", "corner", "--experiment", "exp1", "--map-index", "1", "--out", str(out), "eval.num_maps=3"])
     assert capsys.readouterr().out.split() == [str(out)] and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

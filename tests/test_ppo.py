@@ -5,8 +5,8 @@ import pytest
 import torch
 from torch.distributions import Categorical
 
-from swarm_ppo.config import PPOConfig
-from swarm_ppo.ppo import ReturnNormalizer, gae, ppo_loss
+from swarm_ppo.core.config import PPOConfig
+from swarm_ppo.learn.ppo import ReturnNormalizer, gae, ppo_loss
 
 
 def reference_gae(rewards, values, terminated, truncated, final_values, last_values, gamma, lam):
@@ -70,7 +70,7 @@ def test_ppo_loss_hand_computed():
     old_lp = Categorical(logits=old_logits).log_prob(actions)
     adv = torch.tensor([1.0, -1.0])
     values, returns = torch.tensor([0.5, 0.0]), torch.tensor([1.0, 1.0])
-    t = ppo_loss(logits, values, actions, old_lp, values.clone(), adv, returns, cfg)
+    t = ppo_loss(logits, values, actions, old_lp, adv, returns, cfg)
     p0 = np.e / (np.e + 2)
     r0 = p0 / (1 / 3)  # = 1.73 > 1.2: clipped for the positive advantage
     assert r0 > 1.2
@@ -82,26 +82,6 @@ def test_ppo_loss_hand_computed():
     assert t.entropy.item() == pytest.approx(ent, rel=1e-5)
     assert t.total.item() == pytest.approx(-(l_clip - 0.5 * l_vf + 0.01 * ent), rel=1e-5)
     assert t.clip_fraction.item() == pytest.approx(0.5)
-
-
-def test_the_init_kl_term_is_the_hand_computed_kl_and_pulls_toward_the_initial_policy():
-    """ppo.init_kl_coef adds beta * mean KL(pi_init || pi_theta); its gradient points the logits toward pi_init."""
-    cfg = PPOConfig(entropy_coef=0.0, init_kl_coef=0.5)
-    logits = torch.tensor([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]], requires_grad=True)
-    init = torch.tensor([[0.2, 0.3, 0.5], [0.6, 0.2, 0.2]])
-    actions, adv = torch.tensor([0, 1]), torch.zeros(2)  # no advantage: only the new term moves the actor
-    values = torch.zeros(2)
-    plain = ppo_loss(logits, values, actions, torch.zeros(2), values, adv, values, cfg)
-    t = ppo_loss(logits, values, actions, torch.zeros(2), values, adv, values, cfg, init.log())
-    pi = np.exp(logits.detach().numpy()) / np.exp(logits.detach().numpy()).sum(1, keepdims=True)
-    kl = (init.numpy() * np.log(init.numpy() / pi)).sum(1).mean()
-    assert t.init_kl.item() == pytest.approx(kl, rel=1e-5) and plain.init_kl is None
-    assert t.total.item() == pytest.approx(plain.total.item() + 0.5 * kl, rel=1e-5)
-    t.total.backward()  # d KL / d logits = pi - pi_init, per sample, over the 2 samples' mean
-    np.testing.assert_allclose(logits.grad.numpy(), 0.5 * (pi - init.numpy()) / 2, rtol=1e-5, atol=1e-7)
-    same = ppo_loss(logits, values, actions, torch.zeros(2), values, adv, values, cfg,
-                    torch.log_softmax(logits.detach(), -1))
-    assert same.init_kl.item() == pytest.approx(0.0, abs=1e-7)
 
 
 def test_return_normalizer_matches_numpy():

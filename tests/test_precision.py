@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from swarm_ppo import precision, train
-from swarm_ppo.config import ComputeConfig, ModelConfig
-from swarm_ppo.model import ActorCritic
+from swarm_ppo.core.config import ComputeConfig, ModelConfig
+from swarm_ppo.learn import precision, train
+from swarm_ppo.learn.model import ActorCritic
 
 
 @pytest.mark.skipif(platform.machine() != "x86_64" or not Path("/proc/cpuinfo").is_file(),

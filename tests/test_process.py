@@ -10,8 +10,8 @@ from tests.learning import compose_config
 def test_entry_points_other_than_train_honour_torch_threads(tmp_path, entry):
     """`torch_threads` was read by train alone: evaluate and imitate computed with PyTorch's default thread count
     whatever it was set to."""
-    from swarm_ppo.evaluate import evaluate
-    from swarm_ppo.imitate import imitate
+    from swarm_ppo.evaluation.evaluate import evaluate
+    from swarm_ppo.learn.imitate import imitate
 
     threads = torch.get_num_threads()
     wanted = threads + 2

@@ -24,12 +24,13 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from swarm_ppo import checkpoint, dataset
-from swarm_ppo.atomic import strict_json
-from swarm_ppo.cli import CONFIG_DIR, describe
-from swarm_ppo.config import Config, ConfigError, DataConfig, EnvConfig, TrainingError, validate
-from swarm_ppo.train import main as train_main
-from swarm_ppo.train import train
+from swarm_ppo.core.atomic import strict_json
+from swarm_ppo.core.cli import CONFIG_DIR, describe
+from swarm_ppo.core.config import Config, ConfigError, DataConfig, EnvConfig, TrainingError, validate
+from swarm_ppo.learn import checkpoint
+from swarm_ppo.learn.train import main as train_main
+from swarm_ppo.learn.train import train
+from swarm_ppo.maps import dataset
 from tests.test_train import SMOKE, compose_config, read_metrics
 
 # Long enough (about 8 s of training on a quiet machine) to be killed several times; checkpoints after every
@@ -292,7 +293,7 @@ def test_resuming_a_finished_run_keeps_tensorboard_and_one_hparams_entry(tmp_pat
 
 
 def test_training_summary_names_the_run_and_a_command_that_evaluates_it(tmp_path, capsys):
-    from swarm_ppo.evaluate import evaluate
+    from swarm_ppo.evaluation.evaluate import evaluate
 
     # feature_dim and max_steps differ from the exp1 preset: the evaluation command must carry them.
     # 16 episodes per block > ~10 per iteration, so the first progress bar update has no block yet.
@@ -319,7 +320,7 @@ def test_training_summary_names_the_run_and_a_command_that_evaluates_it(tmp_path
 
 
 def test_resume_refuses_maps_that_changed(tmp_path):
-    from swarm_ppo.dataset import training_maps
+    from swarm_ppo.maps.dataset import training_maps
 
     maps = tmp_path / "maps.npz"
     common = [*SMOKE_NO_TB, f"data.path={maps}"]
@@ -421,8 +422,8 @@ for case in json.load(open(sys.argv[1])):
     sys.argv = [case["module"], *case["argv"]]
     out, err, code = io.StringIO(), io.StringIO(), 0
     if case["as_nobody"]:  # Hydra reads a copy of conf/ that nobody may read; the modules are imported already
-        import swarm_ppo.cli
-        checkout_conf, swarm_ppo.cli.CONFIG_DIR = swarm_ppo.cli.CONFIG_DIR, case["config_dir"]
+        import swarm_ppo.core.cli
+        checkout_conf, swarm_ppo.core.cli.CONFIG_DIR = swarm_ppo.core.cli.CONFIG_DIR, case["config_dir"]
         os.seteuid(65534)
     try:
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -434,7 +435,7 @@ for case in json.load(open(sys.argv[1])):
     finally:
         if case["as_nobody"]:
             os.seteuid(0)
-            swarm_ppo.cli.CONFIG_DIR = checkout_conf
+            swarm_ppo.core.cli.CONFIG_DIR = checkout_conf
     results[case["id"]] = {"code": code, "stdout": out.getvalue(), "stderr": err.getvalue()}
 print(json.dumps(results))
 """
@@ -546,7 +547,7 @@ def nobody_can_read(directory: Path) -> bool:
 @pytest.fixture(scope="module")
 def cli(tmp_path_factory):
     """Runs every CLI case in one interpreter; returns (results per id, paths)."""
-    from swarm_ppo.dataset import training_maps
+    from swarm_ppo.maps.dataset import training_maps
 
     shared = Path(tempfile.mkdtemp(prefix="swarm_ppo_cli_"))  # enterable by nobody, unlike pytest's folders
     shared.chmod(0o755)

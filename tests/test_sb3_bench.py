@@ -8,8 +8,8 @@ import pytest
 import torch
 
 from swarm_ppo.bench import vs_sb3
-from swarm_ppo.config import ModelConfig
-from swarm_ppo.model import ActorCritic
+from swarm_ppo.core.config import ModelConfig
+from swarm_ppo.learn.model import ActorCritic
 
 ITERATIONS = 1
 OVERRIDES = ["ppo.num_envs=4", "ppo.rollout_steps=8", "data.num_maps=16"]

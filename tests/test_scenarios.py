@@ -8,12 +8,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from swarm_ppo import scenarios
 from swarm_ppo.bench import planner as planner_bench
 from swarm_ppo.bench.__main__ import main as bench_main
-from swarm_ppo.moves import MOVES
-from swarm_ppo.pathfinding import VoxelPlanner, move_costs
-from swarm_ppo.realmaps import load_volume
+from swarm_ppo.core.moves import MOVES
+from swarm_ppo.maps import scenarios
+from swarm_ppo.maps.volumes import load_volume
+from swarm_ppo.planning.pathfinding import VoxelPlanner, move_costs
 from tests.test_pathfinding import box_is_free
 
 DATA = Path(__file__).resolve().parent / "data"

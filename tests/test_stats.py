@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from swarm_ppo.stats import Z95, clopper_pearson_upper, mean_normal_ci, mean_t_halfwidth, wilson_interval
+from swarm_ppo.core.stats import Z95, clopper_pearson_upper, mean_normal_ci, mean_t_halfwidth, wilson_interval
 
 T_975_2 = 4.302652729911275  # t_{0.975} with 2 degrees of freedom, from a t table
 

@@ -6,9 +6,9 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from swarm_ppo.config import ConfigError, DataConfig, EnvConfig, validate
-from swarm_ppo.dataset import generate
-from swarm_ppo.structured import structured_obstacles
+from swarm_ppo.core.config import ConfigError, DataConfig, EnvConfig, validate
+from swarm_ppo.maps.dataset import generate
+from swarm_ppo.maps.structured import structured_obstacles
 from tests.test_train import compose_config
 
 SIZES = [(10, 10, 10), (20, 20, 20), (12, 9, 15), (33, 17, 24)]

@@ -13,13 +13,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse.csgraph import connected_components, shortest_path
 
-from swarm_ppo import dataset
-from swarm_ppo.config import ConfigError, DataConfig, EnvConfig, validate
-from swarm_ppo.cost_to_go import cost_to_go
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.moves import MOVES
-from swarm_ppo.reference import ReferenceSwarmEnv, grid_graph
-from swarm_ppo.targets import draw_targets, splitmix64
+from swarm_ppo.core.config import ConfigError, DataConfig, EnvConfig, validate
+from swarm_ppo.core.draws import splitmix64
+from swarm_ppo.core.moves import MOVES
+from swarm_ppo.env.reference import ReferenceSwarmEnv, grid_graph
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.maps import dataset
+from swarm_ppo.maps.targets import draw_targets
+from swarm_ppo.planning.cost_to_go import cost_to_go
 from tests.conftest import make_mapset
 from tests.learning import compose_config
 from tests.test_nav import reference_cost_to_go
@@ -334,7 +335,7 @@ def test_gym_env_with_random_targets_marks_and_reports_them():
 
 def test_plotted_episode_meets_the_evaluated_target():
     """plot.rollout_trajectory on map i shows the target evaluate meets there (episode number i, same seed)."""
-    from swarm_ppo.plot import rollout_trajectory
+    from swarm_ppo.figures.plot import rollout_trajectory
 
     grids = random_maps(8, 6, density=0.1)
     ms = make_mapset(grids, [[(0, 0, 0)]] * 6, [[(0, 0, 0), (1, 0, 0)]] * 6)
@@ -349,7 +350,7 @@ def test_plotted_episode_meets_the_evaluated_target():
 def test_oracle_delivers_to_random_targets_in_evaluation(tmp_path):
     """evaluate with env.target=random: the oracle delivers every swarm on small maps (it plans to each episode's
     target), a random controller rarely; the corner-bound baselines are refused."""
-    from swarm_ppo.evaluate import evaluate
+    from swarm_ppo.evaluation.evaluate import evaluate
 
     base = ["experiment=exp1", "env.target=random", "eval.num_maps=20", "eval.num_envs=20",
             f"eval.out={tmp_path}/e.json"]
@@ -365,8 +366,8 @@ def test_oracle_delivers_to_random_targets_in_evaluation(tmp_path):
 def test_training_with_random_targets_resumes_exactly_and_checkpoints_know_their_target(tmp_path):
     """A run with random targets (ego views and shaping to each episode's target) resumed from a checkpoint logs
     exactly what the whole run logs; its grid-observation twin refuses to run where no target channel exists."""
-    from swarm_ppo import checkpoint
-    from swarm_ppo.train import train
+    from swarm_ppo.learn import checkpoint
+    from swarm_ppo.learn.train import train
     from tests.learning import read_metrics
 
     common = ["experiment=nav1", "env.target=random", "ppo.num_envs=8", "ppo.rollout_steps=16", "ppo.epochs=1",
@@ -391,7 +392,7 @@ def test_training_with_random_targets_resumes_exactly_and_checkpoints_know_their
 
 
 def baseline_episodes(cfg: EnvConfig, ms, controller) -> dict:
-    from swarm_ppo.evaluate import run_episodes
+    from swarm_ppo.evaluation.evaluate import run_episodes
 
     env = SwarmEnv(cfg, ms, num_envs=ms.num_maps, seed=21)
     return run_episodes(env, controller, ms.num_maps)
@@ -402,7 +403,7 @@ def test_baselines_for_any_target_deliver_and_never_beat_the_oracle(mode):
     """On small maps with random targets: one particle at a time (static_shortest_path) and collect-pairs deliver
     every swarm given time, compaction too (pass mode), move_to_extremum mostly; none has fewer (collisions, steps)
     than the exact oracle, lexicographically, on a map where the oracle finished."""
-    from swarm_ppo.controllers import make_baseline
+    from swarm_ppo.control.baselines import make_baseline
 
     n = 24
     grids = random_maps(9, n, shape=(4, 4, 4), density=0.2)
@@ -432,8 +433,8 @@ def test_collect_pairs_merges_on_the_border_and_compaction_stacks_in_a_corner():
     """Hand-checked: on an empty 4^3 map, particles at (0,0,0) and (0,1,0) merge after one -y push; the compaction
     plan toward target (2,2,2) pushes into (0,0,0) (one diagonal (-1,-1,0)) and then walks (0,0,0) -> (2,2,2),
     three moves with the same-sign diagonals; collect-pairs merges the same two with that diagonal, then walks."""
-    from swarm_ppo.gathering import _merge_search, collect_pairs_plan, compaction_plan
-    from swarm_ppo.oracle import transitions
+    from swarm_ppo.planning.gathering import _merge_search, collect_pairs_plan, compaction_plan
+    from swarm_ppo.planning.oracle import transitions
 
     grid = np.zeros((4, 4, 4), dtype=bool)
     nxt, _ = transitions(grid, MOVES["paper12"], "pass", flat_index((2, 2, 2), grid.shape))
@@ -474,43 +475,12 @@ def test_shipped_target5_block_policy_delivers_anywhere(tmp_path):
     assert outcome["free_learned"] >= 0.40, outcome
 
 
-def test_ego_others_channel_counts_the_other_undelivered_particles():
-    """env.ego_others: a hand-checked case and a brute-force count. Three particles on a 6^3 map, two stacked
-    on (2,2,2) and one at (3,2,2); the view of radius 2 around (3,2,2) sees 2 others at offset (-1,0,0), and each
-    stacked particle sees 1 other on its own voxel and 1 at (+1,0,0). Outside the map reads 0."""
-    grids = np.zeros((1, 6, 6, 6), dtype=bool)
-    cfg = EnvConfig(num_particles=3, start_box=1, obs="ego", ego_others=True, target="point", target_point=[5, 5, 5])
-    env = SwarmEnv(cfg, make_mapset(grids, [[(0, 0, 0)]], [[(0, 0, 0)] * 3]), num_envs=2)
-    env.reset()
-    positions = torch.tensor([[[2, 2, 2], [2, 2, 2], [3, 2, 2]], [[0, 0, 0], [5, 5, 5], [1, 0, 0]]])
-    views = env.observe(positions, env.map_index)  # (2, 3, 6, 5, 5, 5)
-    assert views.shape == (2, 3, 6, 5, 5, 5)
-    others = views[:, :, 5]
-    assert others[0, 2, 1, 2, 2] == 2 and others[0, 2].sum() == 2
-    for i in (0, 1):
-        assert others[0, i, 2, 2, 2] == 1 and others[0, i, 3, 2, 2] == 1 and others[0, i].sum() == 2
-    # env 1: particle 1 sits on the target (delivered): nobody counts it; (0,0,0) and (1,0,0) see each other
-    assert others[1, 0, 3, 2, 2] == 1 and others[1, 0].sum() == 1 and others[1, 2, 1, 2, 2] == 1
-    assert others[1, 1].sum() == 0  # from (5,5,5) the two active ones are out of view
-    rng = np.random.default_rng(0)
-    for _ in range(20):  # brute force: every view voxel against a Python count
-        pos = torch.from_numpy(rng.integers(0, 6, size=(2, 3, 3)))
-        seen = env.observe(pos, env.map_index)[:, :, 5]
-        active = ~(pos == 5).all(-1)
-        for b in range(2):
-            for i in range(3):
-                for d in np.ndindex(5, 5, 5):
-                    q = pos[b, i] + torch.tensor(d) - 2
-                    want = sum(int(active[b, j] and (pos[b, j] == q).all()) for j in range(3) if j != i)
-                    assert seen[b, i][d] == want
-
-
 def test_kept_routes_give_the_plans_of_fresh_searches(monkeypatch):
     """gathering keeps each map's transitions and single-particle routes between calls (a DAgger round plans from
     every state). Plans made with the cache warmed by other start sets and longer, then shorter, horizons on the
     same maps and targets must equal plans made with every cache emptied first, for compaction and collect-pairs,
     on crowded 10^3 maps (where routes collide and the horizon binds)."""
-    from swarm_ppo import gathering
+    from swarm_ppo.planning import gathering
 
     config = validate(compose_config("experiment=target5", "data.num_maps=6"))
     maps = dataset.training_maps(config)

@@ -3,15 +3,16 @@ and bad configs fail with one line."""
 
 import dataclasses
 import re
+import shutil
 from pathlib import Path
 
 import pytest
 import torch
 
-from swarm_ppo import checkpoint
-from swarm_ppo.cli import CONFIG_DIR
-from swarm_ppo.config import ConfigError, validate
-from swarm_ppo.train import Trainer, train
+from swarm_ppo.core.cli import CONFIG_DIR
+from swarm_ppo.core.config import ConfigError, validate
+from swarm_ppo.learn import checkpoint
+from swarm_ppo.learn.train import Trainer, train
 from tests.learning import compose_config, exp1_outcome, exp2_outcome, read_metrics
 
 EXPERIMENTS = sorted(p.stem for p in Path(CONFIG_DIR, "experiment").glob("*.yaml"))
@@ -143,8 +144,8 @@ ALGORITHM_CHANGES = ["ppo.learning_rate=0.001", "model.feature_dim=16", "env.rew
 
 
 def test_a_resume_may_change_every_compute_key_but_no_algorithm_key(tmp_path):
-    from swarm_ppo.config import ComputeConfig
-    from swarm_ppo.train import resumed_config
+    from swarm_ppo.core.config import ComputeConfig
+    from swarm_ppo.learn.train import resumed_config
 
     assert sorted(c.split("=")[0] for c in COMPUTE_CHANGES) == sorted(
         f"compute.{f}" for f in ComputeConfig.__dataclass_fields__)  # the list covers every key
@@ -193,9 +194,6 @@ def test_checkpoint_from_other_config_is_refused(tmp_path):
     ("env.num_particles=28", "exceeds the 27 cells"),
     ("data.min_obstacle_size=4", "data.min_obstacle_size=4 must be <= data.max_obstacle_size=3"),
     ("ppo.minibatches=7", "ppo.minibatches=7 must divide"),
-    ("ppo.critic_warmup_iterations=-1", "ppo.critic_warmup_iterations=-1 must be >= 0"),
-    ("ppo.init_kl_coef=-0.5", "ppo.init_kl_coef=-0.5 must be >= 0"),
-    ("ppo.init_kl_coef=nan", "ppo.init_kl_coef=nan must be a finite number"),
     ("ppo.stack_descend=true", "ppo.stack_descend=true hands stacks to the descent of the field the ego views show: it "
                                "needs env.obs=ego (got env.obs=paper)"),
 ])
@@ -212,6 +210,30 @@ def test_a_checkpoint_without_env_state_is_refused_for_resume_in_one_line(tmp_pa
     checkpoint.export_policy(run, run / "checkpoints" / "policy.pt")
     with pytest.raises(checkpoint.CheckpointError, match=r"policy\.pt: holds no environment state .* not resumed"):
         train(compose_config("experiment=exp1", *SMOKE, f"resume={run / 'checkpoints' / 'policy.pt'}"))
+
+
+def test_a_checkpoint_from_before_the_fine_tune_keys_left_resumes_the_same_run(tmp_path):
+    """A training checkpoint written before ppo.init_policy, ppo.critic_warmup_iterations, ppo.init_kl_coef,
+    ppo.clip_value_loss and imitate.expert left the code holds them at their off values, and an "initial_model"
+    entry (None): it resumes exactly as today's checkpoint of the same run does. One that used a key is refused."""
+    common = ["experiment=exp1", *SMOKE, "logger.tensorboard=false"]
+    train(compose_config(*common), tmp_path / "new")
+    shutil.copytree(tmp_path / "new", tmp_path / "old")
+    state = {k: v for k, v in checkpoint.load(tmp_path / "new").items() if k not in ("format", "version")}
+    state["config"]["ppo"].update(init_policy=None, critic_warmup_iterations=0, init_kl_coef=0.0,
+                                  clip_value_loss=False)
+    state["config"]["imitate"]["expert"] = "oracle"
+    state["initial_model"] = None
+    checkpoint.save(state, tmp_path / "old" / "checkpoints" / checkpoint.LATEST)
+    for run in ("new", "old"):
+        train(compose_config(*common, "ppo.total_episodes=32", f"resume={tmp_path / run}"))
+    assert read_metrics(tmp_path / "old") == read_metrics(tmp_path / "new")
+    assert read_metrics(tmp_path / "new")[-1]["episodes"] >= 32
+    state["config"]["ppo"]["init_kl_coef"] = 0.5
+    checkpoint.save(state, tmp_path / "kl.pt")
+    with pytest.raises(checkpoint.CheckpointError,
+                       match=rf"trained with ppo.init_kl_coef=0.5, .*git checkout {checkpoint.REMOVED_AT}"):
+        train(compose_config(*common, f"resume={tmp_path / 'kl.pt'}"))
 
 
 def test_training_under_the_shield_acts_safely_and_updates_the_distribution_that_acted(tmp_path):

@@ -11,9 +11,9 @@ import dataclasses
 import pytest
 import torch
 
-from swarm_ppo import checkpoint, windows
-from swarm_ppo.config import ComputeConfig, ConfigError, ModelConfig, validate
-from swarm_ppo.model import ActorCritic
+from swarm_ppo.core.config import ComputeConfig, ConfigError, ModelConfig, validate
+from swarm_ppo.learn import checkpoint, windows
+from swarm_ppo.learn.model import ActorCritic
 from tests.learning import compose_config, read_metrics
 from tests.test_train import SMOKE
 
@@ -217,9 +217,9 @@ def test_a_short_training_run_gives_the_same_metrics_and_checkpoint_function(tmp
     """20^3, exp2's network: the trained weights of a smoke run with windows equal the dense run's to rounding,
     its logged metrics agree, and the trained network (a real checkpoint) computes the dense function on the
     env's own observations."""
-    from swarm_ppo.dataset import training_maps
-    from swarm_ppo.env import SwarmEnv
-    from swarm_ppo.train import train
+    from swarm_ppo.env.swarm import SwarmEnv
+    from swarm_ppo.learn.train import train
+    from swarm_ppo.maps.dataset import training_maps
 
     common = ["experiment=exp2", *SMOKE, "logger.tensorboard=false"]
     for flag in ("false", "true"):

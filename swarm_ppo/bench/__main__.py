@@ -7,9 +7,9 @@ import json
 import sys
 
 import swarm_ppo.bench
-from swarm_ppo.atomic import atomic_write
-from swarm_ppo.bench import decide, env, evaluation, memory, network, planner, train, variants, vs_sb3
-from swarm_ppo.config import ConfigError
+from swarm_ppo.bench import decide, env, evaluation, flow, memory, network, planner, train, variants, vs_sb3
+from swarm_ppo.core.atomic import atomic_write
+from swarm_ppo.core.config import ConfigError
 
 BENCHMARKS = {  # name: (module, help)
     "env": (env, "batched env steps/s vs a per-environment NumPy loop; A*/Dijkstra vs scipy"),
@@ -19,6 +19,7 @@ BENCHMARKS = {  # name: (module, help)
     "eval": (evaluation, "batched evaluation episodes/s of a trained checkpoint"),
     "planner": (planner, "A*/Dijkstra per scenario on a large voxel map, beside scipy's Dijkstra"),
     "decide": (decide, "an ego policy's time per step and the oracle's per episode, as the map grows"),
+    "flow": (flow, "the flow field's Darcy solve and drift tables per map as the map grows, beside scipy"),
     "vs-sb3": (vs_sb3, "our trainer vs Stable-Baselines3 PPO, same env, network and settings"),
 }
 

@@ -13,13 +13,14 @@ import time
 
 import numpy as np
 
-from swarm_ppo import evaluate, oracle
 from swarm_ppo.bench import variants
-from swarm_ppo.checkpoint import load_policy
-from swarm_ppo.controllers import PolicyController
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.gathering import compaction_plan
-from swarm_ppo.timing import machine
+from swarm_ppo.control.policy import PolicyController
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.evaluation import evaluate
+from swarm_ppo.evaluation.timing import machine
+from swarm_ppo.learn.checkpoint import load_policy
+from swarm_ppo.planning import oracle
+from swarm_ppo.planning.gathering import compaction_plan
 
 DEFAULT_CHECKPOINT = "experiments/models/nav5.pt"
 

@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from swarm_ppo import dataset
-from swarm_ppo.cli import compose_config
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.moves import move_set
-from swarm_ppo.reference import ReferenceSwarmEnv
-from swarm_ppo.timing import machine, median_rate, time_pathfinding
+from swarm_ppo.core.cli import compose_config
+from swarm_ppo.core.moves import move_set
+from swarm_ppo.env.reference import ReferenceSwarmEnv
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.evaluation.timing import machine, median_rate, time_pathfinding
+from swarm_ppo.maps import dataset
 
 SETTINGS = {"10^3": "exp1", "20^3": "exp2"}  # the paper's exp1 and exp2 environments: their data and env groups
 

@@ -7,11 +7,11 @@ import dataclasses
 
 import torch
 
-from swarm_ppo import evaluate
 from swarm_ppo.bench import variants
-from swarm_ppo.controllers import make_controller
-from swarm_ppo.env import SwarmEnv
-from swarm_ppo.timing import machine, median_rate
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.evaluation import evaluate
+from swarm_ppo.evaluation.factory import make_controller
+from swarm_ppo.evaluation.timing import machine, median_rate
 
 
 def add_arguments(parser) -> None:

@@ -10,7 +10,7 @@ import tempfile
 import time
 
 from swarm_ppo.bench import variants
-from swarm_ppo.timing import machine
+from swarm_ppo.evaluation.timing import machine
 
 
 def add_arguments(parser) -> None:

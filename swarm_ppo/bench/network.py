@@ -9,11 +9,11 @@ import time
 
 import torch
 
-from swarm_ppo.cli import compose_config
-from swarm_ppo.config import obs_channels
-from swarm_ppo.model import ActorCritic
-from swarm_ppo.moves import move_set
-from swarm_ppo.timing import machine, median_rate
+from swarm_ppo.core.cli import compose_config
+from swarm_ppo.core.config import obs_channels
+from swarm_ppo.core.moves import move_set
+from swarm_ppo.evaluation.timing import machine, median_rate
+from swarm_ppo.learn.model import ActorCritic
 
 
 def add_arguments(parser) -> None:

@@ -14,11 +14,11 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from swarm_ppo.moves import move_set
-from swarm_ppo.pathfinding import PATH_COSTS, PLANNERS, VoxelPlanner, move_costs, planner_bytes
-from swarm_ppo.realmaps import MapFileError, load_volume
-from swarm_ppo.scenarios import percentile_ms
-from swarm_ppo.timing import machine
+from swarm_ppo.core.moves import move_set
+from swarm_ppo.evaluation.timing import machine
+from swarm_ppo.maps.scenarios import percentile_ms
+from swarm_ppo.maps.volumes import MapFileError, load_volume
+from swarm_ppo.planning.pathfinding import PATH_COSTS, PLANNERS, VoxelPlanner, move_costs, planner_bytes
 
 
 def csgraph_of(walkable: np.ndarray, moves: np.ndarray, path_cost: str = "moves", corner_cutting: bool = True):
@@ -150,7 +150,7 @@ def _time_loading(volume: np.ndarray, repeats: int = 3) -> dict:
     """Median seconds to read `volume` back from a .3dmap file: `load_volume` vs np.loadtxt plus indexing."""
     import tempfile
 
-    from swarm_ppo.realmaps import save_3dmap
+    from swarm_ppo.maps.volumes import save_3dmap
 
     with tempfile.TemporaryDirectory() as tmp:
         path = save_3dmap(volume, Path(tmp) / "bench.3dmap")

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import torch
 
-from swarm_ppo import precision
 from swarm_ppo.bench import variants
-from swarm_ppo.sections import exclusive
-from swarm_ppo.timing import machine, median_rate
-from swarm_ppo.train import Trainer
+from swarm_ppo.core.sections import exclusive
+from swarm_ppo.evaluation.timing import machine, median_rate
+from swarm_ppo.learn import precision
+from swarm_ppo.learn.train import Trainer
 
 
 def add_arguments(parser) -> None:

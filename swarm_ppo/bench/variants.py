@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import shlex
 
-from swarm_ppo.cli import compose_config
-from swarm_ppo.config import Config
+from swarm_ppo.core.cli import compose_config
+from swarm_ppo.core.config import Config
 
 BASELINE = "compute=paper"  # the paper's computation: fp32, whole minibatches, rendered rollout storage
 

@@ -29,20 +29,20 @@ from pathlib import Path
 
 import torch
 
-from swarm_ppo.cli import compose_config
-from swarm_ppo.config import ModelConfig
-from swarm_ppo.model import ActorCritic
-from swarm_ppo.timing import machine
-from swarm_ppo.train import Trainer
+from swarm_ppo.core.cli import compose_config
+from swarm_ppo.core.config import ModelConfig
+from swarm_ppo.evaluation.timing import machine
+from swarm_ppo.learn.model import ActorCritic
+from swarm_ppo.learn.train import Trainer
 
 NOTES = [
     "Our env is one batched SwarmEnv stepped once per rollout step; SB3 steps num_envs single SwarmNav-v0 envs "
     "(each a SwarmEnv with B=1, behind Monitor) in a Python loop in DummyVecEnv: that is the point of the "
     "comparison.",
     "The same PPO settings: rollout, epochs, minibatch size, learning rate, gamma, GAE lambda, clip range, "
-    "entropy and value coefficients, grad-norm clip, Adam eps 1e-5; per-minibatch advantage normalisation and "
-    "value clipping as ppo.normalize_advantages and ppo.clip_value_loss say (on and off by default) on both "
-    "sides; truncated episodes bootstrapped from V(final observation) on both sides.",
+    "entropy and value coefficients, grad-norm clip, Adam eps 1e-5; per-minibatch advantage normalisation as "
+    "ppo.normalize_advantages says (on by default) and no value clipping on both sides; truncated episodes "
+    "bootstrapped from V(final observation) on both sides.",
     "Rewards: ours scales them by a running std of the discounted return (ppo.normalize_rewards); SB3 gets "
     "the same through VecNormalize(norm_obs=False, norm_reward=True, clip_reward=inf).",
     "Value loss: ours is 0.5 * MSE, SB3's is MSE, both weighted by the same vf_coef; this changes gradients, "
@@ -191,7 +191,7 @@ def _sb3_ppo(config, maps):
                      "activation_fn": torch.nn.ReLU, "normalize_images": False}
     model = PPO(ActorCriticPolicy, venv, n_steps=p.rollout_steps, batch_size=steps // p.minibatches,
                 n_epochs=p.epochs, learning_rate=p.learning_rate, gamma=p.gamma, gae_lambda=p.gae_lambda,
-                clip_range=p.clip_eps, clip_range_vf=p.clip_eps if p.clip_value_loss else None,
+                clip_range=p.clip_eps, clip_range_vf=None,
                 vf_coef=p.value_coef, ent_coef=p.entropy_coef, max_grad_norm=p.max_grad_norm,
                 normalize_advantage=p.normalize_advantages, policy_kwargs=policy_kwargs, device="cpu",
                 seed=config.seed, verbose=0)

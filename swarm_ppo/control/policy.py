@@ -1,0 +1,32 @@
+"""A trained network as a controller, `controller(env, obs) -> actions (B,)`, under the decision-time rules
+(`control/rules.py`)."""
+
+from __future__ import annotations
+
+import torch
+
+from swarm_ppo.control.revisits import RevisitGuard
+from swarm_ppo.control.rules import allowed_actions, stack_descent
+
+
+class PolicyController:
+    """A trained network as a controller: greedy (argmax) or sampled actions. With `shield` (eval.shield) the
+    actions that `safe_actions` rules out get probability 0 and the rest keep their ratios: the policy's own
+    choice among the safe moves. With `avoid_revisits` (eval.avoid_revisits) the actions that lead back to a state of
+    the episode are ruled out the same way, wherever another action leads to a new one (`revisits.RevisitGuard`).
+    With `stack_descend` (eval.stack_descend) a swarm stacked on one voxel takes `stack_descent`'s action instead of
+    the network's (the network still acts, so the random stream is the same with and without it)."""
+
+    def __init__(self, model: torch.nn.Module, greedy: bool, shield: bool = False, avoid_revisits: bool = False,
+                 stack_descend: bool = False):
+        self.model, self.greedy, self.shield, self.stack_descend = model, greedy, shield, stack_descend
+        self.guard = RevisitGuard() if avoid_revisits else None
+
+    @torch.no_grad()
+    def __call__(self, env, obs: torch.Tensor) -> torch.Tensor:
+        allowed = allowed_actions(env, self.shield, self.guard)
+        actions = self.model.act(obs, greedy=self.greedy, safe=allowed)[0]
+        if not self.stack_descend:
+            return actions
+        stacked, descent = stack_descent(env, allowed)
+        return torch.where(stacked, descent, actions)

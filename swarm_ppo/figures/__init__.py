@@ -1,0 +1,1 @@
+"""Episode figures and GIFs, training curves and seed bands."""
