@@ -307,3 +307,20 @@ def test_the_gymnasium_adapter_drifts():
     check_env(env.unwrapped, skip_render_check=True)  # seeded resets repeat, every channel within its bounds
     obs, _ = env.reset(seed=0)
     assert obs.shape == (2, 8, 5, 5, 5) and env.observation_space.contains(obs)
+
+
+def test_the_replanning_oracle_without_drift_plays_an_optimal_plan():
+    """Without drift the state after an optimal plan's first move has an optimal plan of one step less (Bellman), so
+    the oracle replanning every step reaches every episode's end with the collisions and steps of the plan computed
+    once: the two controllers agree episode by episode (both searches finish on these maps)."""
+    from swarm_ppo.control.baselines import OracleController, ReplanningOracleController
+    from swarm_ppo.evaluation.evaluate import run_episodes
+
+    cfg = EnvConfig(num_particles=3, start_box=2, max_steps=30, starts="dataset")
+    maps = blob_maps(12, 4, cfg)
+    once = run_episodes(SwarmEnv(cfg, maps, 12), OracleController(budget=200_000), 12)
+    mpc_controller = ReplanningOracleController(budget=200_000)
+    mpc = run_episodes(SwarmEnv(cfg, maps, 12), mpc_controller, 12)
+    assert once["reached_all"].all() and (mpc["reached_all"] == once["reached_all"]).all()
+    assert (mpc["collisions"] == once["collisions"]).all() and (mpc["steps"] == once["steps"]).all()
+    assert len(mpc_controller.decision_seconds) == int(once["steps"].max())

@@ -42,8 +42,10 @@ def test_readme_quick_start():
 
 
 def test_no_table_wider_than_10_columns():
+    """README, docs and every report (and its appendices): no Markdown table wider than 10 columns."""
     separator = re.compile(r"\|?\s*:?-{3,}:?\s*(\|\s*:?-{3,}:?\s*)*\|?")
-    for path in DOCS:
+    reports = sorted((ROOT / "experiments").glob("*.md")) + sorted((ROOT / "experiments").glob("*/*.md"))
+    for path in [*DOCS, *reports]:
         lines, fenced = path.read_text().splitlines(), False
         for number, line in enumerate(lines):
             fenced ^= line.lstrip().startswith("```")

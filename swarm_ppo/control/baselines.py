@@ -11,6 +11,8 @@ that just started. A trained network is a controller the same way (`control/poli
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import torch
 
@@ -18,7 +20,7 @@ from swarm_ppo.control.revisits import RevisitGuard
 from swarm_ppo.control.rules import allowed_actions, successors_flat
 from swarm_ppo.planning.cost_to_go import distances
 from swarm_ppo.planning.gathering import collect_pairs_plan, compaction_plan, corner_sequence
-from swarm_ppo.planning.oracle import OracleResult, solve
+from swarm_ppo.planning.oracle import OracleResult, prepare, search, solve
 
 
 def _corner(env) -> torch.Tensor:
@@ -145,6 +147,46 @@ class OracleController(PlanReplay):
         for row, p in zip(padded, plans, strict=True):
             row[: len(p)] = p
         return torch.from_numpy(padded).to(env.device), lengths
+
+
+class ReplanningOracleController:
+    """The oracle replanning from the current state every step (model-predictive control, issue 44): each step each
+    environment's plan is searched again from where its particles are, within the steps left and `budget` labels,
+    and its first action is taken. Where a search finds no plan within the budget, the rest of the last plan found
+    is played (the corner push once it runs out). Under drift the plan of the deterministic model is stale one step
+    later; replanning is how a planner meets it. `decision_seconds` keeps each step's wall time per environment (the
+step's searches run one environment after the other)."""
+
+    def __init__(self, budget: int = 20_000, objective: str = "collisions"):
+        self.budget, self.objective = budget, objective
+        self.env = None
+        self.decision_seconds: list[float] = []
+
+    def _bind(self, env) -> None:
+        self.env, self.moves, self.corner = env, env.moves.cpu().numpy(), _corner(env)
+        self.tables: dict[tuple, object] = {}  # (map, target) -> the oracle's prepared tables
+        self.rest: list[list[int]] = [[] for _ in range(env.num_envs)]  # the rest of each env's last plan
+
+    def __call__(self, env, obs) -> torch.Tensor:
+        if self.env is not env:
+            self._bind(env)
+        started = time.perf_counter()
+        maps, steps = env.map_index.tolist(), env.steps.tolist()
+        positions, targets = env.positions.cpu().numpy(), env.target.cpu().numpy()
+        actions = []
+        for b, (m, step) in enumerate(zip(maps, steps, strict=True)):
+            if step == 0:
+                self.rest[b] = []
+            where = (m, tuple(int(c) for c in targets[b]))
+            if where not in self.tables:
+                self.tables[where] = prepare(env.maps.obstacles[m], self.moves, env.cfg.obstacles, targets[b],
+                                             self.objective)
+            result = search(self.tables[where], positions[b], env.max_steps - step, self.budget)
+            if result.delivered and len(result.actions):
+                self.rest[b] = result.actions.tolist()
+            actions.append(self.rest[b].pop(0) if self.rest[b] else int(self.corner[step % len(self.corner)]))
+        self.decision_seconds.append((time.perf_counter() - started) / env.num_envs)
+        return torch.tensor(actions, dtype=torch.long, device=env.device)
 
 
 class _Gathering:
@@ -306,6 +348,7 @@ BASELINES = {
     "corner": CornerController,
     "follow_path": FollowPathController,
     "oracle": OracleController,
+    "oracle_mpc": ReplanningOracleController,
     "move_to_extremum": MoveToExtremumController,
     "static_shortest_path": StaticShortestPathController,
     "compaction": CompactionController,

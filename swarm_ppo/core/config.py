@@ -214,7 +214,7 @@ class ImitateConfig:
 
 
 IMITATION_LABELS = ("action", "optimal_set")
-CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "move_to_extremum",
+CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "oracle_mpc", "move_to_extremum",
                "static_shortest_path", "compaction", "collect_pairs", "descend")
 SHIELDED_CONTROLLERS = ("checkpoint", "descend")  # eval.shield, eval.avoid_revisits need a score for every action
 CORNER_CONTROLLERS = ("corner", "follow_path")  # they steer toward t only
@@ -242,6 +242,7 @@ class EvalConfig:
     particles: list[int] = field(default_factory=list)  # particle counts to evaluate; empty: env.num_particles
     num_envs: int = 100  # maps stepped in parallel
     oracle_budget: int = 200_000  # oracle: expanded joint states per map before giving up on optimality
+    oracle_mpc_budget: int = 20_000  # oracle_mpc: expanded joint states per decision (it replans every step)
     # oracle: collisions = fewest collisions, then steps | steps = fewest steps (Min-Gathering; the block-mode
     # target experiments, docs/targets.md)
     oracle_objective: str = "collisions"
@@ -487,7 +488,7 @@ def validate(cfg: Config | DictConfig) -> Config:
         others = ", ".join(c for c in CONTROLLERS if c not in CORNER_CONTROLLERS)
         raise ConfigError(f"eval.controller={ev.controller} steers toward the paper's corner t; with env.target="
                           f"{e.target} choose one of {others}")
-    for key in ("num_maps", "num_envs", "oracle_budget"):
+    for key in ("num_maps", "num_envs", "oracle_budget", "oracle_mpc_budget"):
         _positive(f"eval.{key}", getattr(ev, key))
     _choice("eval.oracle_objective", ev.oracle_objective, ORACLE_OBJECTIVES)
     most = min(MAX_PARTICLES, start_cells(e))

@@ -263,6 +263,8 @@ def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dic
             records["oracle_expanded"] = np.array([r.expanded for r in results], dtype=float)
         row = {"setting": setting_name(config, maps), "num_particles": count, "summary": summarize_episodes(records),
                "seconds_per_map_batched": seconds / maps.num_maps,
+               **({"ms_per_decision_median": 1e3 * float(np.median(controller.decision_seconds))}
+                  if getattr(controller, "decision_seconds", None) else {}),
                "episodes": {k: v.tolist() for k, v in records.items()}}
         if config.eval.timing:  # the paper's protocol: one map after the other
             torch.manual_seed(config.seed)

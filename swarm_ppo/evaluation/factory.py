@@ -23,6 +23,7 @@ def make_controller(config: Config):
         model = checkpoint.load_policy(ev.checkpoint, dataclasses.asdict(config), torch.device(config.device))
         return PolicyController(model, ev.greedy, ev.shield, ev.avoid_revisits, ev.stack_descend)
     kwargs = {"oracle": {"budget": ev.oracle_budget, "objective": ev.oracle_objective},
+              "oracle_mpc": {"budget": ev.oracle_mpc_budget, "objective": ev.oracle_objective},
               "random": {"seed": config.seed},
               "descend": {"shield": ev.shield, "avoid_revisits": ev.avoid_revisits}}.get(ev.controller, {})
     return make_baseline(ev.controller, **kwargs)
