@@ -1,22 +1,26 @@
-"""The table of experiments/drift_probe.sh's runs (experiments/results/drift/probe/*.json), from the JSON alone:
-    python experiments/drift_probe_table.py"""
+"""The table of experiments/drift_probe.sh's runs (experiments/results/drift/probe[_interior]/*.json), from the JSON
+alone:
+    python experiments/drift_probe_table.py [interior]"""
 
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
-PROBE = Path(__file__).resolve().parent / "results" / "drift" / "probe"
-CONTROLLERS = {"nav_scale": "`nav_scale.pt`, its rules", "oracle": "oracle, planned once (blind)",
-               "oracle_mpc": "oracle replanning every step"}
+RESULTS = Path(__file__).resolve().parent / "results" / "drift"
+CONTROLLERS = {"nav_scale": "`nav_scale.pt`, its rules", "target1": "`target1.pt`, its rules",
+               "oracle": "oracle, planned once (blind)", "oracle_mpc": "oracle replanning every step",
+               "compaction": "compaction, planned once", "descend": "`descend`, closed loop"}
 
 
 def main() -> None:
-    levels = sorted({float(p.stem.rsplit("_b", 1)[1]) for p in PROBE.glob("*.json")})
+    probe = RESULTS / ("probe_interior" if sys.argv[1:] == ["interior"] else "probe")
+    levels = sorted({float(p.stem.rsplit("_b", 1)[1]) for p in probe.glob("*.json")})
     print("| controller | measure | " + " | ".join(f"Brownian {p:g}" for p in levels) + " |")
     print("|---|---|" + "---|" * len(levels))
     for name, label in CONTROLLERS.items():
-        runs = {p: PROBE / f"{name}_b{p:g}.json" for p in levels}
+        runs = {p: probe / f"{name}_b{p:g}.json" for p in levels}
         if not all(f.exists() for f in runs.values()):
             continue
         summaries = {p: json.loads(f.read_text())["rows"][0]["summary"] for p, f in runs.items()}
