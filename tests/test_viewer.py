@@ -55,6 +55,17 @@ def small():
 
 
 @pytest.mark.parametrize("mode", ["pass", "block"])
+def test_the_recorded_collisions_follow_the_applied_move_under_drift(mode):
+    """With env.actuation_error the field may apply another move than the one commanded, and drift moves particles
+    after it: the per-particle collisions are still the env's own count c(s), step by step."""
+    env_cfg = EnvConfig(num_particles=4, obstacles=mode, max_steps=30, actuation_error=0.5, brownian=0.2)
+    maps = generate(DataConfig(size=[6, 6, 6], max_obstacles=10, max_obstacle_size=4), env_cfg, seed=5, num_maps=3)
+    for i in range(maps.num_maps):
+        episode = rollout_trajectory(maps, random_walk(i), i, env_cfg)
+        assert episode.hits.sum(1).tolist() == episode.collisions.tolist()
+
+
+@pytest.mark.parametrize("mode", ["pass", "block"])
 def test_the_recorded_collisions_per_particle(mode):
     env_cfg = EnvConfig(num_particles=4, obstacles=mode, max_steps=30)
     maps = generate(DataConfig(size=[6, 6, 6], max_obstacles=10, max_obstacle_size=4), env_cfg, seed=5, num_maps=3)

@@ -81,10 +81,12 @@ def rollout_trajectory(source: SwarmEnv | MapSet, controller, map_index: int = 0
     positions, actions, collisions, rewards, hits = [env.positions[0].clone()], [], [], [], []
     while True:
         action = controller(env, obs)
-        # which particles this step makes collide, by the env's own movement rule (`step` returns only the sum)
-        _, hit = env.successors(env.positions, env.map_index, env.moves[action][:, None, :])
-        hits.append(hit[0] & ~env.delivered[0])
+        before, delivered, on_map = env.positions.clone(), env.delivered.clone(), env.map_index.clone()
         obs, reward, terminated, _, info = env.step(action)
+        # which particles this step made collide, by the env's own movement rule under the move the field applied
+        # (env.actuation_error may apply another than the one commanded; `step` returns only the sum)
+        _, hit = env.successors(before, on_map, env.moves[info.applied][:, None, :])
+        hits.append(hit[0] & ~delivered[0])
         actions.append(action[0])
         collisions.append(info.collisions[0])
         rewards.append(reward[0])
