@@ -324,3 +324,19 @@ def test_the_replanning_oracle_without_drift_plays_an_optimal_plan():
     assert once["reached_all"].all() and (mpc["reached_all"] == once["reached_all"]).all()
     assert (mpc["collisions"] == once["collisions"]).all() and (mpc["steps"] == once["steps"]).all()
     assert len(mpc_controller.decision_seconds) == int(once["steps"].max())
+
+
+def test_an_episode_under_flow_carries_its_field_and_is_drawn(tmp_path):
+    """plot: an episode recorded with env.flow_strength keeps its map's expected carry per voxel (the env's own
+    flow tables), and its figure draws the arrows; without flow it keeps none."""
+    from swarm_ppo.control.baselines import make_baseline
+    from swarm_ppo.figures import plot
+
+    cfg = EnvConfig(num_particles=2, start_box=2, max_steps=30, flow_strength=0.5, flow_inlet="target")
+    maps = blob_maps(2, 6, cfg)
+    episode = plot.rollout_trajectory(maps, make_baseline("corner"), 1, cfg)
+    env = SwarmEnv(cfg, maps.subset(slice(1, 2)), 1)
+    assert np.array_equal(episode.flow, env.perturbations.expected_carry()[0].view(*env.size, 3).numpy())
+    assert plot.plot_episode(episode, tmp_path / "flow.png").stat().st_size > 10_000
+    plain = plot.rollout_trajectory(maps, make_baseline("corner"), 1, EnvConfig(num_particles=2, max_steps=30))
+    assert plain.flow is None

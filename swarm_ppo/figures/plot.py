@@ -47,6 +47,7 @@ class Episode:
     reached_all: bool  # terminated: every particle was delivered to t
     target: np.ndarray  # (3,) the target voxel, t unless env.target says otherwise
     hits: np.ndarray  # (T, P) bool: which particles collided at each step (c(s) per particle; sums to collisions)
+    flow: np.ndarray | None = None  # (X, Y, Z, 3) with env.flow_strength: each voxel's expected flow carry per step
 
     @property
     def steps(self) -> int:
@@ -96,9 +97,12 @@ def rollout_trajectory(source: SwarmEnv | MapSet, controller, map_index: int = 0
         positions.append(env.positions[0].clone())
     path = one_map.paths[0, : one_map.path_lengths[0]].astype(np.int64) if env_cfg.target == "corner" else \
         np.zeros((0, 3), dtype=np.int64)  # b(s) of another target is a set of voxels, not one path
+    drift = env.perturbations
+    flow = drift.expected_carry()[0].view(*env.size, 3).cpu().numpy() if drift is not None and drift.flow else None
     return Episode(map_index, one_map.obstacles[0], path, torch.stack(positions).cpu().numpy(),
                    torch.stack(actions).cpu().numpy(), torch.stack(collisions).cpu().numpy(),
-                   torch.stack(rewards).cpu().numpy(), bool(terminated[0]), target, torch.stack(hits).cpu().numpy())
+                   torch.stack(rewards).cpu().numpy(), bool(terminated[0]), target, torch.stack(hits).cpu().numpy(),
+                   flow)
 
 
 # ---------------------------------------------------------------------------------------------- drawing
@@ -146,6 +150,19 @@ def draw_map(ax, obstacles: np.ndarray, path: np.ndarray, target: np.ndarray | N
     ax.view_init(elev=22, azim=-58)
 
 
+FLOW_COLOR = "steelblue"
+
+
+def draw_flow(ax, flow: np.ndarray, most: int = 600) -> None:
+    """The flow field (X, Y, Z, 3) as arrows of its expected carry per step (the carry probability times the offset it
+    carries to: an arrow of length 1 carries every step), at most `most` of the moving voxels, evenly spread."""
+    moving = np.argwhere(np.abs(flow).sum(-1) > 0)  # (M, 3)
+    every = max(1, int(np.ceil((len(moving) / most) ** (1 / 3))))  # thin the grid evenly per axis
+    shown = moving[(moving % every == 0).all(1)]
+    arrows = flow[tuple(shown.T)]
+    ax.quiver(*shown.T, *arrows.T, length=0.9, normalize=False, color=FLOW_COLOR, linewidth=0.8, alpha=0.7)
+
+
 def draw_episode(ax, episode: Episode, upto: int | None = None, legend: bool = True) -> None:
     """Draw on a 3D axes; `upto` = number of steps shown (default all)."""
     from matplotlib.lines import Line2D
@@ -153,6 +170,8 @@ def draw_episode(ax, episode: Episode, upto: int | None = None, legend: bool = T
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
     draw_map(ax, episode.obstacles, episode.path, episode.target)
+    if episode.flow is not None:
+        draw_flow(ax, episode.flow)
     shown = episode.positions[: (episode.steps if upto is None else upto) + 1]  # (t+1, P, 3)
     colors = particle_colors(shown.shape[1])
     ax.add_collection3d(Line3DCollection(shown.transpose(1, 0, 2), colors=colors, linewidths=2))
@@ -171,6 +190,8 @@ def draw_episode(ax, episode: Episode, upto: int | None = None, legend: bool = T
                    Line2D([], [], ls="", marker="o", ms=6, mfc="white", mec="darkgreen", label="last position"),
                    Line2D([], [], ls="", marker="X", ms=8, color="darkorange", mec="black", mew=0.5,
                           label="particle in an obstacle")]
+        if episode.flow is not None:
+            handles.append(Line2D([], [], color=FLOW_COLOR, lw=1.5, label="flow: expected carry per step"))
         ax.legend(handles=handles, loc="upper left", fontsize=7, framealpha=0.8)
     ax.set_title(_summary(episode, upto), fontsize=9)
 
