@@ -6,6 +6,7 @@ committed JSON, through the report scripts' own functions; nothing typed by hand
 
 from __future__ import annotations
 
+import json
 import statistics
 import sys
 from pathlib import Path
@@ -158,6 +159,19 @@ def moving_ai() -> str:
             "checks 200 scenarios)")
 
 
+def drift() -> str:
+    """The first look under Brownian motion (experiments/drift_probe.sh): the dose at the strongest drift."""
+    def dose(folder: str, name: str) -> str:
+        run = json.loads((HERE / "results" / "drift" / folder / f"{name}_b0.2.json").read_text())
+        summary = run["rows"][0]["summary"]
+        return f"{summary['delivered_fraction']['mean']:.2f}"
+
+    return ("delivered fraction at Brownian 0.2, interior targets (100 maps): the oracle's plan computed once "
+            f"{dose('probe_interior', 'oracle')}, replanning every step {dose('probe_interior', 'oracle_mpc')}, "
+            f"`target1.pt` {dose('probe_interior', 'target1')}; 20³ vessels (30 maps): `nav_scale.pt` "
+            f"{dose('probe', 'nav_scale')}, replanning {dose('probe', 'oracle_mpc')}")
+
+
 # (claim, the paper's, status, headline function, command, report link)
 ROWS = (
     ("1 baseline (§4.1)", "reached-all → 100%, ~70% collision-free after 30,000 episodes",
@@ -207,6 +221,9 @@ ROWS = (
     ("baselines and the exact oracle", "A* / Dijkstra plan one particle's path", "reference", oracle,
      "`python -m swarm_ppo.evaluate experiment=exp1 eval.controller=oracle`",
      "[`../docs/baselines.md`](../docs/baselines.md)"),
+    ("delivery against the drift, ours (issue 44)", "\"perturbations such as blood flow\" (§5, future work)",
+     "in progress: the env drifts; a first look", drift,
+     "`bash experiments/drift_probe.sh interior`", "[`../docs/drift.md`](../docs/drift.md)"),
     ("the Moving AI 3D benchmark", "—", "reproduced exactly", moving_ai,
      "`python -m swarm_ppo.scenarios MAP.3dmap MAP.3dmap.3dscen`",
      "[`../docs/maps.md`](../docs/maps.md#the-moving-ai-3d-benchmark)"),
