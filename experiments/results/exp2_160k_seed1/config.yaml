@@ -38,12 +38,14 @@ env:
   target: corner
   target_point: null
   reward_potential: 0.0
+  potential: sum
   potential_gamma: 0.99
   potential_collision_cost: 10.0
   ego_radius: 2
   ego_field: true
   ego_others: false
   ego_position: false
+  ego_swarm: false
 model:
   kernel_size: 3
   conv_channels:
@@ -73,8 +75,9 @@ ppo:
   critic_warmup_iterations: 0
   init_kl_coef: 0.0
   shield: false
+  stack_descend: false
 compute:
-  precision: bf16
+  precision: auto
   channels_last: false
   inference_chunk: 256
   microbatch_size: 0
@@ -90,6 +93,8 @@ eval:
   checkpoint: null
   greedy: false
   shield: false
+  avoid_revisits: false
+  stack_descend: false
   num_maps: 100
   data_seed: 1000003
   particles: []
@@ -111,6 +116,7 @@ imitate:
   oracle_budget: 200000
   expert: oracle
   shield: false
+  labels: action
 experiment_name: exp2
 seed: 1
 device: cpu
