@@ -32,12 +32,17 @@ def splitmix64(x: torch.Tensor) -> torch.Tensor:
 
 def key(seed: int, *counters: torch.Tensor | int) -> torch.Tensor:
     """int64 hash of `seed` and the `counters` (tensors broadcast together), chained in order."""
-    shape = torch.broadcast_shapes(*[c.shape for c in counters if isinstance(c, torch.Tensor)])
     device = next((c.device for c in counters if isinstance(c, torch.Tensor)), None)
-    out = splitmix64(torch.full(shape, seed, dtype=torch.long, device=device))
+    return extend(splitmix64(torch.tensor(seed, dtype=torch.long, device=device)), *counters)
+
+
+def extend(k: torch.Tensor, *counters: torch.Tensor | int) -> torch.Tensor:
+    """The chain of the keys `k` continued over `counters`: key(seed, a, b) == extend(key(seed, a), b), so a prefix
+    drawn every step (seed and stream) is hashed once. The chain grows to the broadcast shape only as its counters
+    do: with counters (B, 1), (B, 1), (1, P) only the last mix runs on (B, P)."""
     for c in counters:
-        out = splitmix64(out ^ c)
-    return out
+        k = splitmix64(k ^ c)
+    return k
 
 
 def uniform(k: torch.Tensor) -> torch.Tensor:

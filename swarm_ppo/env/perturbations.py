@@ -26,7 +26,7 @@ from __future__ import annotations
 import torch
 
 from swarm_ppo.core.config import EnvConfig
-from swarm_ppo.core.draws import below, key, uniform
+from swarm_ppo.core.draws import below, extend, key, uniform
 from swarm_ppo.planning.flow import NEIGHBOURS, carry_tables, darcy_pressure, flow_ends, velocity
 
 # the hash's first counter: one stream per kind of draw, so no two draws share a key
@@ -43,7 +43,9 @@ class Perturbations:
 
     def __init__(self, cfg: EnvConfig, obstacles: torch.Tensor, seed: int):
         """`obstacles` (N, X, Y, Z) bool: every map of the env's data set."""
-        self.actuation_error, self.brownian, self.seed = cfg.actuation_error, cfg.brownian, seed
+        self.actuation_error, self.brownian = cfg.actuation_error, cfg.brownian
+        # each stream's key of (seed, stream), hashed once: every step's draws extend it by (episode, step, particle)
+        self.streams = {s: key(seed, s).to(obstacles.device) for s in (SLIP, SLIP_ACTION, CARRY, KICK, KICK_DIRECTION)}
         self.neighbours = NEIGHBOURS.to(obstacles.device)  # (26, 3)
         self.obstacles_flat = obstacles.reshape(-1)
         self.voxels = int(obstacles[0].numel())
@@ -68,8 +70,8 @@ class Perturbations:
         """The actions (B,) the field applies for the commanded `actions` (B,), and (B,) bool where they slipped."""
         if not self.actuation_error:
             return actions, torch.zeros_like(actions, dtype=torch.bool)
-        slipped = uniform(key(self.seed, SLIP, episode, step)) < self.actuation_error
-        other = below(key(self.seed, SLIP_ACTION, episode, step), num_actions - 1)  # one of the A - 1 others
+        slipped = uniform(extend(self.streams[SLIP], episode, step)) < self.actuation_error
+        other = below(extend(self.streams[SLIP_ACTION], episode, step), num_actions - 1)  # one of the A - 1 others
         other = other + (other >= actions)
         return torch.where(slipped, other, actions), slipped
 
@@ -86,14 +88,14 @@ class Perturbations:
         if self.flow:
             flat = (positions * self.strides).sum(-1)  # (B, P)
             rows = map_index[:, None].expand(b, p)
-            carried = ~delivered & (uniform(key(self.seed, CARRY, *counters))
+            carried = ~delivered & (uniform(extend(self.streams[CARRY], *counters))
                                     < self.carry_probability[rows, flat])
             shift = self.neighbours[self.carry_direction[rows, flat].clamp(min=0)]  # (B, P, 3)
             positions, delivered, made, blocked = self._try(positions, delivered, carried, shift, map_index, target)
             moved, refused = moved + made, refused + blocked
         if self.brownian:
-            kicked = ~delivered & (uniform(key(self.seed, KICK, *counters)) < self.brownian)
-            shift = self.neighbours[below(key(self.seed, KICK_DIRECTION, *counters), len(self.neighbours))]
+            kicked = ~delivered & (uniform(extend(self.streams[KICK], *counters)) < self.brownian)
+            shift = self.neighbours[below(extend(self.streams[KICK_DIRECTION], *counters), len(self.neighbours))]
             positions, delivered, made, blocked = self._try(positions, delivered, kicked, shift, map_index, target)
             moved, refused = moved + made, refused + blocked
         return positions, delivered, moved, refused
