@@ -5,7 +5,9 @@
 #   [GROUP=targets] bash experiments/nav_runs.sh NAME EXPERIMENT SEED [override ...]
 # Training goes to outputs/GROUP/NAME (GROUP: nav unless set); its metrics, config and held-out evaluations (200
 # maps from eval.data_seed, sampled and greedy actions) are copied to experiments/results/GROUP/NAME, with
-# legs.txt (when each training leg started and ended) and wall.json (the last leg's seconds).
+# legs.txt (when each training leg started and ended) and wall.json (the last leg's seconds); while it trains, its
+# config, metrics and latest checkpoint are copied there every minute (experiments/keep.sh), and a new checkout
+# resumes the run from that copy.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
@@ -16,6 +18,9 @@ run=outputs/$GROUP/$name
 out=experiments/results/$GROUP/$name
 mkdir -p "$out"
 if [[ -f $out/eval_greedy.json ]]; then echo "$name: done"; exit 0; fi
+source experiments/keep.sh
+restore_run "$run" "$out"
+start_copier "$run" "$out"
 start=$(date +%s)
 echo "start $(date -u +%FT%TZ) $*" >> "$out/legs.txt"  # every leg, also one a session's end stopped
 if [[ -f $run/checkpoints/latest.pt ]]; then

@@ -20,12 +20,8 @@ extra=("${@:4}")
 run=outputs/${name}_160k/seed$seed
 keep=experiments/results/${name}_160k_seed$seed
 mkdir -p "$keep"
-if [ ! -f "$run/checkpoints/latest.pt" ] && [ -f "$keep/checkpoint/latest.pt" ]; then  # a new checkout: restore
-  mkdir -p "$run/checkpoints"
-  cp "$keep/checkpoint/latest.pt" "$run/checkpoints/latest.pt"
-  cp "$keep/config.yaml" "$keep/metrics.jsonl" "$run/"
-  echo "restored $(date -u +%FT%TZ) from $keep/checkpoint/latest.pt" >> "$keep/legs.txt"
-fi
+source experiments/keep.sh
+restore_run "$run" "$keep"
 if [ -f "$run/checkpoints/latest.pt" ]; then
   args=("resume=$run" "${extra[@]}")  # on a resume only what the run may change: torch_threads, compute.*, logger.*
 else
@@ -34,19 +30,9 @@ else
   fi
   args=("experiment=$experiment" compute=fast "seed=$seed" logger.progress=false "hydra.run.dir=$run" "${extra[@]}")
 fi
-keep_copies() {
-  cp "$run/config.yaml" "$run/metrics.jsonl" "$keep/" 2>/dev/null || true
-  local src=$run/checkpoints/latest.pt dst=$keep/checkpoint/latest.pt
-  if [ -f "$src" ] && [ "$src" -nt "$dst" ]; then  # whole or not at all: copy beside, then rename
-    mkdir -p "$keep/checkpoint" && cp "$src" "$dst.tmp" && mv "$dst.tmp" "$dst" || true
-  fi
-}
-( while sleep 60; do keep_copies; done ) &
-copier=$!
-trap 'kill $copier' EXIT
+start_copier "$run" "$keep"
 echo "start $(date -u +%FT%TZ) ${args[*]}" >> "$keep/legs.txt"
 status=0
 /usr/bin/time -v .venv/bin/python -m swarm_ppo.train "${args[@]}" 2>&1 | tee -a "$keep/train.log" || status=$?
 echo "end $(date -u +%FT%TZ) exit $status" >> "$keep/legs.txt"  # 130: stopped by SIGINT, resumable
-keep_copies
 exit $status

@@ -54,10 +54,16 @@ def run_side_by_side(cfg: EnvConfig, maps: dataset.MapSet, num_envs: int, steps:
 
     def reference(b: int) -> ReferenceSwarmEnv:
         m = int(env.map_index[b])
-        drift = Drift(seed=seed, episode=int(env.episode_id[b]), actuation_error=cfg.actuation_error,
-                      brownian=cfg.brownian,
+        episode = int(env.episode_id[b])
+        # env.drift_randomise: the episode's factors, restated on Python ints (one draw per kind and episode)
+        slip, carry, kick = ((draw(seed, stream, episode) >> 11) * 2.0**-53 if cfg.drift_randomise else 1.0
+                             for stream in (perturbations.SLIP_LEVEL, perturbations.FLOW_LEVEL,
+                                            perturbations.KICK_LEVEL))
+        drift = Drift(seed=seed, episode=episode, actuation_error=cfg.actuation_error * slip,
+                      brownian=cfg.brownian * kick,
                       carry_direction=env.perturbations.carry_direction[m].numpy() if flow else None,
-                      carry_probability=env.perturbations.carry_probability[m].numpy() if flow else None)
+                      carry_probability=carry * env.perturbations.carry_probability[m].numpy().astype(np.float64)
+                      if flow else None)
         ref = ReferenceSwarmEnv(maps.obstacles[m], maps.paths[m, : maps.path_lengths[m]], moves, env.max_steps,
                                 cfg.obstacles, weights, cfg.delivered_reward, drift=drift)
         ref.reset(env.positions[b].numpy())
@@ -104,6 +110,37 @@ def test_the_batched_drift_is_the_reference_step_for_step(mode, drift):
         assert counts["moves"] > 0 and counts["refused"] > 0, counts  # walls and borders refused some
     if "actuation_error" in drift:
         assert counts["slips"] > 0, counts
+
+
+def test_randomised_intensities_are_the_reference_with_each_episodes_own_levels():
+    """env.drift_randomise: every episode's Brownian, slip and flow levels are its own draws, and the batched env
+    is the reference run at those levels, step for step, both modes."""
+    for mode in ("pass", "block"):
+        cfg = EnvConfig(num_particles=4, start_box=2, max_steps=20, obstacles=mode, flow_strength=1.0,
+                        brownian=0.4, actuation_error=0.4, drift_randomise=True)
+        counts = run_side_by_side(cfg, blob_maps(16, 4, cfg), num_envs=16, steps=120, seed=5)
+        assert counts["mismatches"] == 0 and counts["slips"] > 0 and counts["moves"] > 0, counts
+
+
+def test_randomised_levels_spread_over_the_range_and_differ_per_episode():
+    """The per-episode factors are uniform on [0, 1) (mean and spread of 4,000 episodes), independent across kinds,
+    and a kind's drift rate follows its episode's factor: the kick rate of low-factor episodes is below the high."""
+    cfg = EnvConfig(brownian=0.5, drift_randomise=True)
+    drift = perturbations.Perturbations(cfg, torch.zeros(1, 4, 4, 4, dtype=torch.bool), seed=3)
+    episodes = torch.arange(4000)
+    kick, slip = drift.level(perturbations.KICK_LEVEL, episodes), drift.level(perturbations.SLIP_LEVEL, episodes)
+    assert abs(float(kick.mean()) - 0.5) < 0.02 and abs(float(kick.std()) - 12 ** -0.5) < 0.02
+    assert float(kick.min()) >= 0 and float(kick.max()) < 1
+    assert abs(float(torch.corrcoef(torch.stack([kick, slip]))[0, 1])) < 0.05
+    positions = torch.ones(4000, 1, 3, dtype=torch.long)
+    moved = torch.zeros(4000)
+    for step in range(20):
+        *_, made, refused = drift.drift(positions, torch.zeros(4000, 1, dtype=torch.bool),
+                                        torch.zeros(4000, dtype=torch.long), episodes, torch.full((4000,), step),
+                                        torch.full((4000, 3), 3))
+        moved += made + refused
+    low, high = kick < 0.2, kick > 0.8
+    assert float(moved[low].mean()) / 20 < 0.1 * 1.1 and float(moved[high].mean()) / 20 > 0.4 * 0.9
 
 
 def test_a_hundred_thousand_drifted_steps_match_the_reference():

@@ -19,6 +19,7 @@ import torch
 from swarm_ppo.control.revisits import RevisitGuard
 from swarm_ppo.control.rules import allowed_actions, successors_flat
 from swarm_ppo.planning.cost_to_go import distances
+from swarm_ppo.planning.drift_cost import drift_cost_to_go
 from swarm_ppo.planning.gathering import collect_pairs_plan, compaction_plan, corner_sequence
 from swarm_ppo.planning.oracle import OracleResult, prepare, search, solve
 
@@ -307,6 +308,34 @@ class DescendController(_Gathering):
         return cost.argmin(1)
 
 
+class DriftDescendController(DescendController):
+    """The flow-aware classical controller (issue 44): `descend` on the cost-to-go that charges moves against the
+    expected drift (`planning/drift_cost.py`). Each step it takes the action with the lowest sum over the
+    undelivered particles of the collisions it makes (env.potential_collision_cost each) plus the expected
+    cost-to-go W after the flow carry and the Brownian kick that follow the move, at the env's own intensities
+    (env.flow_strength through its flow tables, env.brownian, env.actuation_error). The slips do not change the
+    choice (their expectation is an increasing affine map of each action's cost) but are in W's values. With
+    every perturbation off W is the deterministic field and this is `descend`, action for action."""
+
+    def _fields_for(self, env, idx: torch.Tensor) -> None:
+        maps, goals = env.map_index[idx], (env.target[idx] * env.strides).sum(-1)
+        keys = list(zip(maps.tolist(), goals.tolist(), strict=True))
+        missing = sorted(set(keys) - set(self.cache))
+        if missing:
+            m, g = (torch.tensor(c, device=env.device) for c in zip(*missing, strict=True))
+            drift = env.perturbations
+            if drift is not None and drift.flow:
+                direction, probability = drift.carry_direction[m], drift.carry_probability[m]
+            else:
+                direction = torch.zeros(len(missing), env.voxels, dtype=torch.long, device=env.device)
+                probability = torch.zeros(len(missing), env.voxels, device=env.device)
+            _, after = drift_cost_to_go(env.obstacles[m], env.moves, env.cfg.obstacles,
+                                        env.cfg.potential_collision_cost, g, direction, probability,
+                                        env.cfg.brownian, env.cfg.actuation_error)
+            self.cache.update(zip(missing, after, strict=True))
+        self.field[idx] = torch.stack([self.cache[k] for k in keys])
+
+
 class CompactionController(PlanReplay):
     """`pass` mode: push the swarm into the corner of the map that makes the cheapest whole plan, where the clamp
     stacks it on one voxel, then move the stack to the target as one (`gathering.compaction_plan`)."""
@@ -319,6 +348,44 @@ class CompactionController(PlanReplay):
     def plan(self, env, idx):
         return _plans(env, idx, lambda grid, starts, target: compaction_plan(
             grid, starts, target, env.moves.cpu().numpy(), env.max_steps))
+
+
+class ReplanningCompactionController(CompactionController):
+    """Compaction replanned whenever the world did not do what the plan said (issue 44): each environment follows
+    its `gathering.compaction_plan` while every particle lands where the deterministic move puts it, and plans
+    again from where its particles are (delivered ones stay on the target, which the plan treats as absorbing),
+    within the steps left, as soon as a perturbation moved one or the field slipped. Replanning every step
+    instead makes the plan flip between corners of equal cost, and the swarm never stacks (10 particles, 20^3
+    vessels, 20 maps: 0.1 delivered with no drift at all, against 1.0 planned once). An environment without a
+    plan (no route within the steps left) pushes into the corner. With every perturbation off this is
+    `compaction`, action for action. `decision_seconds` as `oracle_mpc`'s."""
+
+    def _bind(self, env) -> None:
+        super()._bind(env)
+        self.decision_seconds: list[float] = []
+        self.rest: list[list[int]] = [[] for _ in range(env.num_envs)]
+        self.expected = torch.full((env.num_envs, env.num_particles), -1, dtype=torch.long, device=env.device)
+
+    def __call__(self, env, obs) -> torch.Tensor:
+        if self.env is not env:
+            self._bind(env)
+        started = time.perf_counter()
+        flat = (env.positions * env.strides).sum(-1)  # (B, P)
+        replan = ((env.steps == 0) | (flat != self.expected).any(1)).tolist()  # drift moved one, or a slip
+        moves, steps = env.moves.cpu().numpy(), env.steps.tolist()
+        actions = []
+        for b, (m, positions, target) in enumerate(zip(env.map_index.tolist(), env.positions.cpu().numpy(),
+                                                       env.target.cpu().numpy(), strict=True)):
+            if replan[b]:
+                self.rest[b] = compaction_plan(env.maps.obstacles[m], positions, target, moves,
+                                               env.max_steps - steps[b]).tolist()
+            actions.append(self.rest[b].pop(0) if self.rest[b] else int(self.corner[steps[b] % len(self.corner)]))
+        chosen = torch.tensor(actions, dtype=torch.long, device=env.device)
+        after, _ = successors_flat(env, env.positions)  # (B, P, A): where the deterministic move puts each
+        landing = after.gather(2, chosen[:, None, None].expand(-1, flat.shape[1], 1)).squeeze(2)
+        self.expected = torch.where(env.delivered, flat, landing)
+        self.decision_seconds.append((time.perf_counter() - started) / env.num_envs)
+        return chosen
 
 
 class CollectPairsController(PlanReplay):
@@ -352,8 +419,10 @@ BASELINES = {
     "move_to_extremum": MoveToExtremumController,
     "static_shortest_path": StaticShortestPathController,
     "compaction": CompactionController,
+    "compaction_mpc": ReplanningCompactionController,
     "collect_pairs": CollectPairsController,
     "descend": DescendController,
+    "drift_descend": DriftDescendController,
 }
 
 

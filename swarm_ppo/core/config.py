@@ -120,6 +120,9 @@ class EnvConfig:
     flow_inlet: str = "start"
     brownian: float = 0.0  # then, with this probability, each undelivered particle steps to a random neighbour of 26
     actuation_error: float = 0.0  # with this probability per env and step, the field applies another action
+    # domain randomisation (issue 44): each episode draws its own intensities, uniformly in [0, env.brownian],
+    # [0, env.actuation_error], and its flow's carry probabilities scaled by a factor uniform in [0, 1)
+    drift_randomise: bool = False
     # obs=ego: three more channels, each voxel's expected flow carry per step (probability times direction), so a
     # policy sees what pushes it; zeros where env.flow_strength is 0
     ego_flow: bool = False
@@ -215,8 +218,9 @@ class ImitateConfig:
 
 IMITATION_LABELS = ("action", "optimal_set")
 CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "oracle_mpc", "move_to_extremum",
-               "static_shortest_path", "compaction", "collect_pairs", "descend")
-SHIELDED_CONTROLLERS = ("checkpoint", "descend")  # eval.shield, eval.avoid_revisits need a score for every action
+               "static_shortest_path", "compaction", "compaction_mpc", "collect_pairs", "descend", "drift_descend")
+# eval.shield, eval.avoid_revisits need a score for every action
+SHIELDED_CONTROLLERS = ("checkpoint", "descend", "drift_descend")
 CORNER_CONTROLLERS = ("corner", "follow_path")  # they steer toward t only
 
 
@@ -342,6 +346,9 @@ def validate_env(e: EnvConfig, size: list[int] | tuple[int, ...]) -> None:
     for name in ("brownian", "actuation_error"):
         if not 0 <= getattr(e, name) <= 1:
             raise ConfigError(f"env.{name}={getattr(e, name)} must be a probability in [0, 1] (0: off)")
+    if e.drift_randomise and not (e.flow_strength or e.brownian or e.actuation_error):
+        raise ConfigError("env.drift_randomise=true draws each episode's intensities below env.flow_strength, "
+                          "env.brownian and env.actuation_error; set at least one of them above 0")
     if (e.target == "point") != (e.target_point is not None):
         raise ConfigError(f"env.target_point={e.target_point} goes with env.target=point and only with it "
                           f"(env.target={e.target})")
@@ -469,9 +476,9 @@ def validate(cfg: Config | DictConfig) -> Config:
                           "(ppo.normalize_advantages=true)")
     ev = cfg.eval
     _choice("eval.controller", ev.controller, CONTROLLERS)
-    if ev.controller == "compaction" and e.obstacles != "pass":
-        raise ConfigError("eval.controller=compaction stacks the swarm in a corner, which obstacles can prevent; it "
-                          f"needs env.obstacles=pass (got {e.obstacles!r})")
+    if ev.controller in ("compaction", "compaction_mpc") and e.obstacles != "pass":
+        raise ConfigError(f"eval.controller={ev.controller} stacks the swarm in a corner, which obstacles can prevent; "
+                          f"it needs env.obstacles=pass (got {e.obstacles!r})")
     for key in ("shield", "avoid_revisits"):
         if getattr(ev, key) and ev.controller not in SHIELDED_CONTROLLERS:
             allowed = ", ".join(SHIELDED_CONTROLLERS)

@@ -19,6 +19,12 @@ counts the control move alone). A perturbation onto the target delivers the part
 stay delivered. Every draw is a counter-based hash (`core/draws.py`) of (env seed, stream, episode, step in the
 episode, particle), so every controller meets the same perturbations on the same episode and `env/reference.py`
 replays an episode bit for bit.
+
+Domain randomisation (`env.drift_randomise`): each episode draws its own intensities, one hash of (env seed,
+stream, episode) per kind, a uniform u in [0, 1): Brownian u * env.brownian, actuation error u * env.actuation_error,
+and the flow's carry probabilities u times the map's at env.flow_strength (the same field, weaker or stronger).
+A policy trained so meets every intensity up to the configured ones; the ego views' flow (env.ego_flow) stays the
+map's at env.flow_strength, its direction and relative speed, as the Brownian level stays unseen.
 """
 
 from __future__ import annotations
@@ -31,6 +37,7 @@ from swarm_ppo.planning.flow import NEIGHBOURS, carry_tables, darcy_pressure, fl
 
 # the hash's first counter: one stream per kind of draw, so no two draws share a key
 SLIP, SLIP_ACTION, CARRY, KICK, KICK_DIRECTION = 1, 2, 3, 4, 5
+SLIP_LEVEL, FLOW_LEVEL, KICK_LEVEL = 6, 7, 8  # env.drift_randomise: one draw per episode and kind
 
 
 def drifts(cfg: EnvConfig) -> bool:
@@ -44,8 +51,10 @@ class Perturbations:
     def __init__(self, cfg: EnvConfig, obstacles: torch.Tensor, seed: int):
         """`obstacles` (N, X, Y, Z) bool: every map of the env's data set."""
         self.actuation_error, self.brownian = cfg.actuation_error, cfg.brownian
+        self.randomise = cfg.drift_randomise
         # each stream's key of (seed, stream), hashed once: every step's draws extend it by (episode, step, particle)
-        self.streams = {s: key(seed, s).to(obstacles.device) for s in (SLIP, SLIP_ACTION, CARRY, KICK, KICK_DIRECTION)}
+        self.streams = {s: key(seed, s).to(obstacles.device)
+                        for s in (SLIP, SLIP_ACTION, CARRY, KICK, KICK_DIRECTION, SLIP_LEVEL, FLOW_LEVEL, KICK_LEVEL)}
         self.neighbours = NEIGHBOURS.to(obstacles.device)  # (26, 3)
         self.obstacles_flat = obstacles.reshape(-1)
         self.voxels = int(obstacles[0].numel())
@@ -59,6 +68,11 @@ class Perturbations:
             # (N, X*Y*Z) each: the neighbour a voxel's flow carries to, and the probability it does per step
             self.carry_direction, self.carry_probability = carry_tables(self.velocity, obstacles, cfg.flow_strength)
 
+    def level(self, stream: int, episode: torch.Tensor) -> torch.Tensor | float:
+        """The factor (B,) float64 in [0, 1) each episode scales its intensities of one kind by under
+        env.drift_randomise; 1 without it."""
+        return uniform(extend(self.streams[stream], episode)) if self.randomise else 1.0
+
     def expected_carry(self) -> torch.Tensor:
         """(N, X*Y*Z, 3) float32: each voxel's expected flow displacement per step, the carry probability times the
         neighbour it carries to (what env.ego_flow shows the ego views)."""
@@ -70,7 +84,8 @@ class Perturbations:
         """The actions (B,) the field applies for the commanded `actions` (B,), and (B,) bool where they slipped."""
         if not self.actuation_error:
             return actions, torch.zeros_like(actions, dtype=torch.bool)
-        slipped = uniform(extend(self.streams[SLIP], episode, step)) < self.actuation_error
+        slipped = uniform(extend(self.streams[SLIP], episode, step)) < self.actuation_error * self.level(
+            SLIP_LEVEL, episode)
         other = below(extend(self.streams[SLIP_ACTION], episode, step), num_actions - 1)  # one of the A - 1 others
         other = other + (other >= actions)
         return torch.where(slipped, other, actions), slipped
@@ -88,13 +103,18 @@ class Perturbations:
         if self.flow:
             flat = (positions * self.strides).sum(-1)  # (B, P)
             rows = map_index[:, None].expand(b, p)
-            carried = ~delivered & (uniform(extend(self.streams[CARRY], *counters))
-                                    < self.carry_probability[rows, flat])
+            chance = self.carry_probability[rows, flat]  # (B, P)
+            if self.randomise:
+                chance = self.level(FLOW_LEVEL, episode)[:, None] * chance.double()
+            carried = ~delivered & (uniform(extend(self.streams[CARRY], *counters)) < chance)
             shift = self.neighbours[self.carry_direction[rows, flat].clamp(min=0)]  # (B, P, 3)
             positions, delivered, made, blocked = self._try(positions, delivered, carried, shift, map_index, target)
             moved, refused = moved + made, refused + blocked
         if self.brownian:
-            kicked = ~delivered & (uniform(extend(self.streams[KICK], *counters)) < self.brownian)
+            brownian = self.brownian * self.level(KICK_LEVEL, episode)
+            if self.randomise:
+                brownian = brownian[:, None]
+            kicked = ~delivered & (uniform(extend(self.streams[KICK], *counters)) < brownian)
             shift = self.neighbours[below(extend(self.streams[KICK_DIRECTION], *counters), len(self.neighbours))]
             positions, delivered, made, blocked = self._try(positions, delivered, kicked, shift, map_index, target)
             moved, refused = moved + made, refused + blocked

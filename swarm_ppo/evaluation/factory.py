@@ -25,5 +25,6 @@ def make_controller(config: Config):
     kwargs = {"oracle": {"budget": ev.oracle_budget, "objective": ev.oracle_objective},
               "oracle_mpc": {"budget": ev.oracle_mpc_budget, "objective": ev.oracle_objective},
               "random": {"seed": config.seed},
-              "descend": {"shield": ev.shield, "avoid_revisits": ev.avoid_revisits}}.get(ev.controller, {})
+              "descend": {"shield": ev.shield, "avoid_revisits": ev.avoid_revisits},
+              "drift_descend": {"shield": ev.shield, "avoid_revisits": ev.avoid_revisits}}.get(ev.controller, {})
     return make_baseline(ev.controller, **kwargs)

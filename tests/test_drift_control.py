@@ -1,0 +1,164 @@
+"""The controllers made for drift (issue 44): the drift-aware cost-to-go (planning/drift_cost.py) against a
+hand-solved corridor and against the env's own episodes (Monte Carlo), `drift_descend` and `compaction_mpc`
+reducing to `descend` and `compaction` when nothing drifts, and both beating their drift-blind selves."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from swarm_ppo.control.baselines import make_baseline
+from swarm_ppo.core.config import DataConfig, EnvConfig
+from swarm_ppo.core.moves import MOVES
+from swarm_ppo.env.swarm import SwarmEnv
+from swarm_ppo.maps import dataset
+from swarm_ppo.planning.cost_to_go import distances
+from swarm_ppo.planning.drift_cost import drift_cost_to_go
+from tests.conftest import make_mapset
+
+
+def zero_flow(n: int, voxels: int) -> tuple[torch.Tensor, torch.Tensor]:
+    return torch.zeros(n, voxels, dtype=torch.long), torch.zeros(n, voxels)
+
+
+def test_without_drift_the_field_is_the_deterministic_one():
+    """Brownian, flow and slips at 0: V and W are `distances` exactly (inf where the target cannot be reached)."""
+    cfg = EnvConfig(obstacles="block")
+    maps = dataset.generate(DataConfig(size=[8, 8, 8], max_obstacles=20, max_obstacle_size=4, num_maps=4), cfg,
+                            seed=2, num_maps=4)
+    obstacles, moves = torch.from_numpy(maps.obstacles), torch.from_numpy(MOVES["paper12"])
+    targets = torch.tensor([511, 300, 73, 0])
+    targets = torch.where(obstacles.reshape(4, -1).gather(1, targets[:, None]).squeeze(1), 511, targets)
+    reference = distances(obstacles, moves, "block", 10.0, targets)
+    value, after = drift_cost_to_go(obstacles, moves, "block", 10.0, targets, *zero_flow(4, 512), 0.0, 0.0)
+    assert torch.equal(value, reference) and torch.equal(after, reference)
+
+
+def test_a_corridor_under_brownian_kicks_and_slips_is_the_hand_solved_chain():
+    """A 5 x 1 x 1 corridor, target at x = 4: the best action is always +x. A kick stays inside only along x
+    (2 of 26 directions: x - 1 and x + 1; the rest leave the map and are refused); a slip applies one of the 11
+    other paper12 actions uniformly (those without +x stay put, clamped, or step back). The expected costs solve a
+    linear system we write down by hand and solve with numpy."""
+    b, e = 0.3, 0.2
+    moves = MOVES["paper12"]
+    obstacles = torch.zeros(1, 5, 1, 1, dtype=torch.bool)
+    value, after = drift_cost_to_go(obstacles, torch.from_numpy(moves), "pass", 10.0, torch.tensor([4]),
+                                    *zero_flow(1, 5), b, e)
+    dx = moves[:, 0]
+    others = [d for i, d in enumerate(dx) if i != int(np.flatnonzero((moves == [1, 0, 0]).all(1))[0])]
+    # unknowns V(0..3), W(0..3); V(4) = W(4) = 0
+    a_matrix, rhs = np.zeros((8, 8)), np.zeros(8)
+    for x in range(4):
+        row = x  # V(x) = 1 + (1 - e) W(x + 1) + e * mean over the other actions of W(clamp(x + dx))
+        a_matrix[row, x] = 1.0
+        rhs[row] = 1.0
+        if x + 1 < 4:
+            a_matrix[row, 4 + x + 1] -= 1 - e
+        for d in others:
+            y = min(max(x + d, 0), 4)
+            if y < 4:
+                a_matrix[row, 4 + y] -= e / len(others)
+        row = 4 + x  # W(x) = (1 - b) V(x) + b/26 (V(x - 1 or x) + V(x + 1)) + b * 24/26 V(x)
+        a_matrix[row, 4 + x] = 1.0
+        for y, weight in ((x, 1 - b + b * 24 / 26), (max(x - 1, 0), b / 26), (x + 1, b / 26)):
+            if y < 4:
+                a_matrix[row, y] -= weight
+    solved = np.linalg.solve(a_matrix, rhs)
+    np.testing.assert_allclose(value[0, :4].numpy(), solved[:4], rtol=1e-5)
+    np.testing.assert_allclose(after[0, :4].numpy(), solved[4:], rtol=1e-5)
+
+
+def test_the_expected_cost_is_what_the_env_charges_one_particle_on_average():
+    """Monte Carlo against the env itself: one particle on a blob map with flow, Brownian kicks and slips, steered
+    by drift_descend (the greedy policy of the drift-aware values, optimal for one particle). The mean over 3,000
+    episodes of steps + w * collisions to the target equals V at the start, within 4 standard errors: the values
+    model the env's own order of perturbations, walls and deliveries."""
+    torch.manual_seed(0)
+    cfg = EnvConfig(num_particles=1, start_box=7, max_steps=400, obstacles="pass", flow_strength=0.8,
+                    brownian=0.2, actuation_error=0.1, potential_collision_cost=3.0, target="point",
+                    target_point=[5, 6, 4])
+    maps = dataset.generate(DataConfig(size=[8, 8, 8], max_obstacles=12, max_obstacle_size=4, num_maps=1), cfg,
+                            seed=7, num_maps=1)
+    env = SwarmEnv(cfg, maps, num_envs=500, seed=3)
+    controller = make_baseline("drift_descend")
+    obs = env.reset()
+    drift = env.perturbations
+    target = torch.tensor([int((env.target[0] * env.strides).sum())])
+    value, _ = drift_cost_to_go(env.obstacles, env.moves, "pass", 3.0, target, drift.carry_direction,
+                                drift.carry_probability, 0.2, 0.1)
+    start_value = value[0, (env.positions[:, 0] * env.strides).sum(-1)]  # (B,)
+    cost = torch.zeros(env.num_envs)
+    gaps = []
+    while len(gaps) < 3000:
+        obs, _, _, truncated, info = env.step(controller(env, obs))
+        cost += 1.0 + 3.0 * info.collisions
+        assert not bool(truncated.any())
+        for b in info.done_index.tolist():
+            gaps.append(float(cost[b] - start_value[b]))
+        cost[info.done_index] = 0.0
+        start_value[info.done_index] = value[0, (env.positions[info.done_index, 0] * env.strides).sum(-1)]
+    gaps = np.array(gaps)
+    assert gaps.std() > 1.0  # the drift made the costs vary
+    assert abs(gaps.mean()) < 4 * gaps.std() / np.sqrt(len(gaps)), (gaps.mean(), gaps.std())
+
+
+def run(controller_name: str, cfg: EnvConfig, maps, episodes: int) -> tuple[list, float]:
+    """Each episode's actions and the mean delivered fraction of `episodes` episodes, one env per map."""
+    env = SwarmEnv(cfg, maps, num_envs=len(maps.obstacles), seed=0)
+    controller = make_baseline(controller_name)
+    obs = env.reset()
+    actions, delivered = [], []
+    while len(delivered) < episodes:
+        a = controller(env, obs)
+        actions.append(a.clone())
+        obs, _, _, _, info = env.step(a)
+        delivered += (info.final_delivered.float().mean(1)).tolist()
+    return actions, float(np.mean(delivered[:episodes]))
+
+
+@pytest.mark.parametrize(("drifting", "blind"), [("drift_descend", "descend"), ("compaction_mpc", "compaction")])
+def test_without_drift_each_is_its_drift_blind_self_action_for_action(drifting, blind):
+    cfg = EnvConfig(num_particles=4, start_box=3, target="random")
+    maps = dataset.generate(DataConfig(size=[10, 10, 10], max_obstacles=30, max_obstacle_size=4, num_maps=8), cfg,
+                            seed=4, num_maps=8)
+    ours, _ = run(drifting, cfg, maps, 16)
+    theirs, _ = run(blind, cfg, maps, 16)
+    assert all(torch.equal(a, b) for a, b in zip(ours, theirs, strict=True))
+
+
+def test_drift_descend_gets_one_particle_in_more_often_than_descend_against_the_flow():
+    """One particle against a strong flow with kicks: charging moves against the expected drift delivers more
+    within the step budget than descending the drift-blind field (both on the same maps, starts and draws)."""
+    cfg = EnvConfig(num_particles=1, start_box=3, max_steps=40, flow_strength=1.0, flow_inlet="target",
+                    brownian=0.2)
+    maps = dataset.generate(DataConfig(size=[10, 10, 10], max_obstacles=40, max_obstacle_size=4, num_maps=32),
+                            cfg, seed=9, num_maps=32)
+    _, aware = run("drift_descend", cfg, maps, 256)
+    _, blind = run("descend", cfg, maps, 256)
+    assert aware > blind, (aware, blind)
+
+
+def test_a_drifting_particle_is_replanned_and_a_plan_left_alone_is_followed(monkeypatch):
+    """compaction_mpc on an open map with one particle: it plans at the start and then exactly on the steps after
+    a kick moved the particle (a kick that delivers it ends the episode with no plan after it)."""
+    import swarm_ppo.control.baselines as baselines
+
+    grid = np.zeros((1, 6, 6, 6), dtype=bool)
+    cfg = EnvConfig(num_particles=1, start_box=1, max_steps=60, brownian=0.3, target="point", target_point=[4, 3, 2])
+    env = SwarmEnv(cfg, make_mapset(grid, [[(0, 0, 0)]], [[(0, 0, 0)]]), num_envs=1, seed=1)
+    controller = make_baseline("compaction_mpc")
+    calls = []
+    original = baselines.compaction_plan
+    monkeypatch.setattr(baselines, "compaction_plan", lambda *a, **k: calls.append(1) or original(*a, **k))
+    obs = env.reset()
+    episodes, kicks, total = [], 0, 0
+    while len(episodes) < 8:
+        before = len(calls)
+        obs, _, _, _, info = env.step(controller(env, obs))
+        kicks += int(info.drift_moves[0])
+        if len(info.done_index):
+            episodes.append((kicks, len(calls) - total))
+            total, kicks = len(calls), 0
+        assert len(calls) - before <= 1
+    assert sum(k for k, _ in episodes) > 0 and all(c in (k, k + 1) for k, c in episodes), episodes
