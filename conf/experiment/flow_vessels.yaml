@@ -25,3 +25,4 @@ ppo:
   total_episodes: 20000
 eval:
   particles: [10]
+  record_dose: true  # also at the grid's zero level, where nothing drifts

@@ -247,6 +247,9 @@ class EvalConfig:
     num_envs: int = 100  # maps stepped in parallel
     oracle_budget: int = 200_000  # oracle: expanded joint states per map before giving up on optimality
     oracle_mpc_budget: int = 20_000  # oracle_mpc: expanded joint states per decision (it replans every step)
+    # record each episode's dose (the fraction of particles delivered at the end) also with every perturbation off,
+    # as drift always does: the zero level of an intensity grid (experiments/flow.md)
+    record_dose: bool = False
     # oracle: collisions = fewest collisions, then steps | steps = fewest steps (Min-Gathering; the block-mode
     # target experiments, docs/targets.md)
     oracle_objective: str = "collisions"

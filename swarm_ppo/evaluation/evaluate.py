@@ -130,11 +130,11 @@ def with_start_sets(maps: dataset.MapSet, env: EnvConfig, num_particles: int, se
     return dataclasses.replace(maps, starts=starts)
 
 
-def run_episodes(env: SwarmEnv, controller, num_episodes: int) -> dict[str, np.ndarray]:
+def run_episodes(env: SwarmEnv, controller, num_episodes: int, record_dose: bool = False) -> dict[str, np.ndarray]:
     """Step until the first `num_episodes` episodes (one per map, in order) have all finished. With drift on
-    (env/perturbations.py) each episode also records the dose, the fraction of its particles delivered at the end,
-    and the perturbation moves made and refused."""
-    drifting = env.perturbations is not None
+    (env/perturbations.py) or `record_dose` each episode also records the dose, the fraction of its particles
+    delivered at the end, and the perturbation moves made and refused."""
+    drifting = env.perturbations is not None or record_dose
     fields = ("reached_all", "collisions", "steps", "return", "map_index")
     fields += ("delivered_fraction", "drift_moves", "drift_refused") if drifting else ()
     records = {f: np.zeros(num_episodes) for f in fields}
@@ -254,7 +254,7 @@ def evaluate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dic
         env_cfg = dataclasses.replace(config.env, num_particles=count, starts="dataset")
         env_maps = with_start_sets(maps, config.env, count, config.eval.data_seed)
         env = SwarmEnv(env_cfg, env_maps, min(config.eval.num_envs, maps.num_maps), device, seed=config.seed)
-        records, seconds = timed(run_episodes, env, controller, maps.num_maps)
+        records, seconds = timed(run_episodes, env, controller, maps.num_maps, config.eval.record_dose)
         if isinstance(controller, OracleController):  # did each search finish within eval.oracle_budget?
             results = [controller.by_episode[i] for i in range(maps.num_maps)]
             records["oracle_optimal"] = np.array([r.optimal for r in results], dtype=float)

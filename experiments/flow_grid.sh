@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# The intensity grids of experiments/flow.md (issue 44): every controller on the same held-out maps, start sets,
+# targets and draws, one perturbation at a time and the issue's combined setting, at fixed intensities:
+#   bash experiments/flow_grid.sh EXPERIMENT [corner] [CONTROLLER ...]
+#   bash experiments/flow_grid.sh flow_vessels                    # 20^3 vessels, 10 particles, interior targets
+#   bash experiments/flow_grid.sh flow_vessels corner             # the same on the paper's corner t
+# writes experiments/results/flow/grid/EXPERIMENT[_corner]/CONTROLLER/LEVEL.json (a file already there is kept, so
+# an interrupted grid continues where it stopped); MAPS=200 held-out maps unless set. The table and the figure:
+# `python experiments/flow_report.py --write`.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+experiment=$1 target=${2:-interior}
+shift $(( $# >= 2 ? 2 : 1 ))
+MAPS=${MAPS:-200}
+out=experiments/results/flow/grid/$experiment$([ "$target" = corner ] && echo _corner)
+no_rules="eval.shield=false eval.stack_descend=false eval.avoid_revisits=false"
+declare -A runs=(
+  [oracle]="eval.controller=oracle $no_rules"
+  [oracle_mpc]="eval.controller=oracle_mpc $no_rules"
+  [compaction]="eval.controller=compaction $no_rules"
+  [compaction_mpc]="eval.controller=compaction_mpc $no_rules"
+  [descend]="eval.controller=descend $no_rules"
+  [drift_descend]="eval.controller=drift_descend $no_rules"
+  [nav_scale]="eval.checkpoint=experiments/models/nav_scale.pt env.ego_flow=false"  # zero-shot, its own rules
+)
+for seed in 0 1 2; do  # the drift-trained policies, once trained (GROUP=flow nav_runs.sh; RUNS: where they are)
+  run=${RUNS:-outputs/flow}/${experiment}_seed$seed
+  [ -f "$run/checkpoints/latest.pt" ] && runs[${experiment}_seed$seed]="eval.checkpoint=$run"
+done
+controllers=("$@")
+[ ${#controllers[@]} -eq 0 ] && controllers=(oracle oracle_mpc compaction compaction_mpc descend drift_descend nav_scale
+                                             "${experiment}_seed0" "${experiment}_seed1" "${experiment}_seed2")
+declare -A levels=(
+  [none]="env.flow_strength=0 env.brownian=0 env.actuation_error=0"
+  [f0.25]="env.flow_strength=0.25 env.brownian=0 env.actuation_error=0"
+  [f0.5]="env.flow_strength=0.5 env.brownian=0 env.actuation_error=0"
+  [f1]="env.flow_strength=1 env.brownian=0 env.actuation_error=0"
+  [b0.05]="env.flow_strength=0 env.brownian=0.05 env.actuation_error=0"
+  [b0.1]="env.flow_strength=0 env.brownian=0.1 env.actuation_error=0"
+  [b0.2]="env.flow_strength=0 env.brownian=0.2 env.actuation_error=0"
+  [a0.1]="env.flow_strength=0 env.brownian=0 env.actuation_error=0.1"
+  [b0.1f0.5]="env.flow_strength=0.5 env.brownian=0.1 env.actuation_error=0"
+)
+order=(none b0.1f0.5 f0.25 f0.5 f1 b0.05 b0.1 b0.2 a0.1)
+where=""; [ "$target" = corner ] && where="env.target=corner"
+for level in "${order[@]}"; do
+  for name in "${controllers[@]}"; do
+    [ -n "${runs[$name]:-}" ] || continue
+    file=$out/$name/$level.json
+    [ -f "$file" ] && continue
+    mkdir -p "$out/$name"
+    echo "$(date -u +%FT%TZ) $experiment $target $name $level"
+    # shellcheck disable=SC2086
+    .venv/bin/python -m swarm_ppo.evaluate experiment="$experiment" ${runs[$name]} ${levels[$level]} $where \
+      env.drift_randomise=false eval.num_maps="$MAPS" torch_threads=1 logger.progress=false \
+      eval.out="$PWD/$file" hydra.run.dir="/tmp/flow_grid/$experiment$target/$name/$level" > /dev/null
+  done
+done
