@@ -12,7 +12,9 @@ cd "$(dirname "$0")/.."
 experiment=$1 target=${2:-interior}
 shift $(( $# >= 2 ? 2 : 1 ))
 MAPS=${MAPS:-200}
-out=experiments/results/flow/grid/$experiment$([ "$target" = corner ] && echo _corner)
+out=experiments/results/flow/grid/$experiment
+where=""
+if [ "$target" = corner ]; then out=${out}_corner where="env.target=corner"; fi
 no_rules="eval.shield=false eval.stack_descend=false eval.avoid_revisits=false"
 declare -A runs=(
   [oracle]="eval.controller=oracle $no_rules"
@@ -21,15 +23,21 @@ declare -A runs=(
   [compaction_mpc]="eval.controller=compaction_mpc $no_rules"
   [descend]="eval.controller=descend $no_rules"
   [drift_descend]="eval.controller=drift_descend $no_rules"
+  [drift_track]="eval.controller=drift_track $no_rules"
+  [static_shortest_path]="eval.controller=static_shortest_path $no_rules"
+  [move_to_extremum]="eval.controller=move_to_extremum $no_rules"
   [nav_scale]="eval.checkpoint=experiments/models/nav_scale.pt env.ego_flow=false"  # zero-shot, its own rules
 )
 for seed in 0 1 2; do  # the drift-trained policies, once trained (GROUP=flow nav_runs.sh; RUNS: where they are)
   run=${RUNS:-outputs/flow}/${experiment}_seed$seed
-  [ -f "$run/checkpoints/latest.pt" ] && runs[${experiment}_seed$seed]="eval.checkpoint=$run"
+  if [ -f "$run/checkpoints/latest.pt" ]; then runs[${experiment}_seed$seed]="eval.checkpoint=$run"; fi
 done
 controllers=("$@")
-[ ${#controllers[@]} -eq 0 ] && controllers=(oracle oracle_mpc compaction compaction_mpc descend drift_descend nav_scale
-                                             "${experiment}_seed0" "${experiment}_seed1" "${experiment}_seed2")
+if [ ${#controllers[@]} -eq 0 ]; then
+  controllers=(oracle oracle_mpc compaction compaction_mpc descend drift_descend drift_track static_shortest_path
+               move_to_extremum nav_scale
+               "${experiment}_seed0" "${experiment}_seed1" "${experiment}_seed2")
+fi
 declare -A levels=(
   [none]="env.flow_strength=0 env.brownian=0 env.actuation_error=0"
   [f0.25]="env.flow_strength=0.25 env.brownian=0 env.actuation_error=0"
@@ -42,12 +50,10 @@ declare -A levels=(
   [b0.1f0.5]="env.flow_strength=0.5 env.brownian=0.1 env.actuation_error=0"
 )
 order=(none b0.1f0.5 f0.25 f0.5 f1 b0.05 b0.1 b0.2 a0.1)
-where=""; [ "$target" = corner ] && where="env.target=corner"
 for level in "${order[@]}"; do
   for name in "${controllers[@]}"; do
-    [ -n "${runs[$name]:-}" ] || continue
+    if [ -z "${runs[$name]:-}" ] || [ -f "$out/$name/$level.json" ]; then continue; fi
     file=$out/$name/$level.json
-    [ -f "$file" ] && continue
     mkdir -p "$out/$name"
     echo "$(date -u +%FT%TZ) $experiment $target $name $level"
     # shellcheck disable=SC2086

@@ -117,14 +117,55 @@ def run(controller_name: str, cfg: EnvConfig, maps, episodes: int) -> tuple[list
     return actions, float(np.mean(delivered[:episodes]))
 
 
-@pytest.mark.parametrize(("drifting", "blind"), [("drift_descend", "descend"), ("compaction_mpc", "compaction")])
+@pytest.mark.parametrize(("drifting", "blind"), [("drift_descend", "descend"), ("compaction_mpc", "compaction"),
+                                                 ("drift_track", None)])
 def test_without_drift_each_is_its_drift_blind_self_action_for_action(drifting, blind):
     cfg = EnvConfig(num_particles=4, start_box=3, target="random")
     maps = dataset.generate(DataConfig(size=[10, 10, 10], max_obstacles=30, max_obstacle_size=4, num_maps=8), cfg,
                             seed=4, num_maps=8)
     ours, _ = run(drifting, cfg, maps, 16)
-    theirs, _ = run(blind, cfg, maps, 16)
+    theirs, _ = run(blind, cfg, maps, 16) if blind else (TrackOnTheDeterministicField.actions(cfg, maps, 16), None)
     assert all(torch.equal(a, b) for a, b in zip(ours, theirs, strict=True))
+
+
+class TrackOnTheDeterministicField:
+    """drift_track restated on the deterministic field, particle by particle in Python: the reference for its
+    drift-free episodes."""
+
+    @staticmethod
+    def actions(cfg: EnvConfig, maps, episodes: int) -> list[torch.Tensor]:
+        env = SwarmEnv(cfg, maps, num_envs=len(maps.obstacles), seed=0)
+        env.reset()
+        w = cfg.potential_collision_cost
+        fields, tracked, out, done = {}, [-1] * env.num_envs, [], 0
+        while done < episodes:
+            dest, hit = env.successors(env.positions[:, :, None, :], env.map_index, env.moves)  # (B, P, A, 3)
+            chosen = []
+            for b in range(env.num_envs):
+                target = int((env.target[b] * env.strides).sum())
+                key = (int(env.map_index[b]), target)
+                if key not in fields:
+                    fields[key] = distances(env.obstacles[key[0]][None], env.moves, cfg.obstacles, w,
+                                            torch.tensor([target]))[0]
+                field = fields[key]
+                if int(env.steps[b]) == 0:
+                    tracked[b] = -1
+                here = field[(env.positions[b] * env.strides).sum(-1)]
+                active = [p for p in range(env.num_particles)
+                          if not bool(env.delivered[b, p]) and bool(torch.isfinite(here[p]))]
+                if tracked[b] not in active:
+                    tracked[b] = min(active, key=lambda p: (float(here[p]), p)) if active else -1
+                value = field[(dest[b] * env.strides).sum(-1)] + w * hit[b]  # (P, A)
+                t = max(tracked[b], 0)
+                best = float(value[t].min())
+                ties = [a for a in range(env.num_actions) if float(value[t, a]) <= best]
+                others = {a: float(sum(value[p, a] for p in active)) for a in ties}
+                chosen.append(min(ties, key=lambda a: (others[a], a)))
+            action = torch.tensor(chosen)
+            out.append(action)
+            *_, info = env.step(action)
+            done += len(info.done_index)
+        return out
 
 
 def test_drift_descend_gets_one_particle_in_more_often_than_descend_against_the_flow():

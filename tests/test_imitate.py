@@ -66,6 +66,32 @@ def test_labels_from_here_are_the_first_actions_of_a_fresh_plan():
         assert int(labels[b]) == int(plan.actions[0])
 
 
+def test_under_drift_the_clone_labels_are_fresh_plans_from_the_drifted_states(tmp_path):
+    """With Brownian drift the cloning round drives the replanning oracle: every label is the first action of an
+    optimal plan from the state it labels (independently: the optimum from there after that action is one step
+    shorter at no more collisions), although the drift moved the particles off any plan made at the start."""
+    config = validate(compose_config(*TINY, "env.brownian=0.3", "imitate.episodes=12"))
+    env = SwarmEnv(config.env, training_maps(config), 8, seed=0)
+    mpc = imitation.ReplanningOracleController(config.eval.oracle_mpc_budget)
+    labels, _ = drive(env, mpc, 12, imitation.mpc_labels(mpc), False, "")
+    moves = env.moves.numpy()
+    checked = 0
+    for i in range(len(labels)):
+        grid, left = env.maps.obstacles[int(labels.map_index[i])], env.max_steps - int(labels.steps[i])
+        here = solve(grid, labels.positions[i].numpy(), moves, "pass", left)
+        nxt, hit = env.successors(labels.positions[i][None], labels.map_index[i][None], env.moves[labels.action[i]])
+        active = ~labels.positions[i].eq(env.upper).all(-1)
+        moved = torch.where(active[:, None], nxt[0], labels.positions[i])
+        if bool(moved.eq(env.upper).all(-1).all()):
+            continue
+        after = solve(grid, moved.numpy(), moves, "pass", left - 1)
+        assert after.steps == here.steps - 1 and after.collisions + int((hit[0] & active).sum()) == here.collisions
+        checked += 1
+    assert checked > 50
+    config = compose_config(*TINY, "env.brownian=0.3", "imitate.episodes=16", "imitate.epochs=1")
+    assert imitate(config, tmp_path)["rounds"][0]["labels"] > 16
+
+
 def test_imitation_writes_a_policy_that_evaluate_reads(tmp_path):
     config = compose_config(*TINY, "imitate.episodes=40", "imitate.dagger_rounds=1", "imitate.dagger_episodes=16",
                             "imitate.epochs=3")

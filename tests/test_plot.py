@@ -165,3 +165,21 @@ def test_the_figure_title_says_which_controller_acted_and_whether_shielded():
     assert controller_label(exported) == "policy run7 (sampled actions, no revisits, stacks descend)"
     assert controller_label(Config(eval=EvalConfig(checkpoint="experiments/models/nav5.pt"))) == \
         "policy nav5 (sampled actions)"
+
+
+def test_a_map_more_solid_than_free_is_drawn_as_its_free_voxels():
+    """A vessel in tissue: the solid would hide the flow and the particles inside, so its free voxels (the lumen)
+    are drawn instead, one cube each; a mostly free map draws its obstacles as before."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    from swarm_ppo.figures.plot import draw_map
+
+    solid = np.ones((6, 6, 6), dtype=bool)
+    solid[:, 2, 2] = solid[5, :, 2] = False  # an L-shaped tube of 11 voxels
+    for grid, inverted, cubes in ((solid, True, 11), (~solid, False, 11)):
+        ax = Figure().add_subplot(projection="3d")
+        assert draw_map(ax, grid, np.zeros((0, 3)), np.array([5, 5, 2])) is inverted
+        assert len(ax.collections) == cubes + 1  # one Poly3DCollection per cube, and the target's marker

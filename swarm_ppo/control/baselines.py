@@ -175,6 +175,7 @@ step's searches run one environment after the other)."""
         maps, steps = env.map_index.tolist(), env.steps.tolist()
         positions, targets = env.positions.cpu().numpy(), env.target.cpu().numpy()
         actions = []
+        self.planned = torch.zeros(env.num_envs, dtype=torch.bool)  # (B,) this step's search found a plan
         for b, (m, step) in enumerate(zip(maps, steps, strict=True)):
             if step == 0:
                 self.rest[b] = []
@@ -185,6 +186,7 @@ step's searches run one environment after the other)."""
             result = search(self.tables[where], positions[b], env.max_steps - step, self.budget)
             if result.delivered and len(result.actions):
                 self.rest[b] = result.actions.tolist()
+                self.planned[b] = True
             actions.append(self.rest[b].pop(0) if self.rest[b] else int(self.corner[step % len(self.corner)]))
         self.decision_seconds.append((time.perf_counter() - started) / env.num_envs)
         return torch.tensor(actions, dtype=torch.long, device=env.device)
@@ -336,6 +338,29 @@ class DriftDescendController(DescendController):
         self.field[idx] = torch.stack([self.cache[k] for k in keys])
 
 
+class DriftTrackController(DriftDescendController):
+    """StaticShortestPath on the drift-aware field (issue 44): track one undelivered particle, the nearest to
+    delivery in expected cost W, until it is delivered; each step take the action with the lowest expected cost for
+    it (its collisions at env.potential_collision_cost plus W after the move), ties broken by the lowest summed cost
+    of the other undelivered particles. Descending the sum over the swarm stalls where particles pull apart
+    (`drift_descend`); one particle at a time never does, and under drift the others are gathered by nothing but
+    the walls and the flow. With every perturbation off it tracks on the deterministic field."""
+
+    def act(self, env, dist, active, succ, hit, after):
+        value = succ + env.cfg.potential_collision_cost * hit  # (B, P, A)
+        nearest = torch.where(active, dist, torch.inf).argmin(1)  # ties: lowest particle index
+        self.tracked = torch.where(self.tracked < 0, nearest, self.tracked)
+        b, _, a = value.shape
+        own = value.gather(1, self.tracked.clamp(min=0)[:, None, None].expand(b, 1, a)).squeeze(1)  # (B, A)
+        others = torch.where(active[..., None], value, 0).sum(1)
+        cost = torch.where(own <= own.amin(1, keepdim=True), others, torch.inf)
+        allowed = allowed_actions(env, self.shield, self.guard, after, hit)
+        if allowed is not None:
+            cost = torch.where(allowed, cost, torch.inf)
+            cost = torch.where(torch.isinf(cost).all(1, keepdim=True), own.masked_fill(~allowed, torch.inf), cost)
+        return cost.argmin(1)
+
+
 class CompactionController(PlanReplay):
     """`pass` mode: push the swarm into the corner of the map that makes the cheapest whole plan, where the clamp
     stacks it on one voxel, then move the stack to the target as one (`gathering.compaction_plan`)."""
@@ -423,6 +448,7 @@ BASELINES = {
     "collect_pairs": CollectPairsController,
     "descend": DescendController,
     "drift_descend": DriftDescendController,
+    "drift_track": DriftTrackController,
 }
 
 

@@ -218,9 +218,10 @@ class ImitateConfig:
 
 IMITATION_LABELS = ("action", "optimal_set")
 CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "oracle_mpc", "move_to_extremum",
-               "static_shortest_path", "compaction", "compaction_mpc", "collect_pairs", "descend", "drift_descend")
+               "static_shortest_path", "compaction", "compaction_mpc", "collect_pairs", "descend", "drift_descend",
+               "drift_track")
 # eval.shield, eval.avoid_revisits need a score for every action
-SHIELDED_CONTROLLERS = ("checkpoint", "descend", "drift_descend")
+SHIELDED_CONTROLLERS = ("checkpoint", "descend", "drift_descend", "drift_track")
 CORNER_CONTROLLERS = ("corner", "follow_path")  # they steer toward t only
 
 

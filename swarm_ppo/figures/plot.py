@@ -31,6 +31,8 @@ from swarm_ppo.maps.dataset import MapSet, training_maps
 BASELINES = tuple(c for c in CONTROLLERS if c != "checkpoint")  # what --compare takes
 OBSTACLE_FACE = (0.35, 0.45, 0.6, 0.22)  # semi-transparent, so paths behind obstacles stay visible
 OBSTACLE_EDGE = (0.2, 0.25, 0.35, 0.45)
+LUMEN_FACE = (0.85, 0.55, 0.55, 0.10)  # a vessel's free voxels, faint: the flow and the particles inside show
+LUMEN_EDGE = (0.6, 0.3, 0.3, 0.15)
 
 
 @dataclass
@@ -126,11 +128,12 @@ def _summary(episode: Episode, upto: int | None = None) -> str:
     return f"{head}: {delivered} delivered at the time limit ({t} steps), {counted}"
 
 
-def draw_map(ax, obstacles: np.ndarray, path: np.ndarray, target: np.ndarray | None = None) -> None:
+def draw_map(ax, obstacles: np.ndarray, path: np.ndarray, target: np.ndarray | None = None) -> bool:
     """The scene under every figure (episodes here, `gym` render frames): obstacle voxels (X, Y, Z), the
     optimal single-particle path (L, 3) in red and the target (3,) (default t), on equal-aspect axes. Voxel
     (i, j, k) is drawn around the point (i, j, k), so particles and paths are plotted at their integer
-    coordinates."""
+    coordinates. A map more solid than free (a vessel network in tissue) is drawn inverted: its free voxels,
+    the lumen, since the solid around them would hide everything inside. Returns whether it was inverted."""
     from matplotlib.ticker import MaxNLocator
 
     size = np.array(obstacles.shape)
@@ -138,7 +141,11 @@ def draw_map(ax, obstacles: np.ndarray, path: np.ndarray, target: np.ndarray | N
     # would hide trajectories behind cubes they pass in front of. The translucent cubes go first.
     ax.computed_zorder = False
     corners = np.indices(size + 1) - 0.5
-    ax.voxels(*corners, obstacles, facecolors=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, linewidth=0.4)
+    inverted = bool(obstacles.mean() > 0.5)
+    if inverted:
+        ax.voxels(*corners, ~obstacles, facecolors=LUMEN_FACE, edgecolor=LUMEN_EDGE, linewidth=0.2)
+    else:
+        ax.voxels(*corners, obstacles, facecolors=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, linewidth=0.4)
     # wider than the trajectories, so that a particle on the optimal path leaves it visible as an outline
     ax.plot(*path.T, color="red", lw=4.5, alpha=0.85, marker="o", ms=3)
     ax.scatter(*(size - 1 if target is None else target), s=260, color="red", edgecolors="darkred", depthshade=False)
@@ -148,6 +155,7 @@ def draw_map(ax, obstacles: np.ndarray, path: np.ndarray, target: np.ndarray | N
     for axis in (ax.xaxis, ax.yaxis, ax.zaxis):
         axis.set_major_locator(MaxNLocator(6, integer=True))
     ax.view_init(elev=22, azim=-58)
+    return inverted
 
 
 FLOW_COLOR = "steelblue"
@@ -169,7 +177,7 @@ def draw_episode(ax, episode: Episode, upto: int | None = None, legend: bool = T
     from matplotlib.patches import Patch
     from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
-    draw_map(ax, episode.obstacles, episode.path, episode.target)
+    inverted = draw_map(ax, episode.obstacles, episode.path, episode.target)
     if episode.flow is not None:
         draw_flow(ax, episode.flow)
     shown = episode.positions[: (episode.steps if upto is None else upto) + 1]  # (t+1, P, 3)
@@ -183,7 +191,9 @@ def draw_episode(ax, episode: Episode, upto: int | None = None, legend: bool = T
     ax.plot(*shown[-1].T, ls="", marker="o", ms=6, mfc="white", mec="darkgreen", mew=1.5)
     if legend:
         path = [Line2D([], [], color="red", lw=4, alpha=0.85, label="optimal path")] if len(episode.path) else []
-        handles = [Patch(facecolor=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, label="obstacle"), *path,
+        scene = Patch(facecolor=LUMEN_FACE, edgecolor=LUMEN_EDGE, label="free voxels (the solid is not drawn)") \
+            if inverted else Patch(facecolor=OBSTACLE_FACE, edgecolor=OBSTACLE_EDGE, label="obstacle")
+        handles = [scene, *path,
                    Line2D([], [], ls="", marker="o", ms=11, color="red", label="target"),
                    Line2D([], [], color=colors[-1], lw=2, label="particle trajectories"),
                    Line2D([], [], ls="", marker="o", ms=9, color=colors[0], mec="darkgreen", label="start"),

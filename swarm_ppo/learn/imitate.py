@@ -21,6 +21,9 @@ per state asks the network to guess which, and the guess spreads its mass onto i
 With `imitate.shield` the DAgger rollouts run under the one-step shield, as a policy evaluated with eval.shield
 drives: the states it visits there are the ones worth labelling.
 Only the actor is fitted; the critic keeps its initial weights.
+Under drift (any env.flow_strength, env.brownian, env.actuation_error; docs/drift.md) a plan made at the start is
+stale one step later, so the cloning round drives the replanning oracle instead (`oracle_mpc`, eval.oracle_mpc_budget
+labels per decision) and labels each state with the first action of its plan from there: imitation of the MPC.
 
 The run directory gets `policy.pt` after every fit (the `export_policy` format: evaluate, plot and replay read
 it; written atomically) and `metrics.jsonl`, one line per fit: labels, loss, accuracy on the labels, and the
@@ -39,11 +42,12 @@ import torch
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from swarm_ppo.control.baselines import OracleController
+from swarm_ppo.control.baselines import OracleController, ReplanningOracleController
 from swarm_ppo.control.policy import PolicyController
 from swarm_ppo.core import process
 from swarm_ppo.core.cli import hydra_entry
 from swarm_ppo.core.config import EGO_CONSTANT_CHANNELS, Config, EnvConfig, obs_channels, validate
+from swarm_ppo.env.perturbations import drifts
 from swarm_ppo.env.swarm import SwarmEnv
 from swarm_ppo.learn import checkpoint, model
 from swarm_ppo.maps import dataset
@@ -136,6 +140,13 @@ def oracle_labels_along_its_plans(oracle: OracleController):
     def label(env: SwarmEnv, action: torch.Tensor) -> torch.Tensor:
         planned = torch.tensor([r is not None and r.delivered for r in oracle.results])
         return torch.where(planned & (env.steps < oracle.lengths), action, -1)
+    return label
+
+
+def mpc_labels(mpc: ReplanningOracleController):
+    """Label each state with the replanning oracle's action where this step's search found a plan from it."""
+    def label(env: SwarmEnv, action: torch.Tensor) -> torch.Tensor:
+        return torch.where(mpc.planned, action, -1)
     return label
 
 
@@ -237,7 +248,11 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
             return labels
         return dataclasses.replace(labels, allowed=optimal_sets(env, labels, im.oracle_budget, objective, progress))
 
-    labels, outcome = drive(env, oracle, im.episodes, along, progress, "oracle")
+    if drifts(config.env):  # the plan of the deterministic model is stale: clone the oracle replanning every step
+        mpc = ReplanningOracleController(config.eval.oracle_mpc_budget, objective)
+        labels, outcome = drive(env, mpc, im.episodes, mpc_labels(mpc), progress, "oracle_mpc")
+    else:
+        labels, outcome = drive(env, oracle, im.episodes, along, progress, "oracle")
     labels = with_sets(labels)
     rows = []
     for round_ in range(im.dagger_rounds + 1):

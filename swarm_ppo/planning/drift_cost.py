@@ -11,7 +11,12 @@ with W(t) = 0 (a particle the move delivers is static) and a carry onto t delive
 the border refusing a perturbation (the particle stays), as the env steps them. V is the expected cost when the
 field slips (actuation error e: another of the A - 1 actions, uniformly) and the particle otherwise takes the
 best action. W is what a controller needs: the expected cost of standing at y right after the control move.
-Value iteration from the deterministic field converges; the sweeps stop when no value moves by more than `tol`.
+Where the drift can keep a particle from the target forever (`block` mode: a channel whose flow carries every step
+against the only way there) the expected cost is infinite, and value iteration would climb for ever. So a particle
+may also be given up, at the price G = 4 * (the map's largest finite deterministic cost + 1 + w): V <= G, the
+values are the least expected cost with that option, and the sweeps converge within about G of them. With a
+route the drift cannot block (every `pass`-mode map, where a particle may cross the solid) G is never reached.
+Value iteration from the deterministic field; the sweeps stop when no value moves by more than `tol` relative.
 """
 
 from __future__ import annotations
@@ -49,12 +54,13 @@ def drift_successors(obstacles: torch.Tensor, carry_direction: torch.Tensor) -> 
 def drift_cost_to_go(obstacles: torch.Tensor, moves: torch.Tensor, mode: str, collision_cost: float,
                      targets: torch.Tensor, carry_direction: torch.Tensor, carry_probability: torch.Tensor,
                      brownian: float, actuation_error: float, tol: float = 1e-6, max_sweeps: int = 100_000,
-                     maps_per_chunk: int = 16) -> tuple[torch.Tensor, torch.Tensor]:
+                     maps_per_chunk: int = 1) -> tuple[torch.Tensor, torch.Tensor]:
     """(V, W): (N, V) float32 each, the expected cost-to-go before a control move and right after it, on each map
     (obstacles (N, X, Y, Z) bool) to its target (`targets` (N,) flat voxels), for the flow tables of
     `carry_tables` ((N, V) each; zeros for no flow) and the Brownian and actuation-error probabilities.
     Voxels that cannot reach the target are inf, as in `distances` (no perturbation leads into or out of them).
-    The sweeps run in float64 (a relative `tol` far below float32's rounding) on `maps_per_chunk` maps at a time."""
+    The sweeps run in float64 (a relative `tol` far below float32's rounding) on `maps_per_chunk` maps at a time: one,
+    by default, since the slowest map of a chunk sets its sweeps (35 to 370 on 20³ vessels)."""
     chunks = [_solve(*parts, moves, mode, collision_cost, brownian, actuation_error, tol, max_sweeps)
               for parts in zip(obstacles.split(maps_per_chunk), targets.split(maps_per_chunk),
                                carry_direction.split(maps_per_chunk), carry_probability.split(maps_per_chunk),
@@ -70,7 +76,9 @@ def _solve(obstacles, targets, carry_direction, carry_probability, moves, mode, 
     carry_probability = carry_probability.double()
     dist = distances(obstacles, moves, mode, collision_cost, targets).double()
     stuck = ~torch.isfinite(dist)  # (N, V): no control leads out of these voxels, and no perturbation does
-    capped = torch.where(stuck, torch.where(stuck, 0.0, dist).amax(1, keepdim=True) + 1.0 + collision_cost, dist)
+    worst = torch.where(stuck, 0.0, dist).amax(1, keepdim=True) + 1.0 + collision_cost  # (N, 1)
+    capped = torch.where(stuck, worst, dist)
+    give_up = 4.0 * worst
     carry, kicks = drift_successors(obstacles, carry_direction)
     is_target = torch.arange(voxels, device=obstacles.device)[None] == targets[:, None]  # (N, V)
     rows = torch.arange(n, device=obstacles.device)[:, None]
@@ -79,7 +87,7 @@ def _solve(obstacles, targets, carry_direction, carry_probability, moves, mode, 
     for _ in range(max_sweeps):
         after = expected_after_drift(value, carry, carry_probability, kicks, brownian, is_target, rows)
         q = step_cost + after.gather(1, nxt.view(n, -1)).view(n, voxels, actions)
-        new = (1.0 - actuation_error - slip) * q.amin(-1) + slip * q.sum(-1)
+        new = torch.minimum((1.0 - actuation_error - slip) * q.amin(-1) + slip * q.sum(-1), give_up)
         new = torch.where(is_target, 0.0, torch.where(stuck, capped, new))
         # a host sync per sweep: the fields are built once per map and target
         done = bool(((new - value).abs() <= tol * new.abs().clamp(min=1.0)).all())

@@ -1,0 +1,217 @@
+"""Tables and figures of experiments/flow.md and its appendix experiments/flow/appendix.md, computed from the JSON
+files of experiments/flow_grid.sh under experiments/results/flow/grid/ (nothing typed by hand):
+`python experiments/flow_report.py` prints them, `--write` puts the headline into flow.md, the full tables into
+flow/appendix.md (between their markers), and draws experiments/figures/flow_dose_SETTING.png: the delivered
+fraction against each intensity, one line per controller, with its 95% interval over the maps."""
+
+from __future__ import annotations
+
+import io
+import json
+import sys
+from pathlib import Path
+
+from nav_report import write_blocks
+
+HERE = Path(__file__).resolve().parent
+GRID = HERE / "results" / "flow" / "grid"
+REPORT, APPENDIX = HERE / "flow.md", HERE / "flow" / "appendix.md"
+FIGURES = HERE / "figures"
+CONTROLLERS = {"oracle": "oracle, planned once (blind)", "oracle_mpc": "oracle replanning every step",
+               "compaction": "compaction, planned once", "compaction_mpc": "compaction, replanned on drift",
+               "descend": "`descend`", "drift_descend": "`drift_descend` (flow-aware)",
+               "static_shortest_path": "`static_shortest_path`", "move_to_extremum": "`move_to_extremum`",
+               "drift_track": "`drift_track` (flow-aware)",
+               "nav_scale": "`nav_scale.pt` zero-shot, its rules"}
+TRAINED = "trained under drift, seed {}"  # SETTING_seedN: flow_vessels' recipe, its rules
+# level name -> (axis, intensity); "none" is every axis' 0
+LEVELS = {"none": (None, 0.0), "f0.25": ("flow", 0.25), "f0.5": ("flow", 0.5), "f1": ("flow", 1.0),
+          "b0.05": ("brownian", 0.05), "b0.1": ("brownian", 0.1), "b0.2": ("brownian", 0.2),
+          "a0.1": ("actuation", 0.1), "b0.1f0.5": (None, None)}
+LABELS = {"none": "none", "f0.25": "flow 0.25", "f0.5": "flow 0.5", "f1": "flow 1", "b0.05": "Brownian 0.05",
+          "b0.1": "Brownian 0.1", "b0.2": "Brownian 0.2", "a0.1": "actuation 0.1", "b0.1f0.5": "Brownian 0.1 + flow 0.5"}
+HEADLINE_LEVELS = ("none", "b0.1f0.5", "f1", "b0.2", "a0.1")
+AXES = {"flow": "flow strength (env.flow_strength)", "brownian": "Brownian (env.brownian)",
+        "actuation": "actuation error (env.actuation_error)"}
+
+
+def controllers_of(setting: Path) -> dict[str, str]:
+    """The controllers with results in a setting's folder, in report order, with their labels."""
+    found = {p.name for p in setting.iterdir() if p.is_dir()}
+    named = {k: v for k, v in CONTROLLERS.items() if k in found}
+    trained = sorted(n for n in found if n.startswith(setting.name.removesuffix("_corner") + "_seed"))
+    named.update({n: TRAINED.format(n.rsplit("seed", 1)[1]) for n in trained})
+    return named
+
+
+def load(setting: Path, controller: str) -> dict[str, dict]:
+    """level -> the row of its JSON (the first particle count), for the levels that exist."""
+    rows = {}
+    for level in LEVELS:
+        path = setting / controller / f"{level}.json"
+        if path.exists():
+            rows[level] = json.loads(path.read_text())["rows"][0]
+    return rows
+
+
+def cell(summary: dict, key: str, interval: bool = True) -> str:
+    if key not in summary or summary[key]["mean"] is None:
+        return "—"
+    value = summary[key]
+    if not interval or value["ci95"][0] is None:
+        return f"{value['mean']:.2f}"
+    lo, hi = (min(1.0, max(0.0, c)) for c in value["ci95"])
+    return f"{value['mean']:.2f} [{lo:.2f}, {hi:.2f}]"
+
+
+def ms(row: dict) -> str:
+    return f"{row['ms_per_decision_median']:.1f}" if "ms_per_decision_median" in row else "—"
+
+
+def headline(setting: Path, out: io.StringIO) -> None:
+    """Delivered fraction at the headline levels, one row per controller (the means; intervals in the appendix)."""
+    names = controllers_of(setting)
+    print("| controller | " + " | ".join(LABELS[lv] for lv in HEADLINE_LEVELS) + " | ms / decision |", file=out)
+    print("|---|" + "---|" * (len(HEADLINE_LEVELS) + 1), file=out)
+    for name, label in names.items():
+        rows = load(setting, name)
+        cells = [cell(rows[lv]["summary"], "delivered_fraction", False) if lv in rows else "…"
+                 for lv in HEADLINE_LEVELS]
+        timing = ms(rows["b0.1f0.5"]) if "b0.1f0.5" in rows else "—"
+        print(f"| {label} | " + " | ".join(cells) + f" | {timing} |", file=out)
+
+
+def full_tables(setting: Path, out: io.StringIO) -> None:
+    """Per measure, every level: the delivered fraction and the clean deliveries with 95% intervals, all
+    delivered, control collisions per episode, ms per decision."""
+    names = controllers_of(setting)
+    levels = [lv for lv in LEVELS if any((setting / n / f"{lv}.json").exists() for n in names)]
+    maps = {json.loads(p.read_text())["maps"]["num_maps"] for p in setting.glob("*/*.json")}
+    print(f"\n### `{setting.name}` ({', '.join(map(str, sorted(maps)))} held-out maps)\n", file=out)
+    for key, measure, interval in (("delivered_fraction", "delivered fraction (the dose)", True),
+                                   ("clean_delivery_rate", "all delivered with no control collision", True),
+                                   ("reached_all_rate", "all delivered", False),
+                                   ("collisions_per_episode", "control collisions per episode", False)):
+        print(f"\n{measure}:\n", file=out)
+        print("| controller | " + " | ".join(LABELS[lv] for lv in levels) + " |", file=out)
+        print("|---|" + "---|" * len(levels), file=out)
+        for name, label in names.items():
+            rows = load(setting, name)
+            cells = [cell(rows[lv]["summary"], key, interval) if lv in rows else "…" for lv in levels]
+            print(f"| {label} | " + " | ".join(cells) + " |", file=out)
+    print("\nms per decision (median over steps, per environment):\n", file=out)
+    print("| controller | " + " | ".join(LABELS[lv] for lv in levels) + " |", file=out)
+    print("|---|" + "---|" * len(levels), file=out)
+    for name, label in names.items():
+        rows = load(setting, name)
+        if any("ms_per_decision_median" in r for r in rows.values()):
+            print(f"| {label} | " + " | ".join(ms(rows[lv]) if lv in rows else "…" for lv in levels) + " |",
+                  file=out)
+
+
+def figure(setting: Path, path: Path) -> None:
+    """Delivered fraction against each intensity (three panels), one line per controller, 95% intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = controllers_of(setting)
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2), sharey=True)
+    for ax, (axis, title) in zip(axes, AXES.items(), strict=True):
+        for name, label in names.items():
+            rows = load(setting, name)
+            points = [(0.0, rows["none"])] if "none" in rows else []
+            points += [(x, rows[lv]) for lv, (a, x) in LEVELS.items() if a == axis and lv in rows]
+            points = [(x, r["summary"]["delivered_fraction"]) for x, r in points
+                      if "delivered_fraction" in r["summary"]]
+            if not points:
+                continue
+            xs = [x for x, _ in points]
+            ys = [s["mean"] for _, s in points]
+            lo = [s["mean"] - max(0.0, s["ci95"][0]) for _, s in points]
+            hi = [min(1.0, s["ci95"][1]) - s["mean"] for _, s in points]
+            style = "-" if name.startswith(setting.name.removesuffix("_corner")) else "--"
+            ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", ms=4, capsize=3, linestyle=style, label=label)
+        ax.set_xlabel(title)
+        ax.set_ylim(-0.02, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("delivered fraction (dose)")
+    axes[-1].legend(fontsize=8, loc="lower left")
+    fig.suptitle(f"{setting.name}: the dose against each perturbation (one at a time)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def flow_field_figure(path: Path, map_index: int = 1, strength: float = 0.5) -> None:
+    """The flow field of one held-out 20^3 vessel map (flow_vessels' maps, the inlet at (0,0,0)): arrows of each
+    moving voxel's expected carry per step, coloured by its carry probability, inside the faint lumen; and how the
+    carry probability is spread over the free voxels (the stagnant branches carry nothing)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    import torch
+    from swarm_ppo.core.cli import compose_config
+    from swarm_ppo.evaluation.evaluate import held_out_maps
+    from swarm_ppo.figures.plot import LUMEN_EDGE, LUMEN_FACE
+    from swarm_ppo.planning.flow import NEIGHBOURS, carry_tables, darcy_pressure, flow_ends, velocity
+
+    config = compose_config(["experiment=flow_vessels", "eval.num_maps=2"])
+    obstacles = torch.from_numpy(held_out_maps(config, [10]).obstacles[map_index : map_index + 1])
+    inlet, outlet = flow_ends(obstacles, "start")
+    v = velocity(darcy_pressure(obstacles, inlet, outlet), obstacles)
+    direction, probability = carry_tables(v, obstacles, strength)
+    size = obstacles.shape[1:]
+    chance = probability[0].view(*size).numpy()
+    carry = (NEIGHBOURS[direction[0]].float() * probability[0, :, None]).view(*size, 3).numpy()
+    free = ~obstacles[0].numpy()
+    fig = plt.figure(figsize=(12, 5.2))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    ax.computed_zorder = False
+    ax.voxels(*(np.indices(np.array(size) + 1) - 0.5), free, facecolors=LUMEN_FACE, edgecolor=LUMEN_EDGE,
+              linewidth=0.2)
+    moving = np.argwhere(chance > 0)
+    colours = plt.cm.viridis(chance[tuple(moving.T)] / max(chance.max(), 1e-9))
+    ax.quiver(*moving.T, *carry[tuple(moving.T)].T, length=1.0, normalize=False, colors=colours, linewidth=1.0)
+    ax.set(xlim=(-0.5, size[0] - 0.5), ylim=(-0.5, size[1] - 0.5), zlim=(-0.5, size[2] - 0.5),
+           xlabel="x", ylabel="y", zlabel="z")
+    ax.set_box_aspect(tuple(size))
+    ax.view_init(elev=22, azim=-58)
+    scale = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(0, max(float(chance.max()), 1e-9)))
+    fig.colorbar(scale, ax=ax, shrink=0.6, label="carry probability per step")
+    ax.set_title(f"held-out vessel map {map_index}: expected carry per step (env.flow_strength={strength})",
+                 fontsize=9)
+    hist = fig.add_subplot(1, 2, 2)
+    values = chance[free]
+    hist.hist(values, bins=np.linspace(0, 1, 21), color="steelblue")
+    hist.set_xlabel("carry probability per step")
+    hist.set_ylabel("free voxels")
+    hist.set_title(f"{(values > 0).mean():.0%} of the {int(free.sum())} free voxels carry at all "
+                   f"({(values >= 0.05).mean():.0%} at 0.05 or more); "
+                   f"median carry where moving {np.median(values[values > 0]):.2f}", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def main() -> None:
+    settings = sorted(p for p in GRID.iterdir() if p.is_dir())
+    head, tables = io.StringIO(), io.StringIO()
+    headline(GRID / "flow_vessels", head)
+    for setting in settings:
+        full_tables(setting, tables)
+    if "--write" not in sys.argv:
+        print(head.getvalue(), tables.getvalue())
+        return
+    write_blocks(REPORT, {"headline": head.getvalue()})
+    write_blocks(APPENDIX, {"tables": tables.getvalue()})
+    for setting in settings:
+        figure(setting, FIGURES / f"flow_dose_{setting.name}.png")
+    flow_field_figure(FIGURES / "flow_field_vessels.png")
+
+
+if __name__ == "__main__":
+    main()
