@@ -29,7 +29,8 @@ LEVELS = {"none": (None, 0.0), "f0.25": ("flow", 0.25), "f0.5": ("flow", 0.5), "
           "b0.05": ("brownian", 0.05), "b0.1": ("brownian", 0.1), "b0.2": ("brownian", 0.2),
           "a0.1": ("actuation", 0.1), "b0.1f0.5": (None, None)}
 LABELS = {"none": "none", "f0.25": "flow 0.25", "f0.5": "flow 0.5", "f1": "flow 1", "b0.05": "Brownian 0.05",
-          "b0.1": "Brownian 0.1", "b0.2": "Brownian 0.2", "a0.1": "actuation 0.1", "b0.1f0.5": "Brownian 0.1 + flow 0.5"}
+          "b0.1": "Brownian 0.1", "b0.2": "Brownian 0.2", "a0.1": "actuation 0.1",
+          "b0.1f0.5": "Brownian 0.1 + flow 0.5"}
 HEADLINE_LEVELS = ("none", "b0.1f0.5", "f1", "b0.2", "a0.1")
 AXES = {"flow": "flow strength (env.flow_strength)", "brownian": "Brownian (env.brownian)",
         "actuation": "actuation error (env.actuation_error)"}
@@ -154,6 +155,7 @@ def flow_field_figure(path: Path, map_index: int = 1, strength: float = 0.5) -> 
     import matplotlib.pyplot as plt
     import numpy as np
     import torch
+
     from swarm_ppo.core.cli import compose_config
     from swarm_ppo.evaluation.evaluate import held_out_maps
     from swarm_ppo.figures.plot import LUMEN_EDGE, LUMEN_FACE
