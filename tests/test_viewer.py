@@ -37,6 +37,11 @@ def page_data(page: str) -> dict:
                                 page, re.S).group(1))
 
 
+def page_figure(page: str) -> dict:
+    return json.loads(re.search(r'<script type="application/json" id="swarm-viewer-figure">(.*?)</script>',
+                                page, re.S).group(1))
+
+
 def exposed_faces(shown: np.ndarray) -> int:
     """Faces of the voxels `shown` (X, Y, Z) bool that no other shown voxel covers: the mesh the page draws."""
     padded = np.pad(shown, 1)
@@ -306,4 +311,45 @@ def test_a_40_cubed_episode_of_400_steps_is_small_and_shows_the_envs_positions(b
     for t in (0, 137, 400):
         go_to_step(page, t)
         assert shown_positions(page)[0]["xyz"] == episode.positions[t].tolist()
+    page.close()
+
+
+def test_a_flow_field_is_a_layer_of_cones_of_the_envs_expected_carry():
+    """With env.flow_strength the page gets a flow toggle and, per panel, cones at moving voxels whose vectors are
+    the env's expected carry per step there (the probability times the offset); without flow neither."""
+    env_cfg = EnvConfig(num_particles=2, max_steps=10, flow_strength=0.7, flow_inlet="target")
+    maps = generate(DataConfig(size=[8, 8, 8], max_obstacles=16, max_obstacle_size=5), env_cfg, seed=0, num_maps=2)
+    episode = rollout_trajectory(maps, random_walk(0), 1, env_cfg)
+    page = viewer.viewer_page([("walk", episode)], env_cfg).html
+    assert {"role": "flow", "name": "flow"} in page_data(page)["layers"]
+    cones = [t for t in page_figure(page)["data"] if t["type"] == "cone"]
+    assert len(cones) == 1 and 0 < len(cones[0]["x"]) <= viewer.FLOW_CONES
+    for x, y, z, u, v, w in zip(*(cones[0][k] for k in "xyzuvw"), strict=True):
+        np.testing.assert_allclose([u, v, w], episode.flow[x, y, z], rtol=1e-6)
+        assert np.abs(episode.flow[x, y, z]).sum() > 0
+    still = viewer.viewer_page([("walk", rollout_trajectory(maps, random_walk(0), 1, EnvConfig(num_particles=2)))],
+                               EnvConfig(num_particles=2)).html
+    assert "flow" not in [layer["role"] for layer in page_data(still)["layers"]]
+    assert not [t for t in page_figure(still)["data"] if t["type"] == "cone"]
+
+
+@pytest.mark.browser
+def test_the_flow_layer_renders_and_its_toggle_hides_it(browser, tmp_path):
+    """A vessel-like drifting episode: the page loads offline with no script error, the cones are drawn (the canvas
+    changes when the flow toggle hides them) and the particles still show the env's positions."""
+    env_cfg = EnvConfig(num_particles=2, max_steps=10, flow_strength=1.0, brownian=0.2)
+    maps = generate(DataConfig(size=[8, 8, 8], max_obstacles=10, max_obstacle_size=3), env_cfg, seed=1, num_maps=2)
+    episode = rollout_trajectory(maps, random_walk(2), 0, env_cfg)
+    path = viewer.viewer_page([("walk", episode)], env_cfg).write(tmp_path / "flow.html")
+    page, _, _ = open_viewer(browser, path)
+    set_checkbox(page, "obstacles", False)
+    page.wait_for_timeout(300)
+    drawn = canvas_pixels(page)
+    set_checkbox(page, "flow", False)
+    page.wait_for_function("() => document.getElementById('swarm-viewer-plot').data"
+                           ".filter((d) => d.meta.role === 'flow').every((d) => d.visible === false)")
+    page.wait_for_timeout(300)
+    assert (canvas_pixels(page) != drawn).any(-1).mean() > 0.005
+    go_to_step(page, episode.steps)
+    assert shown_positions(page)[0]["xyz"] == episode.positions[episode.steps].tolist()
     page.close()

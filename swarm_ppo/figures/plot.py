@@ -161,13 +161,21 @@ def draw_map(ax, obstacles: np.ndarray, path: np.ndarray, target: np.ndarray | N
 FLOW_COLOR = "steelblue"
 
 
+def thinned_flow(flow: np.ndarray | None, most: int) -> tuple[np.ndarray, np.ndarray]:
+    """The voxels (M, 3) and expected carries (M, 3) of at most `most` of the moving voxels of a flow field
+    (X, Y, Z, 3), the grid thinned evenly per axis; empty without a field."""
+    if flow is None:
+        return np.zeros((0, 3), dtype=int), np.zeros((0, 3))
+    moving = np.argwhere(np.abs(flow).sum(-1) > 0)  # (M, 3)
+    every = max(1, int(np.ceil((len(moving) / most) ** (1 / 3))))
+    shown = moving[(moving % every == 0).all(1)]
+    return shown, flow[tuple(shown.T)]
+
+
 def draw_flow(ax, flow: np.ndarray, most: int = 600) -> None:
     """The flow field (X, Y, Z, 3) as arrows of its expected carry per step (the carry probability times the offset it
     carries to: an arrow of length 1 carries every step), at most `most` of the moving voxels, evenly spread."""
-    moving = np.argwhere(np.abs(flow).sum(-1) > 0)  # (M, 3)
-    every = max(1, int(np.ceil((len(moving) / most) ** (1 / 3))))  # thin the grid evenly per axis
-    shown = moving[(moving % every == 0).all(1)]
-    arrows = flow[tuple(shown.T)]
+    shown, arrows = thinned_flow(flow, most)
     ax.quiver(*shown.T, *arrows.T, length=0.9, normalize=False, color=FLOW_COLOR, linewidth=0.8, alpha=0.7)
 
 

@@ -4,9 +4,9 @@ plotly draws it, and plotly.js (4.8 MB) is written into the file, so it opens of
 Each episode is one panel (a plotly 3D scene), side by side; the CLI puts several controllers there on the
 same map and start set. What the figure holds comes from Python; what moves is the page's script:
 
-- the static traces of a panel (`_panel_traces`): the optimal path, the target, the start positions. A flow
-  field, once perturbations exist, is one more static trace there (plotly's `Cone` or `Streamtube`) and one
-  more entry of `LAYERS`;
+- the static traces of a panel (`_panel_traces`): the optimal path, the target, the start positions, and with
+  env.flow_strength the flow field (plotly cones of each voxel's expected carry per step, at most `FLOW_CONES`
+  of the moving voxels, evenly thinned; its own toggle, `FLOW_LAYER`);
 - the obstacles: the page builds one mesh per structure from the map's voxel labels, the exposed voxel faces
   merged into rectangles, so that the cut along an axis rebuilds them in the browser. A structure is a
   face-connected component of obstacle voxels (a blob, a building, the rock around a vessel);
@@ -28,13 +28,15 @@ import numpy as np
 from swarm_ppo.core.atomic import atomic_write, strict_json
 from swarm_ppo.core.config import EnvConfig
 from swarm_ppo.core.moves import move_set
-from swarm_ppo.figures.plot import Episode, particle_colors
+from swarm_ppo.figures.plot import Episode, particle_colors, thinned_flow
 
 MAX_VOXELS = 2**22  # 161^3: the file holds a byte per voxel (5.6 MB in base64 there), and the page meshes them all
 MAX_STRUCTURES = 12  # toggles: one for each of the largest structures, the last one for all the smaller ones
 # (role, label of its toggle): the traces of every panel, in this order
 LAYERS = (("obstacles", "obstacles"), ("path", "optimal path"), ("target", "target"), ("starts", "starts"),
           ("trails", "trails"), ("particles", "particles"), ("collisions", "collisions"))
+FLOW_LAYER = ("flow", "flow")  # a layer only where an episode has a flow field
+FLOW_CONES = 1500
 PLOT_ID = "swarm-viewer-plot"
 
 
@@ -108,9 +110,11 @@ def _panel_data(label: str, episode: Episode, map_id: int) -> dict:
             "colors": [_rgb(c) for c in particle_colors(episode.positions.shape[1])]}
 
 
-def _panel_traces(episode: Episode, panel: int, colors: list[str], structures: list[dict]) -> list:
-    """The traces of one panel: a mesh per structure of its map, then the other `LAYERS`. The page fills in the
-    meshes and the moving traces."""
+def _panel_traces(episode: Episode, panel: int, colors: list[str], structures: list[dict],
+                  flow_layer: bool = False) -> list:
+    """The traces of one panel: a mesh per structure of its map, then the other `LAYERS` (and the flow's, where
+    `flow_layer`: a panel without a field gets an empty one). The page fills in the meshes and the moving
+    traces."""
     import plotly.graph_objects as go
 
     scene = "scene" if panel == 0 else f"scene{panel + 1}"
@@ -122,6 +126,13 @@ def _panel_traces(episode: Episode, panel: int, colors: list[str], structures: l
         return dict(zip("xyz", points.reshape(-1, 3).T.tolist(), strict=True))
 
     start = episode.positions[0]
+    flow = []
+    if flow_layer:
+        at, carry = thinned_flow(episode.flow, FLOW_CONES)
+        flow = [go.Cone(**xyz(at), **dict(zip("uvw", carry.T.tolist(), strict=True)), anchor="tail",
+                        sizemode="absolute", sizeref=0.6, colorscale="Blues", cmin=0, cmax=1, showscale=False,
+                        opacity=0.55, hovertemplate="flow at (%{x}, %{y}, %{z}): expected carry per step "
+                        "(%{u:.2f}, %{v:.2f}, %{w:.2f})<extra></extra>", **meta("flow"))]
     return [
         *(go.Mesh3d(x=[], y=[], z=[], i=[], j=[], k=[], color=s["color"], flatshading=True, opacity=0.5,
                     lighting={"ambient": 0.55, "diffuse": 0.7, "specular": 0.05}, hoverinfo="skip",
@@ -141,16 +152,18 @@ def _panel_traces(episode: Episode, panel: int, colors: list[str], structures: l
                      marker={"color": colors, "line": {"color": "darkgreen", "width": 1}}, **meta("particles")),
         go.Scatter3d(x=[], y=[], z=[], mode="markers", hovertemplate="%{text}<extra></extra>",
                      marker={"size": 8, "color": "darkorange", "symbol": "x"}, **meta("collisions")),
+        *flow,
     ]
 
 
-def _figure(runs: Sequence[tuple[str, Episode]], panels: list[dict], maps: list[dict]):
+def _figure(runs: Sequence[tuple[str, Episode]], panels: list[dict], maps: list[dict], flow_layer: bool):
     import plotly.graph_objects as go
 
     fig = go.Figure()
     n = len(runs)
     for k, (_, episode) in enumerate(runs):
-        fig.add_traces(_panel_traces(episode, k, panels[k]["colors"], maps[panels[k]["map"]]["structures"]))
+        fig.add_traces(_panel_traces(episode, k, panels[k]["colors"], maps[panels[k]["map"]]["structures"],
+                                     flow_layer))
         size = np.array(episode.obstacles.shape)
         # voxel (i, j, k) is the unit cube around (i, j, k); the box is a little wider, so that the faces on the
         # map's boundary do not fight the axes' background planes for depth
@@ -181,15 +194,18 @@ def viewer_page(runs: Sequence[tuple[str, Episode]], env_cfg: EnvConfig, title: 
         panels.append(_panel_data(label, episode, len(grids) - 1 if found is None else found))
     maps = [_map_data(m) for m in grids]
     moves = move_set(env_cfg.moves)
+    flow_layer = any(episode.flow is not None for _, episode in runs)
+    layers = (*LAYERS, FLOW_LAYER) if flow_layer else LAYERS
     data = {"maps": maps, "panels": panels, "moves": moves.tolist(), "moveNames": [_move_name(m) for m in moves],
-            "obstacleMode": env_cfg.obstacles, "layers": [{"role": r, "name": n} for r, n in LAYERS]}
+            "obstacleMode": env_cfg.obstacles, "layers": [{"role": r, "name": n} for r, n in layers]}
 
     def inert(text: str) -> str:  # JSON that cannot end its <script> element
         return text.replace("<", "\\u003c")
 
     return ViewerPage(_PAGE.format(
         title=html.escape(title or "swarm_ppo episode"), plotlyjs=get_plotlyjs(), script=_SCRIPT,
-        data=inert(strict_json(data, separators=(",", ":"))), figure=inert(_figure(runs, panels, maps).to_json())))
+        data=inert(strict_json(data, separators=(",", ":"))), figure=inert(
+            _figure(runs, panels, maps, flow_layer).to_json())))
 
 
 # The page: plotly.js, the episodes and the figure as JSON, and the script that builds the meshes, fills in step 0,
