@@ -317,7 +317,19 @@ class DriftDescendController(DescendController):
     cost-to-go W after the flow carry and the Brownian kick that follow the move, at the env's own intensities
     (env.flow_strength through its flow tables, env.brownian, env.actuation_error). The slips do not change the
     choice (their expectation is an increasing affine map of each action's cost) but are in W's values. With
-    every perturbation off W is the deterministic field and this is `descend`, action for action."""
+    every perturbation off W is the deterministic field and this is `descend`, action for action.
+    `decision_seconds` as `oracle_mpc`'s: each step's wall time per environment, the fields solved for the
+    episodes starting at that step included."""
+
+    def __init__(self, shield: bool = False, avoid_revisits: bool = False):
+        super().__init__(shield, avoid_revisits)
+        self.decision_seconds: list[float] = []
+
+    def __call__(self, env, obs) -> torch.Tensor:
+        started = time.perf_counter()
+        actions = super().__call__(env, obs)
+        self.decision_seconds.append((time.perf_counter() - started) / env.num_envs)
+        return actions
 
     def _fields_for(self, env, idx: torch.Tensor) -> None:
         maps, goals = env.map_index[idx], (env.target[idx] * env.strides).sum(-1)
