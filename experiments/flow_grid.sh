@@ -24,6 +24,7 @@ declare -A runs=(
   [descend]="eval.controller=descend $no_rules"
   [drift_descend]="eval.controller=drift_descend $no_rules"
   [drift_track]="eval.controller=drift_track $no_rules"
+  [drift_track_shield]="eval.controller=drift_track eval.shield=true eval.stack_descend=false eval.avoid_revisits=false"
   [static_shortest_path]="eval.controller=static_shortest_path $no_rules"
   [move_to_extremum]="eval.controller=move_to_extremum $no_rules"
   [nav_scale]="eval.checkpoint=experiments/models/nav_scale.pt env.ego_flow=false"  # zero-shot, its own rules
@@ -34,8 +35,8 @@ for seed in 0 1 2; do  # the drift-trained policies, once trained (GROUP=flow na
 done
 controllers=("$@")
 if [ ${#controllers[@]} -eq 0 ]; then
-  controllers=(oracle oracle_mpc compaction compaction_mpc descend drift_descend drift_track static_shortest_path
-               move_to_extremum nav_scale
+  controllers=(oracle oracle_mpc compaction compaction_mpc descend drift_descend drift_track drift_track_shield
+               static_shortest_path move_to_extremum nav_scale
                "${experiment}_seed0" "${experiment}_seed1" "${experiment}_seed2")
 fi
 declare -A levels=(

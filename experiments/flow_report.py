@@ -22,6 +22,7 @@ CONTROLLERS = {"oracle": "oracle, planned once (blind)", "oracle_mpc": "oracle r
                "descend": "`descend`", "drift_descend": "`drift_descend` (flow-aware)",
                "static_shortest_path": "`static_shortest_path`", "move_to_extremum": "`move_to_extremum`",
                "drift_track": "`drift_track` (flow-aware)",
+               "drift_track_shield": "`drift_track` under `eval.shield`",
                "nav_scale": "`nav_scale.pt` zero-shot, its rules"}
 TRAINED = "trained under drift, seed {}"  # SETTING_seedN: flow_vessels' recipe, its rules
 # level name -> (axis, intensity); "none" is every axis' 0

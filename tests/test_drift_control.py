@@ -203,3 +203,26 @@ def test_a_drifting_particle_is_replanned_and_a_plan_left_alone_is_followed(monk
             total, kicks = len(calls), 0
         assert len(calls) - before <= 1
     assert sum(k for k, _ in episodes) > 0 and all(c in (k, k + 1) for k, c in episodes), episodes
+
+
+def test_replay_under_drift_records_the_dose_closed_loop_and_blind(tmp_path):
+    """`python -m swarm_ppo.replay` with Brownian drift: the shipped nav1.pt closed loop and its action sequences
+    played blind on the next map both meet the drift (kicks made and refused) and both record the delivered
+    fraction. (At the corner both deliver everything: the clamp takes in what is pushed long enough, and past a
+    sequence's end the blind replay pushes into the corner.)"""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    model = Path(__file__).resolve().parents[1] / "experiments" / "models" / "nav1.pt"
+    out = tmp_path / "replay.json"
+    subprocess.run([sys.executable, "-m", "swarm_ppo.replay", "experiment=nav1", f"eval.checkpoint={model}",
+                    "env.brownian=0.2", "eval.num_maps=40", "torch_threads=1", "logger.progress=false",
+                    f"eval.out={out}", f"hydra.run.dir={tmp_path}"], check=True, capture_output=True)
+    result = json.loads(out.read_text())
+    for mode in ("greedy", "sampled"):
+        for run in ("closed_loop", "open_loop_replay"):
+            summary = result[mode][run]
+            assert 0 <= summary["delivered_fraction"]["mean"] <= 1, (mode, run)
+            assert summary["drift_moves_per_episode"]["mean"] > 0 and summary["drift_refused_per_episode"]["mean"] > 0

@@ -51,7 +51,7 @@ from swarm_ppo.env.perturbations import drifts
 from swarm_ppo.env.swarm import SwarmEnv
 from swarm_ppo.learn import checkpoint, model
 from swarm_ppo.maps import dataset
-from swarm_ppo.planning.oracle import optimal_first_actions, prepare, solve
+from swarm_ppo.planning.oracle import optimal_first_actions, prepare, search
 
 log = logging.getLogger(__name__)
 
@@ -152,14 +152,18 @@ def mpc_labels(mpc: ReplanningOracleController):
 
 def oracle_labels_from_here(budget: int, objective: str = "collisions"):
     """Label each state with the first action of the oracle's best plan from it to the episode's target, over the
-    steps left."""
+    steps left. The oracle's tables are prepared once per map and target (`solve` is `prepare` then `search`)."""
+    tables = {}
+
     def label(env: SwarmEnv, action: torch.Tensor) -> torch.Tensor:
         moves = env.moves.numpy()
         out = torch.full_like(action, -1)
         for b in range(env.num_envs):
-            left = env.max_steps - int(env.steps[b])
-            result = solve(env.maps.obstacles[int(env.map_index[b])], env.positions[b].numpy(), moves,
-                           env.cfg.obstacles, left, budget, env.target[b].numpy(), objective)
+            m, target = int(env.map_index[b]), env.target[b].numpy()
+            where = (m, tuple(int(c) for c in target))
+            if where not in tables:
+                tables[where] = prepare(env.maps.obstacles[m], moves, env.cfg.obstacles, target, objective)
+            result = search(tables[where], env.positions[b].numpy(), env.max_steps - int(env.steps[b]), budget)
             if result.delivered and len(result.actions):
                 out[b] = int(result.actions[0])
         return out
