@@ -226,3 +226,37 @@ def test_replay_under_drift_records_the_dose_closed_loop_and_blind(tmp_path):
             summary = result[mode][run]
             assert 0 <= summary["delivered_fraction"]["mean"] <= 1, (mode, run)
             assert summary["drift_moves_per_episode"]["mean"] > 0 and summary["drift_refused_per_episode"]["mean"] > 0
+
+
+@pytest.mark.parametrize("brownian", [0.0, 0.5])
+def test_the_revisit_guard_forgets_exactly_when_a_drift_moved_the_swarm(brownian):
+    """eval.avoid_revisits under drift: the guard's history holds every state since the episode's start or since
+    the last step on which the state was none of the predicted successors (a kick moved a particle); without drift
+    nothing is ever forgotten."""
+    from swarm_ppo.control.revisits import RevisitGuard
+    from swarm_ppo.control.rules import successors_flat
+
+    grid = np.zeros((1, 6, 6, 6), dtype=bool)
+    cfg = EnvConfig(num_particles=2, start_box=1, max_steps=30, brownian=brownian, target="point",
+                    target_point=[5, 5, 5])
+    env = SwarmEnv(cfg, make_mapset(grid, [[(0, 0, 0)]], [[(0, 0, 0), (1, 0, 0)]]), num_envs=1, seed=4)
+    env.reset()
+    guard, generator = RevisitGuard(), torch.Generator().manual_seed(0)
+    since, forgot = 0, 0
+    for _ in range(25):
+        after, _ = successors_flat(env, env.positions)
+        guard.revisits(env, after)
+        kept = int((guard.history[0, :, 0] >= 0).sum())
+        assert kept == since + 1, (kept, since)
+        action = torch.randint(0, env.num_actions, (1,), generator=generator)
+        predicted = after[0, :, int(action)]
+        _, _, _, _, info = env.step(action)
+        if len(info.done_index):
+            break
+        flat = (env.positions[0] * env.strides).sum(-1)
+        drifted = not (after[0] == flat[:, None]).all(0).any()
+        forgot += drifted
+        since = 0 if drifted else since + 1
+        if drifted:  # only a perturbation can leave the state off every predicted successor
+            assert bool(info.drift_moves[0]) and not torch.equal(flat, predicted)
+    assert (forgot > 0) == (brownian > 0)

@@ -7,6 +7,13 @@ the environment has already visited in its episode, unless every action's is; th
 remaining action. The state is the particles' positions (a delivered particle stays on the target, so the positions
 determine which are delivered), and an action that changes nothing leads back to the current state, so it is ruled
 out too. Like the shield, it looks one step ahead with the env's own `successors`.
+
+Under drift (docs/drift.md) the loop argument breaks: a flow carry or a kick moves the swarm off the fixed function's
+path, and returning to a state seen before the drift is then how the controller recovers, not a loop (measured: the
+shipped nav_scale.pt on 20³ vessels at Brownian 0.1 delivers less with the guard than without it). So the guard
+forgets an environment's history whenever its state is none of the successors it predicted for it one step before
+(the drift moved a particle, or the field slipped): the loops it breaks are the ones the controller makes between
+two perturbations. Without drift the state is always one of them, and nothing is ever forgotten.
 """
 
 from __future__ import annotations
@@ -25,6 +32,7 @@ class RevisitGuard:
         self.history = torch.full((env.num_envs, env.max_steps + 1, env.positions.shape[1]), -1, dtype=torch.long,
                                   device=env.device)
         self.rows = torch.arange(env.num_envs, device=env.device)
+        self.predicted = None  # (B, P, A): last decision's successors, to notice a drift
 
     def revisits(self, env, after: torch.Tensor) -> torch.Tensor:
         """(B, A) bool: the actions whose successor state the environment has been in during this episode; `after`
@@ -33,10 +41,13 @@ class RevisitGuard:
         if self.env is not env:
             self._bind(env)
         starting = env.steps == 0
-        self.history.masked_fill_(starting[:, None, None], -1)  # a new episode forgets the last one
         current = (env.positions * env.strides).sum(-1)  # (B, P)
+        if self.predicted is not None:  # drifted: the state is none of the successors predicted a step ago
+            starting = starting | ~(self.predicted == current[..., None]).all(1).any(1)
+        self.history.masked_fill_(starting[:, None, None], -1)  # a new episode (or a drift) forgets the history
         self.history[self.rows, env.steps] = current
         after = torch.where(env.delivered[..., None], current[..., None], after)  # delivered particles stay
+        self.predicted = after
         cells = after.transpose(1, 2)  # (B, A, P)
         return (cells[:, :, None, :] == self.history[:, None, :, :]).all(-1).any(-1)  # (B, A, T, P) -> (B, A)
 
