@@ -1,16 +1,18 @@
 #!/usr/bin/env bash
 # The intensity grids of experiments/flow.md (issue 44): every controller on the same held-out maps, start sets,
 # targets and draws, one perturbation at a time and the issue's combined setting, at fixed intensities:
-#   bash experiments/flow_grid.sh EXPERIMENT [corner] [CONTROLLER ...]
+#   bash experiments/flow_grid.sh EXPERIMENT [corner|interior] [CONTROLLER ...]   # default: interior, every one
 #   bash experiments/flow_grid.sh flow_vessels                    # 20^3 vessels, 10 particles, interior targets
 #   bash experiments/flow_grid.sh flow_vessels corner             # the same on the paper's corner t
 # writes experiments/results/flow/grid/EXPERIMENT[_corner]/CONTROLLER/LEVEL.json (a file already there is kept, so
-# an interrupted grid continues where it stopped); MAPS=200 held-out maps unless set. The table and the figure:
+# an interrupted grid continues where it stopped); MAPS=200 held-out maps unless set, LEVELS="none b0.1f0.5 ..." a
+# subset of the levels. The table and the figure:
 # `python experiments/flow_report.py --write`.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-experiment=$1 target=${2:-interior}
-shift $(( $# >= 2 ? 2 : 1 ))
+experiment=$1 target=interior
+shift
+if [ "${1:-}" = corner ] || [ "${1:-}" = interior ]; then target=$1; shift; fi
 MAPS=${MAPS:-200}
 out=experiments/results/flow/grid/$experiment
 where=""
@@ -29,15 +31,20 @@ declare -A runs=(
   [move_to_extremum]="eval.controller=move_to_extremum $no_rules"
   [nav_scale]="eval.checkpoint=experiments/models/nav_scale.pt env.ego_flow=false"  # zero-shot, its own rules
 )
-for seed in 0 1 2; do  # the drift-trained policies, once trained (GROUP=flow nav_runs.sh; RUNS: where they are)
-  run=${RUNS:-outputs/flow}/${experiment}_seed$seed
-  if [ -f "$run/checkpoints/latest.pt" ]; then runs[${experiment}_seed$seed]="eval.checkpoint=$run"; fi
+# the policies trained under drift, once trained: every run RUNS/EXPERIMENT_*seed* (PPO: its latest checkpoint;
+# imitate: its policy.pt); RUNS=outputs/flow (GROUP=flow nav_runs.sh / imitate_runs.sh) unless set
+for run in "${RUNS:-outputs/flow}/${experiment}_"*seed*; do
+  name=$(basename "$run")
+  if [ -f "$run/checkpoints/latest.pt" ]; then runs[$name]="eval.checkpoint=$run"; fi
+  if [ -f "$run/policy.pt" ]; then runs[$name]="eval.checkpoint=$run/policy.pt"; fi
 done
 controllers=("$@")
 if [ ${#controllers[@]} -eq 0 ]; then
   controllers=(oracle oracle_mpc compaction compaction_mpc descend drift_descend drift_track drift_track_shield
-               static_shortest_path move_to_extremum nav_scale
-               "${experiment}_seed0" "${experiment}_seed1" "${experiment}_seed2")
+               static_shortest_path move_to_extremum nav_scale)
+  for name in "${!runs[@]}"; do
+    if [[ $name == ${experiment}_*seed* ]]; then controllers+=("$name"); fi
+  done
 fi
 declare -A levels=(
   [none]="env.flow_strength=0 env.brownian=0 env.actuation_error=0"
@@ -50,7 +57,7 @@ declare -A levels=(
   [a0.1]="env.flow_strength=0 env.brownian=0 env.actuation_error=0.1"
   [b0.1f0.5]="env.flow_strength=0.5 env.brownian=0.1 env.actuation_error=0"
 )
-order=(none b0.1f0.5 f0.25 f0.5 f1 b0.05 b0.1 b0.2 a0.1)
+read -r -a order <<< "${LEVELS:-none b0.1f0.5 f0.25 f0.5 f1 b0.05 b0.1 b0.2 a0.1}"  # LEVELS: a subset
 for level in "${order[@]}"; do
   for name in "${controllers[@]}"; do
     if [ -z "${runs[$name]:-}" ] || [ -f "$out/$name/$level.json" ]; then continue; fi

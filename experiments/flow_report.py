@@ -24,7 +24,8 @@ CONTROLLERS = {"oracle": "oracle, planned once (blind)", "oracle_mpc": "oracle r
                "drift_track": "`drift_track` (flow-aware)",
                "drift_track_shield": "`drift_track` under `eval.shield`",
                "nav_scale": "`nav_scale.pt` zero-shot, its rules"}
-TRAINED = "trained under drift, seed {}"  # SETTING_seedN: flow_vessels' recipe, its rules
+# the runs trained under drift, SETTING[_LEVER]_seedN (experiments/flow_grid.sh finds them), under their rules
+LEVERS = {"": "PPO under drift", "mpc1": "clone of `oracle_mpc`, 1 DAgger round"}
 # level name -> (axis, intensity); "none" is every axis' 0
 LEVELS = {"none": (None, 0.0), "f0.25": ("flow", 0.25), "f0.5": ("flow", 0.5), "f1": ("flow", 1.0),
           "b0.05": ("brownian", 0.05), "b0.1": ("brownian", 0.1), "b0.2": ("brownian", 0.2),
@@ -41,8 +42,10 @@ def controllers_of(setting: Path) -> dict[str, str]:
     """The controllers with results in a setting's folder, in report order, with their labels."""
     found = {p.name for p in setting.iterdir() if p.is_dir()}
     named = {k: v for k, v in CONTROLLERS.items() if k in found}
-    trained = sorted(n for n in found if n.startswith(setting.name.removesuffix("_corner") + "_seed"))
-    named.update({n: TRAINED.format(n.rsplit("seed", 1)[1]) for n in trained})
+    base = setting.name.removesuffix("_corner") + "_"
+    for name in sorted(n for n in found if n.startswith(base) and "seed" in n):
+        lever, seed = name[len(base):].rsplit("seed", 1)
+        named[name] = f"{LEVERS.get(lever.rstrip('_'), lever.rstrip('_'))}, seed {seed}"
     return named
 
 
@@ -133,7 +136,7 @@ def figure(setting: Path, path: Path) -> None:
             ys = [s["mean"] for _, s in points]
             lo = [s["mean"] - max(0.0, s["ci95"][0]) for _, s in points]
             hi = [min(1.0, s["ci95"][1]) - s["mean"] for _, s in points]
-            style = "-" if name.startswith(setting.name.removesuffix("_corner")) else "--"
+            style = "--" if name in CONTROLLERS else "-"  # trained under drift: solid
             ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", ms=4, capsize=3, linestyle=style, label=label)
         ax.set_xlabel(title)
         ax.set_ylim(-0.02, 1.02)

@@ -160,16 +160,16 @@ def moving_ai() -> str:
 
 
 def drift() -> str:
-    """The first look under Brownian motion (experiments/drift_probe.sh): the dose at the strongest drift."""
-    def dose(folder: str, name: str) -> str:
-        run = json.loads((HERE / "results" / "drift" / folder / f"{name}_b0.2.json").read_text())
-        summary = run["rows"][0]["summary"]
+    """The flow grid (experiments/flow_grid.sh): the dose at Brownian 0.1 + flow 0.5 on 20^3 vessels, interior
+    targets, 10 particles, 200 maps."""
+    def dose(name: str) -> str:
+        path = HERE / "results" / "flow" / "grid" / "flow_vessels" / name / "b0.1f0.5.json"
+        summary = json.loads(path.read_text())["rows"][0]["summary"]
         return f"{summary['delivered_fraction']['mean']:.2f}"
 
-    return ("delivered fraction at Brownian 0.2, interior targets (100 maps): the oracle's plan computed once "
-            f"{dose('probe_interior', 'oracle')}, replanning every step {dose('probe_interior', 'oracle_mpc')}, "
-            f"`target1.pt` {dose('probe_interior', 'target1')}; 20³ vessels (30 maps): `nav_scale.pt` "
-            f"{dose('probe', 'nav_scale')}, replanning {dose('probe', 'oracle_mpc')}")
+    return ("delivered fraction at Brownian 0.1 + flow 0.5, 20³ vessels, 10 particles, interior targets (200 maps): "
+            f"the oracle's plan computed once {dose('oracle')}, replanning every step {dose('oracle_mpc')}, "
+            f"`drift_track` {dose('drift_track')}, `nav_scale.pt` zero-shot {dose('nav_scale')}")
 
 
 # (claim, the paper's, status, headline function, command, report link)
@@ -222,8 +222,8 @@ ROWS = (
      "`python -m swarm_ppo.evaluate experiment=exp1 eval.controller=oracle`",
      "[`../docs/baselines.md`](../docs/baselines.md)"),
     ("delivery against the drift, ours (issue 44)", "\"perturbations such as blood flow\" (§5, future work)",
-     "in progress: the env drifts; a first look", drift,
-     "`bash experiments/drift_probe.sh interior`", "[`../docs/drift.md`](../docs/drift.md)"),
+     "in progress: the grid of 20³ vessels, no trained policy yet", drift,
+     "`bash experiments/flow_grid.sh flow_vessels`", "[flow.md](flow.md)"),
     ("the Moving AI 3D benchmark", "—", "reproduced exactly", moving_ai,
      "`python -m swarm_ppo.scenarios MAP.3dmap MAP.3dmap.3dscen`",
      "[`../docs/maps.md`](../docs/maps.md#the-moving-ai-3d-benchmark)"),
