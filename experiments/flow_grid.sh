@@ -26,6 +26,7 @@ declare -A runs=(
   [descend]="eval.controller=descend $no_rules"
   [drift_descend]="eval.controller=drift_descend $no_rules"
   [drift_track]="eval.controller=drift_track $no_rules"
+  [drift_track_blind]="eval.controller=drift_track eval.drift_aware=false $no_rules"  # the field's ablation
   [drift_track_shield]="eval.controller=drift_track eval.shield=true eval.stack_descend=false eval.avoid_revisits=false"
   [static_shortest_path]="eval.controller=static_shortest_path $no_rules"
   [move_to_extremum]="eval.controller=move_to_extremum $no_rules"

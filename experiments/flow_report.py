@@ -22,10 +22,12 @@ CONTROLLERS = {"oracle": "oracle, planned once (blind)", "oracle_mpc": "oracle r
                "descend": "`descend`", "drift_descend": "`drift_descend` (flow-aware)",
                "static_shortest_path": "`static_shortest_path`", "move_to_extremum": "`move_to_extremum`",
                "drift_track": "`drift_track` (flow-aware)",
+               "drift_track_blind": "`drift_track` on the deterministic field (`eval.drift_aware=false`)",
                "drift_track_shield": "`drift_track` under `eval.shield`",
                "nav_scale": "`nav_scale.pt` zero-shot, its rules"}
 # the runs trained under drift, SETTING[_LEVER]_seedN (experiments/flow_grid.sh finds them), under their rules
-LEVERS = {"": "PPO under drift", "mpc1": "clone of `oracle_mpc`, 1 DAgger round"}
+LEVERS = {"": "PPO under drift", "mpc1": "clone of `oracle_mpc`, 1 DAgger round",
+          "mpc3": "clone of `oracle_mpc`, 3 DAgger rounds"}
 # level name -> (axis, intensity); "none" is every axis' 0
 LEVELS = {"none": (None, 0.0), "f0.25": ("flow", 0.25), "f0.5": ("flow", 0.5), "f1": ("flow", 1.0),
           "b0.05": ("brownian", 0.05), "b0.1": ("brownian", 0.1), "b0.2": ("brownian", 0.2),
@@ -70,7 +72,7 @@ def cell(summary: dict, key: str, interval: bool = True) -> str:
 
 
 def ms(row: dict) -> str:
-    return f"{row['ms_per_decision_median']:.1f}" if "ms_per_decision_median" in row else "—"
+    return f"{row['ms_per_decision_median']:.2g}" if "ms_per_decision_median" in row else "—"
 
 
 def headline(setting: Path, out: io.StringIO) -> None:

@@ -103,10 +103,10 @@ def test_the_expected_cost_is_what_the_env_charges_one_particle_on_average():
     assert abs(gaps.mean()) < 4 * gaps.std() / np.sqrt(len(gaps)), (gaps.mean(), gaps.std())
 
 
-def run(controller_name: str, cfg: EnvConfig, maps, episodes: int) -> tuple[list, float]:
+def run(controller_name: str, cfg: EnvConfig, maps, episodes: int, **kwargs) -> tuple[list, float]:
     """Each episode's actions and the mean delivered fraction of `episodes` episodes, one env per map."""
     env = SwarmEnv(cfg, maps, num_envs=len(maps.obstacles), seed=0)
-    controller = make_baseline(controller_name)
+    controller = make_baseline(controller_name, **kwargs)
     obs = env.reset()
     actions, delivered = [], []
     while len(delivered) < episodes:
@@ -126,6 +126,17 @@ def test_without_drift_each_is_its_drift_blind_self_action_for_action(drifting, 
     ours, _ = run(drifting, cfg, maps, 16)
     theirs, _ = run(blind, cfg, maps, 16) if blind else (TrackOnTheDeterministicField.actions(cfg, maps, 16), None)
     assert all(torch.equal(a, b) for a, b in zip(ours, theirs, strict=True))
+
+
+def test_drift_track_without_its_drift_aware_field_tracks_on_the_deterministic_one_under_drift():
+    """eval.drift_aware=false, the lever's ablation: under Brownian drift and flow, drift_track reading the
+    deterministic field is the Python restatement on that field, action for action (the same draws)."""
+    cfg = EnvConfig(num_particles=4, start_box=3, target="random", brownian=0.2, flow_strength=0.5)
+    maps = dataset.generate(DataConfig(size=[10, 10, 10], max_obstacles=30, max_obstacle_size=4, num_maps=8), cfg,
+                            seed=5, num_maps=8)
+    ours, _ = run("drift_track", cfg, maps, 16, drift_aware=False)
+    assert all(torch.equal(a, b) for a, b in
+               zip(ours, TrackOnTheDeterministicField.actions(cfg, maps, 16), strict=True))
 
 
 class TrackOnTheDeterministicField:
@@ -260,3 +271,13 @@ def test_the_revisit_guard_forgets_exactly_when_a_drift_moved_the_swarm(brownian
         if drifted:  # only a perturbation can leave the state off every predicted successor
             assert bool(info.drift_moves[0]) and not torch.equal(flat, predicted)
     assert (forgot > 0) == (brownian > 0)
+
+
+def test_the_ablation_key_is_refused_where_there_is_no_field_to_ablate():
+    from swarm_ppo.core.cli import compose_config
+    from swarm_ppo.core.config import ConfigError
+
+    with pytest.raises(ConfigError, match="eval.drift_aware=false.*eval.controller=oracle"):
+        compose_config(["experiment=exp1", "eval.controller=oracle", "eval.drift_aware=false"])
+    ablated = compose_config(["experiment=exp1", "eval.controller=drift_track", "eval.drift_aware=false"])
+    assert not ablated.eval.drift_aware

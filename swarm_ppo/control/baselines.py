@@ -321,8 +321,9 @@ class DriftDescendController(DescendController):
     `decision_seconds` as `oracle_mpc`'s: each step's wall time per environment, the fields solved for the
     episodes starting at that step included."""
 
-    def __init__(self, shield: bool = False, avoid_revisits: bool = False):
+    def __init__(self, shield: bool = False, avoid_revisits: bool = False, drift_aware: bool = True):
         super().__init__(shield, avoid_revisits)
+        self.drift_aware = drift_aware  # false (eval.drift_aware): the deterministic field, the lever's ablation
         self.decision_seconds: list[float] = []
 
     def __call__(self, env, obs) -> torch.Tensor:
@@ -332,6 +333,8 @@ class DriftDescendController(DescendController):
         return actions
 
     def _fields_for(self, env, idx: torch.Tensor) -> None:
+        if not self.drift_aware:
+            return super()._fields_for(env, idx)
         maps, goals = env.map_index[idx], (env.target[idx] * env.strides).sum(-1)
         keys = list(zip(maps.tolist(), goals.tolist(), strict=True))
         missing = sorted(set(keys) - set(self.cache))

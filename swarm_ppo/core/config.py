@@ -251,6 +251,9 @@ class EvalConfig:
     # record each episode's dose (the fraction of particles delivered at the end) also with every perturbation off,
     # as drift always does: the zero level of an intensity grid (experiments/flow.md)
     record_dose: bool = False
+    # drift_descend, drift_track: descend the drift-aware cost-to-go (planning/drift_cost.py) | false: the
+    # deterministic field, the same controller without that lever (its ablation, experiments/flow.md)
+    drift_aware: bool = True
     # oracle: collisions = fewest collisions, then steps | steps = fewest steps (Min-Gathering; the block-mode
     # target experiments, docs/targets.md)
     oracle_objective: str = "collisions"
@@ -491,6 +494,9 @@ def validate(cfg: Config | DictConfig) -> Config:
     if p.stack_descend and e.obs != "ego":
         raise ConfigError(f"ppo.stack_descend=true hands stacks to the descent of the field the ego views show: it "
                           f"needs env.obs=ego (got env.obs={e.obs})")
+    if not ev.drift_aware and ev.controller not in ("drift_descend", "drift_track"):
+        raise ConfigError(f"eval.drift_aware=false ablates the drift-aware field of drift_descend and drift_track; "
+                          f"eval.controller={ev.controller} reads no such field")
     if ev.stack_descend and (ev.controller != "checkpoint" or e.obs != "ego"):
         raise ConfigError("eval.stack_descend=true hands a stacked swarm from an ego policy to the descent of the "
                           f"field its views show: it needs eval.controller=checkpoint and env.obs=ego (got "

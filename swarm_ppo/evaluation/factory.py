@@ -26,6 +26,8 @@ def make_controller(config: Config):
               "oracle_mpc": {"budget": ev.oracle_mpc_budget, "objective": ev.oracle_objective},
               "random": {"seed": config.seed},
               "descend": {"shield": ev.shield, "avoid_revisits": ev.avoid_revisits},
-              "drift_descend": {"shield": ev.shield, "avoid_revisits": ev.avoid_revisits},
-              "drift_track": {"shield": ev.shield, "avoid_revisits": ev.avoid_revisits}}.get(ev.controller, {})
+              "drift_descend": {"shield": ev.shield, "avoid_revisits": ev.avoid_revisits,
+                                "drift_aware": ev.drift_aware},
+              "drift_track": {"shield": ev.shield, "avoid_revisits": ev.avoid_revisits,
+                              "drift_aware": ev.drift_aware}}.get(ev.controller, {})
     return make_baseline(ev.controller, **kwargs)
