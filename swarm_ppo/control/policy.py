@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import time
+
 import torch
 
 from swarm_ppo.control.revisits import RevisitGuard
@@ -15,15 +17,26 @@ class PolicyController:
     choice among the safe moves. With `avoid_revisits` (eval.avoid_revisits) the actions that lead back to a state of
     the episode are ruled out the same way, wherever another action leads to a new one (`revisits.RevisitGuard`).
     With `stack_descend` (eval.stack_descend) a swarm stacked on one voxel takes `stack_descent`'s action instead of
-    the network's (the network still acts, so the random stream is the same with and without it)."""
+    the network's (the network still acts, so the random stream is the same with and without it). Under drift
+    (docs/drift.md) `decision_seconds` keeps each step's wall time per environment, as the planners' do, so that
+    evaluate reports ms per decision beside theirs; without drift it stays empty and evaluations are as before."""
 
     def __init__(self, model: torch.nn.Module, greedy: bool, shield: bool = False, avoid_revisits: bool = False,
                  stack_descend: bool = False):
         self.model, self.greedy, self.shield, self.stack_descend = model, greedy, shield, stack_descend
         self.guard = RevisitGuard() if avoid_revisits else None
+        self.decision_seconds: list[float] = []
+
+    def __call__(self, env, obs: torch.Tensor) -> torch.Tensor:
+        if env.perturbations is None:
+            return self.decide(env, obs)
+        started = time.perf_counter()
+        actions = self.decide(env, obs)
+        self.decision_seconds.append((time.perf_counter() - started) / env.num_envs)
+        return actions
 
     @torch.no_grad()
-    def __call__(self, env, obs: torch.Tensor) -> torch.Tensor:
+    def decide(self, env, obs: torch.Tensor) -> torch.Tensor:
         allowed = allowed_actions(env, self.shield, self.guard)
         actions = self.model.act(obs, greedy=self.greedy, safe=allowed)[0]
         if not self.stack_descend:
