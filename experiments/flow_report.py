@@ -76,16 +76,21 @@ def ms(row: dict) -> str:
 
 
 def headline(setting: Path, out: io.StringIO) -> None:
-    """Delivered fraction at the headline levels, one row per controller (the means; intervals in the appendix)."""
+    """Delivered fraction at the headline levels, one row per controller (the means; intervals in the appendix),
+    the share of swarms delivered whole with no control collision at Brownian 0.1 + flow 0.5, and the median ms per
+    decision there."""
     names = controllers_of(setting)
-    print("| controller | " + " | ".join(LABELS[lv] for lv in HEADLINE_LEVELS) + " | ms / decision |", file=out)
-    print("|---|" + "---|" * (len(HEADLINE_LEVELS) + 1), file=out)
+    print("| controller | " + " | ".join(LABELS[lv] for lv in HEADLINE_LEVELS)
+          + " | clean, Brownian 0.1 + flow 0.5 | ms / decision |", file=out)
+    print("|---|" + "---|" * (len(HEADLINE_LEVELS) + 2), file=out)
     for name, label in names.items():
         rows = load(setting, name)
         cells = [cell(rows[lv]["summary"], "delivered_fraction", False) if lv in rows else "…"
                  for lv in HEADLINE_LEVELS]
-        timing = ms(rows["b0.1f0.5"]) if "b0.1f0.5" in rows else "—"
-        print(f"| {label} | " + " | ".join(cells) + f" | {timing} |", file=out)
+        both = rows.get("b0.1f0.5")
+        clean = cell(both["summary"], "clean_delivery_rate", False) if both else "…"
+        timing = ms(both) if both else "—"
+        print(f"| {label} | " + " | ".join(cells) + f" | {clean} | {timing} |", file=out)
 
 
 def full_tables(setting: Path, out: io.StringIO) -> None:
@@ -114,6 +119,30 @@ def full_tables(setting: Path, out: io.StringIO) -> None:
         if any("ms_per_decision_median" in r for r in rows.values()):
             print(f"| {label} | " + " | ".join(ms(rows[lv]) if lv in rows else "…" for lv in levels) + " |",
                   file=out)
+
+
+MODELS = HERE / "results" / "flow" / "models"
+MODEL_LEVELS = {"b0": "no drift", "b0.1": "Brownian 0.1", "b0.1f0.5": "Brownian 0.1 + flow 0.5"}
+
+
+def models_table(out: io.StringIO) -> None:
+    """Every shipped model under drift (experiments/flow_models.sh), on its own experiment's held-out maps under
+    its rules, and nav_scale.pt on vessels with each rule taken away: the dose (and the clean deliveries)."""
+    names = sorted({p.stem.rsplit("_", 1)[0] for p in MODELS.glob("*.json")})
+    print("| model (rules changed) | particles | " + " | ".join(f"{v}: dose (clean)" for v in MODEL_LEVELS.values())
+          + " |", file=out)
+    print("|---|---|" + "---|" * len(MODEL_LEVELS), file=out)
+    for name in names:
+        runs = {lv: json.loads((MODELS / f"{name}_{lv}.json").read_text()) for lv in MODEL_LEVELS
+                if (MODELS / f"{name}_{lv}.json").exists()}
+        counts = [r["num_particles"] for r in next(iter(runs.values()))["rows"]]
+        for i, count in enumerate(counts):
+            cells = []
+            for lv in MODEL_LEVELS:
+                summary = runs[lv]["rows"][i]["summary"] if lv in runs else None
+                cells.append("…" if summary is None else
+                             f"{summary['delivered_fraction']['mean']:.2f} ({summary['clean_delivery_rate']['mean']:.2f})")
+            print(f"| `{name}` | {count} | " + " | ".join(cells) + " |", file=out)
 
 
 def figure(setting: Path, path: Path) -> None:
@@ -207,14 +236,15 @@ def flow_field_figure(path: Path, map_index: int = 1, strength: float = 0.5) -> 
 
 def main() -> None:
     settings = sorted(p for p in GRID.iterdir() if p.is_dir())
-    head, tables = io.StringIO(), io.StringIO()
+    head, tables, models = io.StringIO(), io.StringIO(), io.StringIO()
     headline(GRID / "flow_vessels", head)
+    models_table(models)
     for setting in settings:
         full_tables(setting, tables)
     if "--write" not in sys.argv:
-        print(head.getvalue(), tables.getvalue())
+        print(head.getvalue(), models.getvalue(), tables.getvalue())
         return
-    write_blocks(REPORT, {"headline": head.getvalue()})
+    write_blocks(REPORT, {"headline": head.getvalue(), "models": models.getvalue()})
     write_blocks(APPENDIX, {"tables": tables.getvalue()})
     for setting in settings:
         figure(setting, FIGURES / f"flow_dose_{setting.name}.png")

@@ -169,7 +169,8 @@ def drift() -> str:
 
     return ("delivered fraction at Brownian 0.1 + flow 0.5, 20³ vessels, 10 particles, interior targets (200 maps): "
             f"the oracle's plan computed once {dose('oracle')}, replanning every step {dose('oracle_mpc')}, "
-            f"`drift_track` {dose('drift_track')}, `nav_scale.pt` zero-shot {dose('nav_scale')}")
+            f"`drift_track` {dose('drift_track')}, PPO under drift {dose('flow_vessels_seed0')}, the clone of the "
+            f"replanning oracle {dose('flow_vessels_mpc1_seed0')}, `nav_scale.pt` zero-shot {dose('nav_scale')}")
 
 
 # (claim, the paper's, status, headline function, command, report link)
@@ -222,7 +223,7 @@ ROWS = (
      "`python -m swarm_ppo.evaluate experiment=exp1 eval.controller=oracle`",
      "[`../docs/baselines.md`](../docs/baselines.md)"),
     ("delivery against the drift, ours (issue 44)", "\"perturbations such as blood flow\" (§5, future work)",
-     "in progress: the grid of 20³ vessels, no trained policy yet", drift,
+     "in progress: planners and a classical tracker hold the dose; no learned policy does (one seed)", drift,
      "`bash experiments/flow_grid.sh flow_vessels`", "[flow.md](flow.md)"),
     ("the Moving AI 3D benchmark", "—", "reproduced exactly", moving_ai,
      "`python -m swarm_ppo.scenarios MAP.3dmap MAP.3dmap.3dscen`",
