@@ -1,7 +1,7 @@
 """Tables and figures of experiments/flow.md and its appendix experiments/flow/appendix.md, computed from the JSON
 files of experiments/flow_grid.sh under experiments/results/flow/grid/ (nothing typed by hand):
-`python experiments/flow_report.py` prints them, `--write` puts the headline into flow.md, the full tables into
-flow/appendix.md (between their markers), and draws experiments/figures/flow_dose_SETTING.png: the delivered
+`python experiments/flow_report.py` prints them, `--write` puts the headline into flow.md, the shipped models'
+table and the full tables into flow/appendix.md (between their markers), and draws experiments/figures/flow_dose_SETTING.png: the delivered
 fraction against each intensity, one line per controller, with its 95% interval over the maps."""
 
 from __future__ import annotations
@@ -151,9 +151,11 @@ def figure(setting: Path, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import numpy as np
 
     names = controllers_of(setting)
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2), sharey=True)
+    colours = dict(zip(names, plt.cm.tab20(np.linspace(0, 1, 20))[: len(names)], strict=False))
+    fig, axes = plt.subplots(1, 3, figsize=(17, 4.6), sharey=True)
     for ax, (axis, title) in zip(axes, AXES.items(), strict=True):
         for name, label in names.items():
             rows = load(setting, name)
@@ -167,14 +169,15 @@ def figure(setting: Path, path: Path) -> None:
             ys = [s["mean"] for _, s in points]
             lo = [s["mean"] - max(0.0, s["ci95"][0]) for _, s in points]
             hi = [min(1.0, s["ci95"][1]) - s["mean"] for _, s in points]
-            style = "--" if name in CONTROLLERS else "-"  # trained under drift: solid
-            ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", ms=4, capsize=3, linestyle=style, label=label)
+            trained = name not in CONTROLLERS  # trained under drift: solid and thicker
+            ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", ms=4, capsize=3, linestyle="-" if trained else "--",
+                        lw=2.2 if trained else 1.2, color=colours[name], label=label.replace("`", ""))
         ax.set_xlabel(title)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("delivered fraction (dose)")
-    axes[-1].legend(fontsize=8, loc="lower left")
-    fig.suptitle(f"{setting.name}: the dose against each perturbation (one at a time)")
+    axes[-1].legend(fontsize=8, loc="center left", bbox_to_anchor=(1.02, 0.5))
+    fig.suptitle(f"{setting.name}: the dose against each perturbation, one at a time (95% intervals over the maps)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -244,10 +247,11 @@ def main() -> None:
     if "--write" not in sys.argv:
         print(head.getvalue(), models.getvalue(), tables.getvalue())
         return
-    write_blocks(REPORT, {"headline": head.getvalue(), "models": models.getvalue()})
-    write_blocks(APPENDIX, {"tables": tables.getvalue()})
-    for setting in settings:
-        figure(setting, FIGURES / f"flow_dose_{setting.name}.png")
+    write_blocks(REPORT, {"headline": head.getvalue()})
+    write_blocks(APPENDIX, {"models": models.getvalue(), "tables": tables.getvalue()})
+    for setting in settings:  # a figure where the grid has its one-at-a-time levels
+        if len({p.stem for p in setting.glob("*/*.json")} - {"none", "b0.1f0.5"}) >= 3:
+            figure(setting, FIGURES / f"flow_dose_{setting.name}.png")
     flow_field_figure(FIGURES / "flow_field_vessels.png")
 
 
