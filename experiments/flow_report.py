@@ -1,8 +1,9 @@
 """Tables and figures of experiments/flow.md and its appendix experiments/flow/appendix.md, computed from the JSON
 files of experiments/flow_grid.sh under experiments/results/flow/grid/ (nothing typed by hand):
 `python experiments/flow_report.py` prints them, `--write` puts the headline into flow.md, the shipped models'
-table and the full tables into flow/appendix.md (between their markers), and draws experiments/figures/flow_dose_SETTING.png: the delivered
-fraction against each intensity, one line per controller, with its 95% interval over the maps."""
+table and the full tables into flow/appendix.md (between their markers), and draws
+experiments/figures/flow_dose_SETTING.png (the delivered fraction against each intensity, one line per controller,
+with its 95% interval over the maps) and experiments/figures/flow_field_vessels.png."""
 
 from __future__ import annotations
 
@@ -140,8 +141,11 @@ def models_table(out: io.StringIO) -> None:
             cells = []
             for lv in MODEL_LEVELS:
                 summary = runs[lv]["rows"][i]["summary"] if lv in runs else None
-                cells.append("…" if summary is None else
-                             f"{summary['delivered_fraction']['mean']:.2f} ({summary['clean_delivery_rate']['mean']:.2f})")
+                if summary is None:
+                    cells.append("…")
+                    continue
+                dose, clean = summary["delivered_fraction"]["mean"], summary["clean_delivery_rate"]["mean"]
+                cells.append(f"{dose:.2f} ({clean:.2f})")
             print(f"| `{name}` | {count} | " + " | ".join(cells) + " |", file=out)
 
 
