@@ -77,21 +77,34 @@ def ms(row: dict) -> str:
 
 
 def headline(setting: Path, out: io.StringIO) -> None:
-    """Delivered fraction at the headline levels, one row per controller (the means; intervals in the appendix),
+    """Delivered fraction at the headline levels, one row per controller (the means; intervals in the appendix; a
+    trained lever's seeds in one row, their mean and range),
     the share of swarms delivered whole with no control collision at Brownian 0.1 + flow 0.5, and the median ms per
     decision there."""
     names = controllers_of(setting)
     print("| controller | " + " | ".join(LABELS[lv] for lv in HEADLINE_LEVELS)
           + " | clean, Brownian 0.1 + flow 0.5 | ms / decision |", file=out)
     print("|---|" + "---|" * (len(HEADLINE_LEVELS) + 2), file=out)
+    groups: dict[str, list[str]] = {}  # a trained lever's seeds share one row: mean (min–max)
     for name, label in names.items():
-        rows = load(setting, name)
-        cells = [cell(rows[lv]["summary"], "delivered_fraction", False) if lv in rows else "…"
-                 for lv in HEADLINE_LEVELS]
-        both = rows.get("b0.1f0.5")
-        clean = cell(both["summary"], "clean_delivery_rate", False) if both else "…"
-        timing = ms(both) if both else "—"
-        print(f"| {label} | " + " | ".join(cells) + f" | {clean} | {timing} |", file=out)
+        groups.setdefault(label.rsplit(", seed ", 1)[0], []).append(name)
+    for label, members in groups.items():
+        runs = [load(setting, name) for name in members]
+
+        def over_seeds(level: str, key: str) -> str:
+            values = [r[level]["summary"][key]["mean"] for r in runs
+                      if level in r and key in r[level]["summary"] and r[level]["summary"][key]["mean"] is not None]
+            if len(values) < len(runs):
+                return "…"
+            mean = sum(values) / len(values)
+            return f"{mean:.2f}" if len(values) == 1 else f"{mean:.2f} ({min(values):.2f}–{max(values):.2f})"
+
+        cells = [over_seeds(lv, "delivered_fraction") for lv in HEADLINE_LEVELS]
+        clean = over_seeds("b0.1f0.5", "clean_delivery_rate")
+        timing = ms(runs[0]["b0.1f0.5"]) if "b0.1f0.5" in runs[0] else "—"
+        seeds = f", {len(runs)} seeds" if len(runs) > 1 else (f", seed {members[0].rsplit('seed', 1)[1]}"
+                                                              if members[0] not in CONTROLLERS else "")
+        print(f"| {label}{seeds} | " + " | ".join(cells) + f" | {clean} | {timing} |", file=out)
 
 
 def full_tables(setting: Path, out: io.StringIO) -> None:
