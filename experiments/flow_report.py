@@ -76,6 +76,16 @@ def ms(row: dict) -> str:
     return f"{row['ms_per_decision_median']:.2g}" if "ms_per_decision_median" in row else "—"
 
 
+def over_seeds(runs: list[dict], level: str, key: str) -> str:
+    """The mean of `key` at `level` over the seeds' `runs`, with their range where there are several."""
+    values = [r[level]["summary"][key]["mean"] for r in runs
+              if level in r and key in r[level]["summary"] and r[level]["summary"][key]["mean"] is not None]
+    if len(values) < len(runs):
+        return "…"
+    mean = sum(values) / len(values)
+    return f"{mean:.2f}" if len(values) == 1 else f"{mean:.2f} ({min(values):.2f}–{max(values):.2f})"
+
+
 def headline(setting: Path, out: io.StringIO) -> None:
     """Delivered fraction at the headline levels, one row per controller (the means; intervals in the appendix; a
     trained lever's seeds in one row, their mean and range),
@@ -90,17 +100,8 @@ def headline(setting: Path, out: io.StringIO) -> None:
         groups.setdefault(label.rsplit(", seed ", 1)[0], []).append(name)
     for label, members in groups.items():
         runs = [load(setting, name) for name in members]
-
-        def over_seeds(level: str, key: str) -> str:
-            values = [r[level]["summary"][key]["mean"] for r in runs
-                      if level in r and key in r[level]["summary"] and r[level]["summary"][key]["mean"] is not None]
-            if len(values) < len(runs):
-                return "…"
-            mean = sum(values) / len(values)
-            return f"{mean:.2f}" if len(values) == 1 else f"{mean:.2f} ({min(values):.2f}–{max(values):.2f})"
-
-        cells = [over_seeds(lv, "delivered_fraction") for lv in HEADLINE_LEVELS]
-        clean = over_seeds("b0.1f0.5", "clean_delivery_rate")
+        cells = [over_seeds(runs, lv, "delivered_fraction") for lv in HEADLINE_LEVELS]
+        clean = over_seeds(runs, "b0.1f0.5", "clean_delivery_rate")
         timing = ms(runs[0]["b0.1f0.5"]) if "b0.1f0.5" in runs[0] else "—"
         seeds = f", {len(runs)} seeds" if len(runs) > 1 else (f", seed {members[0].rsplit('seed', 1)[1]}"
                                                               if members[0] not in CONTROLLERS else "")
