@@ -217,9 +217,12 @@ class _Gathering:
         missing = sorted(set(keys) - set(self.cache))
         if missing:
             m, g = (torch.tensor(c, device=env.device) for c in zip(*missing, strict=True))
-            fields = distances(env.obstacles[m], env.moves, env.cfg.obstacles, env.cfg.potential_collision_cost, g)
-            self.cache.update(zip(missing, fields, strict=True))
+            self.cache.update(zip(missing, self._solve(env, m, g), strict=True))
         self.field[idx] = torch.stack([self.cache[k] for k in keys])
+
+    def _solve(self, env, maps: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """(M, V) the field on `maps` (M,) to the flat voxels `goals` (M,): the deterministic cost-to-go."""
+        return distances(env.obstacles[maps], env.moves, env.cfg.obstacles, env.cfg.potential_collision_cost, goals)
 
     def __call__(self, env, obs) -> torch.Tensor:
         if self.env is not env:
@@ -332,25 +335,19 @@ class DriftDescendController(DescendController):
         self.decision_seconds.append((time.perf_counter() - started) / env.num_envs)
         return actions
 
-    def _fields_for(self, env, idx: torch.Tensor) -> None:
+    def _solve(self, env, maps: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """W, the expected cost-to-go right after a move under the env's drift (the deterministic field when
+        `drift_aware` is off)."""
         if not self.drift_aware:
-            return super()._fields_for(env, idx)
-        maps, goals = env.map_index[idx], (env.target[idx] * env.strides).sum(-1)
-        keys = list(zip(maps.tolist(), goals.tolist(), strict=True))
-        missing = sorted(set(keys) - set(self.cache))
-        if missing:
-            m, g = (torch.tensor(c, device=env.device) for c in zip(*missing, strict=True))
-            drift = env.perturbations
-            if drift is not None and drift.flow:
-                direction, probability = drift.carry_direction[m], drift.carry_probability[m]
-            else:
-                direction = torch.zeros(len(missing), env.voxels, dtype=torch.long, device=env.device)
-                probability = torch.zeros(len(missing), env.voxels, device=env.device)
-            _, after = drift_cost_to_go(env.obstacles[m], env.moves, env.cfg.obstacles,
-                                        env.cfg.potential_collision_cost, g, direction, probability,
-                                        env.cfg.brownian, env.cfg.actuation_error)
-            self.cache.update(zip(missing, after, strict=True))
-        self.field[idx] = torch.stack([self.cache[k] for k in keys])
+            return super()._solve(env, maps, goals)
+        drift = env.perturbations
+        if drift is not None and drift.flow:
+            direction, probability = drift.carry_direction[maps], drift.carry_probability[maps]
+        else:
+            direction = torch.zeros(len(maps), env.voxels, dtype=torch.long, device=env.device)
+            probability = torch.zeros(len(maps), env.voxels, device=env.device)
+        return drift_cost_to_go(env.obstacles[maps], env.moves, env.cfg.obstacles, env.cfg.potential_collision_cost,
+                                goals, direction, probability, env.cfg.brownian, env.cfg.actuation_error)[1]
 
 
 class DriftTrackController(DriftDescendController):

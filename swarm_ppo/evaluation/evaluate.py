@@ -134,9 +134,9 @@ def run_episodes(env: SwarmEnv, controller, num_episodes: int, record_dose: bool
     """Step until the first `num_episodes` episodes (one per map, in order) have all finished. With drift on
     (env/perturbations.py) or `record_dose` each episode also records the dose, the fraction of its particles
     delivered at the end, and the perturbation moves made and refused."""
-    drifting = env.perturbations is not None or record_dose
+    dose = env.perturbations is not None or record_dose  # the dose and the drift counts are recorded
     fields = ("reached_all", "collisions", "steps", "return", "map_index")
-    fields += ("delivered_fraction", "drift_moves", "drift_refused") if drifting else ()
+    fields += ("delivered_fraction", "drift_moves", "drift_refused") if dose else ()
     records = {f: np.zeros(num_episodes) for f in fields}
     recorded = np.zeros(num_episodes, dtype=bool)
     returns = torch.zeros(env.num_envs, dtype=torch.float64, device=env.device)
@@ -149,7 +149,7 @@ def run_episodes(env: SwarmEnv, controller, num_episodes: int, record_dose: bool
         obs, reward, terminated, truncated, info = env.step(controller(env, obs))
         returns += reward.double()
         collisions += info.collisions.double()
-        if drifting:
+        if dose:
             moved += info.drift_moves.double()
             refused += info.drift_refused.double()
         idx = info.done_index
@@ -158,7 +158,7 @@ def run_episodes(env: SwarmEnv, controller, num_episodes: int, record_dose: bool
             keep = ids < num_episodes
             values = {"reached_all": terminated[idx], "collisions": collisions[idx], "steps": steps[idx],
                       "return": returns[idx], "map_index": maps[idx]}
-            if drifting:
+            if dose:
                 values.update(delivered_fraction=info.final_delivered.double().mean(1), drift_moves=moved[idx],
                               drift_refused=refused[idx])
             for f in fields:
