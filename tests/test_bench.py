@@ -9,10 +9,13 @@ import torch
 
 from swarm_ppo.bench import env, train, variants
 from swarm_ppo.bench.__main__ import main
-from swarm_ppo.core.config import ModelConfig
+from swarm_ppo.core.config import DataConfig, EnvConfig, ModelConfig
 from swarm_ppo.core.sections import Sections, exclusive
+from swarm_ppo.figures import browser, viewer
+from swarm_ppo.figures.plot import rollout_trajectory
 from swarm_ppo.learn import precision
 from swarm_ppo.learn.model import ActorCritic
+from swarm_ppo.maps.dataset import generate
 
 
 def test_bench_env_json(capsys, tmp_path):
@@ -121,6 +124,7 @@ def test_bench_decide_json(capsys):
     (["eval", "--checkpoint", "/nonexistent/run"], "/nonexistent/run"),
     (["memory", "--experiment", "exp1", "--episodes", "1", "--device", "tpu"], "device='tpu' is not allowed"),
     (["planner", "--landmarks", "-1"], "--landmarks >= 0"),
+    (["viewer", "--loads", "0"], "--loads must be >= 1"),
 ])
 def test_bench_bad_input_is_one_line(argv, needle, capsys):
     with pytest.raises(SystemExit) as exit_info:
@@ -151,3 +155,30 @@ def test_env_settings_are_the_experiments_data_and_env():
         ([10, 10, 10], 8, 3, 2)
     assert (twenty.data.size, twenty.data.max_obstacles, twenty.data.max_obstacle_size, twenty.env.num_particles) == \
         ([20, 20, 20], 15, 4, 3)
+
+
+def test_bench_viewer_without_a_browser_says_how_to_get_one(capsys, monkeypatch, tmp_path):
+    monkeypatch.delenv("SWARM_CHROMIUM", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))  # no chromium on it
+    with pytest.raises(SystemExit) as exit_info:
+        main(["viewer", "--size", "8", "--steps", "3", "--loads", "1"])
+    assert exit_info.value.code == 2
+    assert "no chromium on PATH" in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+@pytest.mark.browser
+def test_bench_viewer_measures_the_page_the_viewer_writes(capsys, tmp_path):
+    """`bench viewer` times loads of the same file the viewer writes for its seeded walk: its size is that file's."""
+    if browser.find_chromium() is None:
+        pytest.skip("no chromium on PATH: `apt-get install chromium` (Debian; .ci/run does) or set SWARM_CHROMIUM")
+    pytest.importorskip("playwright.sync_api", reason="the dev extra's playwright is not installed")
+    main(["viewer", "--size", "8", "--particles", "3", "--steps", "12", "--loads", "2"])
+    result = json.loads(capsys.readouterr().out)
+    env_cfg = EnvConfig(num_particles=3, max_steps=12)
+    maps = generate(DataConfig(size=[8, 8, 8], generator="rooms"), env_cfg, seed=0, num_maps=1)
+    walk = torch.Generator().manual_seed(0)  # the bench's walk, restated
+    episode = rollout_trajectory(maps, lambda env, obs: torch.randint(0, env.num_actions, (1,), generator=walk), 0,
+                                 env_cfg)
+    path = viewer.viewer_page([("random walk", episode)], env_cfg).write(tmp_path / "episode.html")
+    assert result["file_mb"] == round(path.stat().st_size / 1e6, 3) and result["steps"] == 12
+    assert len(result["load_seconds"]) == 2 and all(s > 0 for s in result["load_seconds"])

@@ -7,8 +7,6 @@ import json
 import os
 import re
 import shlex
-import shutil
-import time
 from io import BytesIO
 from pathlib import Path
 
@@ -18,6 +16,7 @@ import torch
 from PIL import Image
 
 from swarm_ppo.core.config import DataConfig, EnvConfig
+from swarm_ppo.figures import browser as browser_tools
 from swarm_ppo.figures import viewer
 from swarm_ppo.figures.plot import main, rollout_trajectory
 from swarm_ppo.maps.dataset import generate
@@ -172,50 +171,21 @@ def test_cli_bad_input_fails_with_one_line(tmp_path, capsys, monkeypatch, args, 
 
 
 # ---------------------------------------------------------------------------------------------- in a browser
-# WebGL in software (SwiftShader) with no GPU, as root, making no connection; the compositor draws in software too,
-# which halves the GPU process's work at load
-CHROMIUM_ARGS = ["--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-sandbox", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--disable-gpu-compositing"]
-
-
-def find_chromium() -> str | None:
-    """$SWARM_CHROMIUM, else the Debian package's `chromium` (`apt-get install chromium`; .ci/run installs it)."""
-    return os.environ.get("SWARM_CHROMIUM") or shutil.which("chromium") or shutil.which("chromium-browser")
-
-
 @pytest.fixture(scope="module")
 def browser():
-    chromium = find_chromium()
+    chromium = browser_tools.find_chromium()
     if chromium is None:
         pytest.skip("no chromium on PATH: `apt-get install chromium` (Debian; .ci/run does) or set SWARM_CHROMIUM")
     sync_api = pytest.importorskip("playwright.sync_api", reason="the dev extra's playwright is not installed")
     with sync_api.sync_playwright() as playwright:
-        # headless, in a fresh temporary profile; SwiftShader renders WebGL in software where there is no GPU
-        instance = playwright.chromium.launch(executable_path=chromium, headless=True, args=CHROMIUM_ARGS)
+        instance = browser_tools.launch(playwright, chromium)
         yield instance
         instance.close()
 
 
 def open_viewer(browser, path):
-    """Load the file from disk with every other request refused. Returns the page, the requests made and the
-    seconds from navigation until the viewer says it is ready (meshes built, step 0 drawn)."""
-    page = browser.new_page(viewport={"width": 1400, "height": 800})
-    requests, refused, errors = [], [], []
-
-    def offline(route):
-        if route.request.url.startswith("file:"):
-            return route.continue_()
-        refused.append(route.request.url)
-        return route.abort()
-
-    page.route("**/*", offline)
-    page.on("request", lambda request: requests.append(request.url))
-    page.on("pageerror", lambda exc: errors.append(str(exc)))
-    start = time.perf_counter()
-    page.goto(path.as_uri())
-    page.wait_for_function("window.swarmViewer && swarmViewer.ready", timeout=60_000)
-    seconds = time.perf_counter() - start
+    """The file loaded offline (figures/browser.py), failing on any page error or request beyond the file."""
+    page, requests, refused, errors, seconds = browser_tools.open_viewer(browser, path)
     assert errors == [] and refused == [] and all(url.startswith("file:") for url in requests), (errors, requests)
     return page, requests, seconds
 
@@ -353,3 +323,4 @@ def test_the_flow_layer_renders_and_its_toggle_hides_it(browser, tmp_path):
     go_to_step(page, episode.steps)
     assert shown_positions(page)[0]["xyz"] == episode.positions[episode.steps].tolist()
     page.close()
+

@@ -7,7 +7,7 @@ import json
 import sys
 
 import swarm_ppo.bench
-from swarm_ppo.bench import decide, env, evaluation, flow, memory, network, planner, train, variants, vs_sb3
+from swarm_ppo.bench import decide, env, evaluation, flow, memory, network, planner, train, variants, viewer, vs_sb3
 from swarm_ppo.core.atomic import atomic_write
 from swarm_ppo.core.config import ConfigError
 
@@ -20,6 +20,7 @@ BENCHMARKS = {  # name: (module, help)
     "planner": (planner, "A*/Dijkstra per scenario on a large voxel map, beside scipy's Dijkstra"),
     "decide": (decide, "an ego policy's time per step and the oracle's per episode, as the map grows"),
     "flow": (flow, "the flow field's Darcy solve and drift tables per map as the map grows, beside scipy"),
+    "viewer": (viewer, "one episode's viewer file: its size and its load time in a headless Chromium"),
     "vs-sb3": (vs_sb3, "our trainer vs Stable-Baselines3 PPO, same env, network and settings"),
 }
 

@@ -1,0 +1,70 @@
+"""`python -m swarm_ppo.bench viewer`: how large one episode's viewer file is and how long it takes to load in a
+headless Chromium (issue 46: one 40^3 episode of 10 particles over 400 steps under 10 MB and 3 s). The episode is a
+seeded random walk on a generated map (the browser test's); the file is loaded --loads times in one browser, each
+in a fresh page, and a load is the time from navigation until the viewer says it is ready (meshes built, step 0
+drawn). SwiftShader renders WebGL on the CPU, so the time depends on what else runs: the JSON gives the load average
+before the first load. Needs the `dev` extra's playwright and a chromium (`apt-get install chromium`, or
+$SWARM_CHROMIUM)."""
+
+from __future__ import annotations
+
+import os
+import statistics
+import tempfile
+from pathlib import Path
+
+import torch
+
+from swarm_ppo.core.config import DataConfig, EnvConfig
+from swarm_ppo.evaluation.timing import machine
+from swarm_ppo.figures import browser, viewer
+from swarm_ppo.figures.plot import rollout_trajectory
+from swarm_ppo.maps.dataset import generate
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--size", type=int, default=40, help="cube side of the map")
+    parser.add_argument("--generator", choices=["blobs", "rooms", "tunnels"], default="rooms")
+    parser.add_argument("--particles", type=int, default=10)
+    parser.add_argument("--steps", type=int, default=400, help="episode length (env.max_steps; the walk runs it all)")
+    parser.add_argument("--loads", type=int, default=5, help="timed loads of the file (median)")
+    parser.add_argument("--seed", type=int, default=0, help="the map's and the walk's seed")
+
+
+def random_walk(seed: int):
+    generator = torch.Generator().manual_seed(seed)
+    return lambda env, obs: torch.randint(0, env.num_actions, (1,), generator=generator)
+
+
+def bench(args) -> dict:
+    if min(args.size, args.particles, args.steps, args.loads) < 1:
+        raise ValueError("--size, --particles, --steps and --loads must be >= 1")
+    chromium = browser.find_chromium()
+    if chromium is None:
+        raise ValueError("no chromium on PATH: `apt-get install chromium` (Debian) or set SWARM_CHROMIUM")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError as exc:
+        raise ValueError("the viewer benchmark needs playwright: pip install -e '.[dev]'") from exc
+    env_cfg = EnvConfig(num_particles=args.particles, max_steps=args.steps)
+    maps = generate(DataConfig(size=[args.size] * 3, generator=args.generator), env_cfg, seed=args.seed, num_maps=1)
+    episode = rollout_trajectory(maps, random_walk(args.seed), 0, env_cfg)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = viewer.viewer_page([("random walk", episode)], env_cfg).write(Path(tmp) / "episode.html")
+        megabytes = path.stat().st_size / 1e6
+        load_average = os.getloadavg()[0]
+        seconds, errors = [], []
+        with sync_playwright() as playwright:
+            instance = browser.launch(playwright, chromium)
+            for _ in range(args.loads):
+                page, _, refused, page_errors, took = browser.open_viewer(instance, path)
+                seconds.append(took)
+                errors += page_errors + [f"refused {url}" for url in refused]
+                page.close()
+            instance.close()
+    if errors:
+        raise ValueError(f"the viewer page failed to load cleanly: {errors[0]}")
+    return {"benchmark": "viewer", "machine": machine(), "chromium": chromium, "map": f"{args.size}^3 {args.generator}",
+            "particles": args.particles, "steps": episode.steps, "file_mb": round(megabytes, 3),
+            "load_seconds": [round(s, 3) for s in seconds], "load_median_s": round(statistics.median(seconds), 3),
+            "load_average_before": round(load_average, 2)}
