@@ -33,18 +33,21 @@ declare -A runs=(
   [nav_scale]="eval.checkpoint=experiments/models/nav_scale.pt env.ego_flow=false"  # zero-shot, its own rules
 )
 # the policies trained under drift, once trained: every run RUNS/EXPERIMENT_*seed* (PPO: its latest checkpoint;
-# imitate: its policy.pt); RUNS=outputs/flow (GROUP=flow nav_runs.sh / imitate_runs.sh) unless set
+# imitate: its policy.pt); RUNS=outputs/flow (GROUP=flow nav_runs.sh / imitate_runs.sh) unless set. They run
+# with their experiment's decision-time rules; RULES=none runs them with none, as NAME_no_rules (a clone of a
+# teacher that runs with none: imitate.teacher=drift_track)
 for run in "${RUNS:-outputs/flow}/${experiment}_"*seed*; do
-  name=$(basename "$run")
-  if [ -f "$run/checkpoints/latest.pt" ]; then runs[$name]="eval.checkpoint=$run"; fi
-  if [ -f "$run/policy.pt" ]; then runs[$name]="eval.checkpoint=$run/policy.pt"; fi
+  name=$(basename "$run") rules=""
+  if [ "${RULES:-}" = none ]; then name=${name}_no_rules rules=$no_rules; fi
+  if [ -f "$run/checkpoints/latest.pt" ]; then runs[$name]="eval.checkpoint=$run $rules"; fi
+  if [ -f "$run/policy.pt" ]; then runs[$name]="eval.checkpoint=$run/policy.pt $rules"; fi
 done
 controllers=("$@")
 if [ ${#controllers[@]} -eq 0 ]; then
   controllers=(oracle oracle_mpc compaction compaction_mpc descend drift_descend drift_track drift_track_shield
                static_shortest_path move_to_extremum nav_scale)
   for name in "${!runs[@]}"; do
-    if [[ $name == ${experiment}_*seed* ]]; then controllers+=("$name"); fi
+    if [[ $name == ${experiment}_*seed*${RULES:+_no_rules} ]]; then controllers+=("$name"); fi
   done
 fi
 declare -A levels=(

@@ -1,6 +1,7 @@
 """Learning from the exact oracle (swarm_ppo/imitate.py): the labels are the oracle's actions, the fitted network
 imitates them, and the written policy is one that evaluate reads."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -23,6 +24,7 @@ from swarm_ppo.learn.imitate import (
     unpack_views,
 )
 from swarm_ppo.maps.dataset import training_maps
+from swarm_ppo.planning.drift_cost import drift_cost_to_go
 from swarm_ppo.planning.oracle import solve
 from tests.test_train import compose_config
 
@@ -92,6 +94,52 @@ def test_under_drift_the_clone_labels_are_fresh_plans_from_the_drifted_states(tm
     assert imitate(config, tmp_path)["rounds"][0]["labels"] > 16
 
 
+def tracker_would_take(env, labels, brownian: float) -> list[bool]:
+    """For each label: is it an action the drift-aware tracker could take there, for some undelivered particle it
+    could be tracking? Restated from its rule: the action minimises that particle's expected cost (W after the move
+    plus env.potential_collision_cost per collision), and among those the others' summed cost. W from
+    `drift_cost_to_go` (Brownian only: no carry), solved here per map and target."""
+    cost, fields, fits = env.cfg.potential_collision_cost, {}, []
+    for i in range(len(labels)):
+        m, goal = int(labels.map_index[i]), int((labels.target[i] * env.strides).sum())
+        if (m, goal) not in fields:
+            zeros = torch.zeros(1, env.voxels)
+            fields[m, goal] = drift_cost_to_go(env.obstacles[m][None], env.moves, env.cfg.obstacles, cost,
+                                               torch.tensor([goal]), zeros.long(), zeros, brownian, 0.0)[1][0]
+        w = fields[m, goal]
+        here = labels.positions[i]  # (P, 3)
+        nxt, hit = env.successors(here[None].expand(env.num_actions, -1, -1),
+                                  labels.map_index[i].expand(env.num_actions), env.moves[:, None])  # (A, P, 3)
+        value = (w[(nxt * env.strides).sum(-1)] + cost * hit).T  # (P, A)
+        active = ~here.eq(labels.target[i]).all(-1) & torch.isfinite(w[(here * env.strides).sum(-1)])
+        others = torch.where(active[:, None], value, 0).sum(0)  # (A,)
+        a = int(labels.action[i])
+        best = value <= value.amin(1, keepdim=True)  # (P, A): each particle's cheapest actions
+        fits.append(any(bool(best[p, a]) and bool(others[a] <= others[best[p]].min())
+                        for p in active.nonzero().flatten().tolist()))
+    return fits
+
+
+def test_the_drift_track_teacher_labels_what_the_tracker_does(tmp_path):
+    """imitate.teacher=drift_track: in the cloning round (the tracker drives) and in a DAgger round (a second tracker
+    follows a policy's episodes) every label is an action the tracker's rule allows from the drifted state."""
+    config = validate(compose_config(*TINY, "env.brownian=0.3", "imitate.teacher=drift_track"))
+    env = SwarmEnv(config.env, training_maps(config), 8, seed=0)
+    track = imitation.DriftTrackController()
+    labels, outcome = drive(env, track, 8, lambda env, action: action, False, "")
+    assert len(labels) > 50 and all(tracker_would_take(env, labels, 0.3))
+    net = imitation.model.build(config.model, config.env, env.maps.size, env.num_actions, config.compute)
+    labels, _ = drive(env, imitation.PolicyController(net, greedy=False), 8,
+                      imitation.controller_labels(imitation.DriftTrackController()), False, "")
+    assert len(labels) > 50 and all(tracker_would_take(env, labels, 0.3))
+    shuffled = dataclasses.replace(labels, action=labels.action[torch.randperm(len(labels))])
+    assert not all(tracker_would_take(env, shuffled, 0.3))  # the check can fail
+    rows = imitate(compose_config(*TINY, "env.brownian=0.3", "imitate.teacher=drift_track", "imitate.episodes=8",
+                                  "imitate.dagger_rounds=1", "imitate.dagger_episodes=8", "imitate.epochs=1"),
+                   tmp_path)["rounds"]
+    assert [r["round"] for r in rows] == [0, 1] and rows[1]["labels"] > rows[0]["labels"] > 8
+
+
 def test_imitation_writes_a_policy_that_evaluate_reads(tmp_path):
     config = compose_config(*TINY, "imitate.episodes=40", "imitate.dagger_rounds=1", "imitate.dagger_episodes=16",
                             "imitate.epochs=3")
@@ -116,12 +164,15 @@ def test_fitting_learns_the_labels(tmp_path):
 
 @pytest.mark.parametrize("override, needle", [("imitate.epochs=0", "imitate.epochs=0 must be"),
                                               ("imitate.dagger_rounds=-1", "imitate.dagger_rounds=-1 must be >= 0"),
-                                              ("imitate.labels=one", "imitate.labels='one' is not allowed")])
+                                              ("imitate.labels=one", "imitate.labels='one' is not allowed"),
+                                              ("imitate.teacher=compaction", "imitate.teacher='compaction' is not"),
+                                              ("imitate.teacher=drift_track imitate.labels=optimal_set",
+                                               "imitate.labels='optimal_set' needs imitate.teacher='oracle'")])
 def test_bad_imitation_settings_fail_in_one_line(override, needle, tmp_path):
     with pytest.raises(ConfigError, match=needle):
-        validate(compose_config(*TINY, override))
-    r = subprocess.run([sys.executable, "-m", "swarm_ppo.imitate", *TINY, override, f"hydra.run.dir={tmp_path}/run"],
-                       capture_output=True, text=True, timeout=120)
+        validate(compose_config(*TINY, *override.split()))
+    r = subprocess.run([sys.executable, "-m", "swarm_ppo.imitate", *TINY, *override.split(),
+                        f"hydra.run.dir={tmp_path}/run"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "run").exists()
 

@@ -214,9 +214,14 @@ class ImitateConfig:
     # optimal plan from the state (oracle.optimal_first_actions), fitted as the log of their summed probability, so
     # the network may put its mass on any of them rather than split it to match one arbitrary label (ours, issue 22)
     labels: str = "action"
+    # oracle: the exact oracle (its plans; under drift the replanning oracle) | drift_track: the drift-aware tracker
+    # (eval.controller=drift_track, unshielded), whose action at every state the policy visits is its label: under
+    # drift it delivers more of the swarm than the replanning oracle (experiments/flow.md; ours, issue 44)
+    teacher: str = "oracle"
 
 
 IMITATION_LABELS = ("action", "optimal_set")
+IMITATION_TEACHERS = ("oracle", "drift_track")
 CONTROLLERS = ("checkpoint", "random", "corner", "follow_path", "oracle", "oracle_mpc", "move_to_extremum",
                "static_shortest_path", "compaction", "compaction_mpc", "collect_pairs", "descend", "drift_descend",
                "drift_track")
@@ -408,6 +413,10 @@ def validate(cfg: Config | DictConfig) -> Config:
     if cfg.imitate.dagger_rounds < 0:
         raise ConfigError(f"imitate.dagger_rounds={cfg.imitate.dagger_rounds} must be >= 0")
     _choice("imitate.labels", cfg.imitate.labels, IMITATION_LABELS)
+    _choice("imitate.teacher", cfg.imitate.teacher, IMITATION_TEACHERS)
+    if cfg.imitate.teacher != "oracle" and cfg.imitate.labels != "action":
+        raise ConfigError(f"imitate.labels={cfg.imitate.labels!r} needs imitate.teacher='oracle' (the optimal set is "
+                          f"the oracle's); with imitate.teacher={cfg.imitate.teacher!r} use imitate.labels=action")
     _choice("data.generator", d.generator, MAP_GENERATORS)
     voxels = d.size[0] * d.size[1] * d.size[2] if len(d.size) == 3 else 0
     if d.max_obstacle_size > voxels - 2:

@@ -24,6 +24,11 @@ Only the actor is fitted; the critic keeps its initial weights.
 Under drift (any env.flow_strength, env.brownian, env.actuation_error; docs/drift.md) a plan made at the start is
 stale one step later, so the cloning round drives the replanning oracle instead (`oracle_mpc`, eval.oracle_mpc_budget
 labels per decision) and labels each state with the first action of its plan from there: imitation of the MPC.
+With `imitate.teacher=drift_track` the teacher is the drift-aware tracker instead (`DriftTrackController`,
+unshielded), the strongest controller under drift (experiments/flow.md): the cloning round drives it and labels
+every state with its action, and each DAgger round labels the policy's states with what a second tracker, which
+follows the policy's episodes as they go (it keeps its own tracked particle), would do there. Under
+env.drift_randomise its field is solved at the configured intensities, the top of the range the episodes draw from.
 
 The run directory gets `policy.pt` after every fit (the `export_policy` format: evaluate, plot and replay read
 it; written atomically) and `metrics.jsonl`, one line per fit: labels, loss, accuracy on the labels, and the
@@ -42,7 +47,7 @@ import torch
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from swarm_ppo.control.baselines import OracleController, ReplanningOracleController
+from swarm_ppo.control.baselines import DriftTrackController, OracleController, ReplanningOracleController
 from swarm_ppo.control.policy import PolicyController
 from swarm_ppo.core import process
 from swarm_ppo.core.cli import hydra_entry
@@ -150,6 +155,14 @@ def mpc_labels(mpc: ReplanningOracleController):
     return label
 
 
+def controller_labels(teacher):
+    """Label each state with the action `teacher` (a controller that reads the env, not the observation) takes there.
+    Called at every step of the episodes it labels, so a teacher with memory follows them."""
+    def label(env: SwarmEnv, action: torch.Tensor) -> torch.Tensor:
+        return teacher(env, None)
+    return label
+
+
 def oracle_labels_from_here(budget: int, objective: str = "collisions"):
     """Label each state with the first action of the oracle's best plan from it to the episode's target, over the
     steps left. The oracle's tables are prepared once per map and target (`solve` is `prepare` then `search`)."""
@@ -252,7 +265,11 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
             return labels
         return dataclasses.replace(labels, allowed=optimal_sets(env, labels, im.oracle_budget, objective, progress))
 
-    if drifts(config.env):  # the plan of the deterministic model is stale: clone the oracle replanning every step
+    if im.teacher == "drift_track":
+        track = DriftTrackController()
+        labels, outcome = drive(env, track, im.episodes, lambda env, action: action, progress, "drift_track")
+        from_here = controller_labels(DriftTrackController())
+    elif drifts(config.env):  # the plan of the deterministic model is stale: clone the oracle replanning every step
         mpc = ReplanningOracleController(config.eval.oracle_mpc_budget, objective)
         labels, outcome = drive(env, mpc, im.episodes, mpc_labels(mpc), progress, "oracle_mpc")
     else:
