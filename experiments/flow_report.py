@@ -30,7 +30,7 @@ CONTROLLERS = {"oracle": "oracle, planned once (blind)", "oracle_mpc": "oracle r
 # SETTING_LEVER_seedN_no_rules: the same run with no decision-time rule (RULES=none flow_grid.sh)
 LEVERS = {"": "PPO under drift", "mpc1": "clone of `oracle_mpc`, 1 DAgger round",
           "mpc3": "clone of `oracle_mpc`, 3 DAgger rounds",
-          "track1": "clone of `drift_track`, 1 DAgger round"}
+          "track1": "clone of `drift_track`, 1 DAgger round", "track3": "clone of `drift_track`, 3 DAgger rounds"}
 NO_RULES = "_no_rules"
 # level name -> (axis, intensity); "none" is every axis' 0
 LEVELS = {"none": (None, 0.0), "f0.25": ("flow", 0.25), "f0.5": ("flow", 0.5), "f1": ("flow", 1.0),

@@ -4,7 +4,8 @@
     python experiments/learning_margins.py nav1 --seeds 0 1 2 --perturb mkldnn_off threads1 bf16
     python experiments/learning_margins.py target1_model --perturb none           # a shipped model, seeds 0-4
     python experiments/learning_margins.py target1_model --seeds 0 --perturb mkldnn_off threads1 bf16
-    (the same two for target5_block_model, nav_mixed_model, nav_mixed_hybrid_model and nav_scale_model)
+    (the same two for target5_block_model, nav_mixed_model, nav_mixed_hybrid_model, nav_scale_model and
+    flow_track_model)
     python experiments/learning_margins.py summary   # the table of docs/reliability.md
 
 Each run appends one JSON line {test, seed, perturb, outcome, seconds} to
@@ -29,6 +30,7 @@ from swarm_ppo.evaluation.timing import cpu_model  # noqa: E402
 from tests.learning import (  # noqa: E402
     EXP1,
     EXP2,
+    FLOW_TRACK,
     NAV1,
     NAV_MIXED,
     NAV_MIXED_HYBRID,
@@ -38,6 +40,7 @@ from tests.learning import (  # noqa: E402
     compose_config,
     exp1_outcome,
     exp2_outcome,
+    flow_track_model_outcome,
     nav1_outcome,
     nav_mixed_hybrid_model_outcome,
     nav_mixed_model_outcome,
@@ -50,12 +53,14 @@ from tests.learning import (  # noqa: E402
 # target5_block.pt: the oracle clone, no PPO episodes; nav_mixed.pt, nav_scale.pt: 60,000)
 OUTCOMES = {"nav1": nav1_outcome, "exp1": exp1_outcome, "exp2": exp2_outcome, "target1_model": target1_model_outcome,
             "target5_block_model": target5_block_model_outcome, "nav_mixed_model": nav_mixed_model_outcome,
-            "nav_mixed_hybrid_model": nav_mixed_hybrid_model_outcome, "nav_scale_model": nav_scale_model_outcome}
+            "nav_mixed_hybrid_model": nav_mixed_hybrid_model_outcome, "nav_scale_model": nav_scale_model_outcome,
+            "flow_track_model": flow_track_model_outcome}
 TEST_OVERRIDES = {"nav1": NAV1, "exp1": EXP1, "exp2": EXP2, "target1_model": TARGET1,
                   "target5_block_model": TARGET5_BLOCK, "nav_mixed_model": NAV_MIXED,
-                  "nav_mixed_hybrid_model": NAV_MIXED_HYBRID, "nav_scale_model": NAV_SCALE}
+                  "nav_mixed_hybrid_model": NAV_MIXED_HYBRID, "nav_scale_model": NAV_SCALE,
+                  "flow_track_model": FLOW_TRACK}
 TRAINED_EPISODES = {"target1_model": 120_000, "target5_block_model": 0, "nav_mixed_model": 60_000,
-                    "nav_mixed_hybrid_model": 60_000, "nav_scale_model": 60_000}
+                    "nav_mixed_hybrid_model": 60_000, "nav_scale_model": 60_000, "flow_track_model": 0}
 PERTURB = {"none": (), "mkldnn_off": (), "threads1": ("torch_threads=1",), "bf16": ("compute.precision=bf16",),
            "fast": ("compute=fast",)}  # fast: the test's other lever, itself another rounding
 OUT = Path(__file__).resolve().parent / "results" / "learning_margins"
@@ -79,7 +84,8 @@ def summary() -> str:
     return "\n".join(rows)
 
 
-OUTCOME_NAMES = ("reached", "free_learned", "free_blind", "free_corner", "random", "reached_greedy")
+OUTCOME_NAMES = ("reached", "free_learned", "free_blind", "free_corner", "random", "reached_greedy", "dose",
+                 "dose_greedy")
 
 
 def main() -> None:

@@ -43,6 +43,12 @@ NAV_MIXED_HYBRID = (*NAV_MIXED, "eval.stack_descend=true", "eval.avoid_revisits=
 NAV_SCALE_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "nav_scale.pt"
 NAV_SCALE = ("experiment=nav_scale", f"eval.checkpoint={NAV_SCALE_MODEL}", "eval.num_maps=60", "eval.particles=[10]",
              *QUIET)
+# the clone of the drift-aware tracker (experiments/flow.md), with no decision-time rule (its experiment's), at
+# Brownian 0.1 + flow 0.5 (the issue's combined level), 10 particles, random interior targets
+FLOW_TRACK_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "flow_track.pt"
+FLOW_TRACK = ("experiment=flow_vessels_track", f"eval.checkpoint={FLOW_TRACK_MODEL}", "eval.num_maps=60",
+              "env.drift_randomise=false", "env.flow_strength=0.5", "env.brownian=0.1", "env.actuation_error=0",
+              *QUIET)
 
 
 def compose_config(*overrides):
@@ -127,6 +133,17 @@ def nav_mixed_hybrid_model_outcome(run_dir, *overrides) -> dict:
 def nav_scale_model_outcome(run_dir, *overrides) -> dict:
     """The shipped nav_scale.pt under its experiment's rules on NAV_MIXED's maps (no training)."""
     return shipped_model_outcome(run_dir, NAV_SCALE, *overrides)
+
+
+def flow_track_model_outcome(run_dir, *overrides) -> dict:
+    """The shipped flow_track.pt on 60 held-out vessel maps at Brownian 0.1 + flow 0.5: the dose (delivered
+    fraction), sampled and greedy (no training)."""
+    doses = {}
+    for mode in ("sampled", "greedy"):
+        config = compose_config(*FLOW_TRACK, *overrides, f"eval.greedy={mode == 'greedy'}",
+                                f"eval.out={Path(run_dir).absolute()}/{mode}.json")
+        doses[mode] = evaluate.evaluate(config, run_dir)["rows"][0]["summary"]["delivered_fraction"]["mean"]
+    return {"dose": doses["sampled"], "dose_greedy": doses["greedy"]}
 
 
 def shipped_model_outcome(run_dir, setting, *overrides) -> dict:

@@ -281,3 +281,15 @@ def test_the_ablation_key_is_refused_where_there_is_no_field_to_ablate():
         compose_config(["experiment=exp1", "eval.controller=oracle", "eval.drift_aware=false"])
     ablated = compose_config(["experiment=exp1", "eval.controller=drift_track", "eval.drift_aware=false"])
     assert not ablated.eval.drift_aware
+
+
+def test_shipped_flow_track_policy_delivers_against_the_drift(tmp_path):
+    """experiments/models/flow_track.pt (the clone of drift_track, experiment=flow_vessels_track, no decision-time
+    rule) on 60 held-out 20^3 vessel maps at Brownian 0.1 + flow 0.5, 10 particles, random interior targets.
+    Measured (docs/reliability.md, `python experiments/learning_margins.py flow_track_model`): over seeds 0-4 and
+    seed 0 with oneDNN off, one thread and bf16, a dose of 0.913-0.947 sampled and 0.965-0.983 greedy. The bounds
+    leave 0.063 and 0.065; the replanning oracle delivers 0.65 there, the plan made once 0.25."""
+    from tests.learning import flow_track_model_outcome
+
+    outcome = flow_track_model_outcome(tmp_path, "torch_threads=1")
+    assert outcome["dose"] >= 0.85 and outcome["dose_greedy"] >= 0.90, outcome

@@ -352,6 +352,25 @@ def test_a_policy_trained_with_the_hand_off_warns_without_it(caplog):
     assert caplog.text == ""
 
 
+def test_a_clone_of_a_hand_off_config_is_not_warned_about(caplog, tmp_path):
+    """A policy fitted by `imitate` never ran PPO, so a config that says ppo.stack_descend (flow_vessels_track's,
+    from nav_scale) did not shape it: loaded without eval.stack_descend it is not warned about; the same weights
+    and config saved as a PPO export are."""
+    from tests.learning import FLOW_TRACK_MODEL
+
+    state = checkpoint.load(FLOW_TRACK_MODEL)
+    assert state["imitated"] and state["config"]["ppo"]["stack_descend"]
+    run = dataclasses.asdict(validate(compose_config("experiment=flow_vessels_track")))
+    assert not run["eval"]["stack_descend"]
+    with caplog.at_level("WARNING", logger="swarm_ppo.learn.checkpoint"):
+        checkpoint.load_policy(FLOW_TRACK_MODEL, run)
+    assert "trained with ppo.stack_descend" not in caplog.text
+    checkpoint.save_policy(state["config"], state["model"], state.get("data_fingerprint"), tmp_path / "ppo.pt")
+    with caplog.at_level("WARNING", logger="swarm_ppo.learn.checkpoint"):
+        checkpoint.load_policy(tmp_path / "ppo.pt", run)
+    assert "trained with ppo.stack_descend" in caplog.text
+
+
 def test_a_policy_shown_another_field_than_it_trained_on_is_warned_about(caplog):
     """nav1.pt learned from D priced at 10 per collision; the free-path field (100) runs, with a warning naming
     the key and both values, and the same price runs silently."""

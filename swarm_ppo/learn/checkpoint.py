@@ -184,7 +184,8 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
             if key in given and given[key] != _get(saved, key):
                 log.warning("%s: %s is %s here but %s in training: its views show another cost-to-go field than the "
                             "one it learned from", resolve(path), key, given[key], _get(saved, key))
-    if saved["ppo"]["stack_descend"] and not config.get("eval", {}).get("stack_descend", False):
+    if (saved["ppo"]["stack_descend"] and not state.get("imitated")
+            and not config.get("eval", {}).get("stack_descend", False)):
         # trained with the hand-off, the network never chose the moves of a stacked swarm: alone it stalls there
         log.warning("%s was trained with ppo.stack_descend (stacked swarms descend the field): it never learned to "
                     "move a stack; run it with eval.stack_descend=true", resolve(path))
@@ -205,11 +206,14 @@ def load_policy(path: str | os.PathLike, config: dict, device: str | torch.devic
     return model.to(device).eval()
 
 
-def save_policy(config: dict, model_state: dict, data_fingerprint: dict | None, out: str | os.PathLike) -> None:
+def save_policy(config: dict, model_state: dict, data_fingerprint: dict | None, out: str | os.PathLike,
+                imitated: bool = False) -> None:
     """Write a policy file: a network's weights, the config it needs and its training maps' fingerprint (the
-    held-out check), atomically. `load_policy` reads it like a checkpoint; it cannot be resumed from."""
+    held-out check), atomically. `load_policy` reads it like a checkpoint; it cannot be resumed from. `imitated`:
+    fitted by `imitate`, so the config's ppo.* keys (the hand-off in training among them) never applied to it."""
     fingerprint = {} if data_fingerprint is None else {"data_fingerprint": data_fingerprint}
-    save({"config": config, "model": model_state, **fingerprint, "policy_only": True}, out)
+    save({"config": config, "model": model_state, **fingerprint, "policy_only": True,
+          **({"imitated": True} if imitated else {})}, out)
 
 
 def export_policy(source: str | os.PathLike, out: str | os.PathLike) -> Path:

@@ -287,7 +287,8 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
                **fit(net, labels, config, generator)}
         rows.append(row)
         log.info("round %d: %s", round_, row)
-        checkpoint.save_policy(dataclasses.asdict(config), net.state_dict(), fingerprint, run_dir / "policy.pt")
+        checkpoint.save_policy(dataclasses.asdict(config), net.state_dict(), fingerprint, run_dir / "policy.pt",
+                               imitated=True)
         with open(run_dir / "metrics.jsonl", "a") as fh:
             fh.write(json.dumps(row) + "\n")
     return {"rounds": rows, "policy": str(run_dir / "policy.pt")}
