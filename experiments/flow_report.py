@@ -95,14 +95,10 @@ def headline(setting: Path, out: io.StringIO) -> None:
     trained lever's seeds in one row, their mean and range),
     the share of swarms delivered whole with no control collision at Brownian 0.1 + flow 0.5, and the median ms per
     decision there."""
-    names = controllers_of(setting)
     print("| controller | " + " | ".join(LABELS[lv] for lv in HEADLINE_LEVELS)
           + " | clean, Brownian 0.1 + flow 0.5 | ms / decision |", file=out)
     print("|---|" + "---|" * (len(HEADLINE_LEVELS) + 2), file=out)
-    groups: dict[str, list[str]] = {}  # a trained lever's seeds share one row: mean (min–max)
-    for name, label in names.items():
-        groups.setdefault(label.rsplit(", seed ", 1)[0], []).append(name)
-    for label, members in groups.items():
+    for label, members in seed_groups(setting).items():  # a trained lever's seeds share one row: mean (min–max)
         runs = [load(setting, name) for name in members]
         cells = [over_seeds(runs, lv, "delivered_fraction") for lv in HEADLINE_LEVELS]
         clean = over_seeds(runs, "b0.1f0.5", "clean_delivery_rate")
@@ -167,39 +163,55 @@ def models_table(out: io.StringIO) -> None:
             print(f"| `{name}` | {count} | " + " | ".join(cells) + " |", file=out)
 
 
+def seed_groups(setting: Path) -> dict[str, list[str]]:
+    """The controllers by report label, a trained lever's seeds in one group (label without ", seed N")."""
+    groups: dict[str, list[str]] = {}
+    for name, label in controllers_of(setting).items():
+        groups.setdefault(label.rsplit(", seed ", 1)[0] if name not in CONTROLLERS else label, []).append(name)
+    return groups
+
+
 def figure(setting: Path, path: Path) -> None:
-    """Delivered fraction against each intensity (three panels), one line per controller, 95% intervals."""
+    """Delivered fraction against each intensity (three panels), one line per controller: a controller's 95%
+    interval over the maps, or a trained lever's mean over its seeds with their range."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    names = controllers_of(setting)
-    colours = dict(zip(names, plt.cm.tab20(np.linspace(0, 1, 20))[: len(names)], strict=False))
+    groups = seed_groups(setting)
+    palette = plt.cm.tab20(np.linspace(0, 1, 20))
+    colours = {label: palette[i % 20] for i, label in enumerate(groups)}
     fig, axes = plt.subplots(1, 3, figsize=(17, 4.6), sharey=True)
     for ax, (axis, title) in zip(axes, AXES.items(), strict=True):
-        for name, label in names.items():
-            rows = load(setting, name)
-            points = [(0.0, rows["none"])] if "none" in rows else []
-            points += [(x, rows[lv]) for lv, (a, x) in LEVELS.items() if a == axis and lv in rows]
-            points = [(x, r["summary"]["delivered_fraction"]) for x, r in points
-                      if "delivered_fraction" in r["summary"]]
-            if not points:
+        for label, members in groups.items():
+            runs = [load(setting, name) for name in members]
+            levels = ["none"] if all("none" in r for r in runs) else []
+            levels += [lv for lv, (a, _) in LEVELS.items() if a == axis and all(lv in r for r in runs)]
+            levels = [lv for lv in levels if all("delivered_fraction" in r[lv]["summary"] for r in runs)]
+            if not levels:
                 continue
-            xs = [x for x, _ in points]
-            ys = [s["mean"] for _, s in points]
-            lo = [s["mean"] - max(0.0, s["ci95"][0]) for _, s in points]
-            hi = [min(1.0, s["ci95"][1]) - s["mean"] for _, s in points]
-            trained = name not in CONTROLLERS  # trained under drift: solid and thicker
+            xs = [LEVELS[lv][1] for lv in levels]
+            doses = [[r[lv]["summary"]["delivered_fraction"] for r in runs] for lv in levels]
+            ys = [sum(d["mean"] for d in ds) / len(ds) for ds in doses]
+            if len(runs) == 1:  # the interval over the maps
+                lo = [y - max(0.0, ds[0]["ci95"][0]) for y, ds in zip(ys, doses, strict=True)]
+                hi = [min(1.0, ds[0]["ci95"][1]) - y for y, ds in zip(ys, doses, strict=True)]
+            else:  # the range over the seeds
+                lo = [y - min(d["mean"] for d in ds) for y, ds in zip(ys, doses, strict=True)]
+                hi = [max(d["mean"] for d in ds) - y for y, ds in zip(ys, doses, strict=True)]
+            trained = members[0] not in CONTROLLERS  # trained under drift: solid and thicker
+            seeds = f" ({len(runs)} seeds)" if len(runs) > 1 else ""
             ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", ms=4, capsize=3, linestyle="-" if trained else "--",
-                        lw=2.2 if trained else 1.2, color=colours[name], label=label.replace("`", ""))
+                        lw=2.2 if trained else 1.2, color=colours[label], label=label.replace("`", "") + seeds)
         ax.set_xlabel(title)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("delivered fraction (dose)")
     axes[-1].legend(fontsize=8, loc="center left", bbox_to_anchor=(1.02, 0.5))
-    fig.suptitle(f"{setting.name}: the dose against each perturbation, one at a time (95% intervals over the maps)")
+    fig.suptitle(f"{setting.name}: the dose against each perturbation, one at a time (95% intervals over the maps; "
+                 "a trained lever's seeds: their mean and range)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
