@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # The intensity grids of experiments/flow.md (issue 44): every controller on the same held-out maps, start sets,
 # targets and draws, one perturbation at a time and the issue's combined setting, at fixed intensities:
-#   bash experiments/flow_grid.sh EXPERIMENT [corner|interior] [CONTROLLER ...]   # default: interior, every one
+#   bash experiments/flow_grid.sh EXPERIMENT [corner|interior|against] [CONTROLLER ...]   # default: interior, all
 #   bash experiments/flow_grid.sh flow_vessels                    # 20^3 vessels, 10 particles, interior targets
 #   bash experiments/flow_grid.sh flow_vessels corner             # the same on the paper's corner t
-# writes experiments/results/flow/grid/EXPERIMENT[_corner]/CONTROLLER/LEVEL.json (a file already there is kept, so
+#   bash experiments/flow_grid.sh flow_vessels against            # interior targets, the flow reversed (inlet at t)
+# writes experiments/results/flow/grid/EXPERIMENT[_corner|_against]/CONTROLLER/LEVEL.json (a file already there is kept, so
 # an interrupted grid continues where it stopped); MAPS=200 held-out maps unless set, LEVELS="none b0.1f0.5 ..." a
 # subset of the levels. The table and the figure:
 # `python experiments/flow_report.py --write`.
@@ -12,11 +13,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 experiment=$1 target=interior
 shift
-if [ "${1:-}" = corner ] || [ "${1:-}" = interior ]; then target=$1; shift; fi
+if [ "${1:-}" = corner ] || [ "${1:-}" = interior ] || [ "${1:-}" = against ]; then target=$1; shift; fi
 MAPS=${MAPS:-200}
 out=experiments/results/flow/grid/$experiment
 where=""
 if [ "$target" = corner ]; then out=${out}_corner where="env.target=corner"; fi
+if [ "$target" = against ]; then out=${out}_against where="env.flow_inlet=target"; fi
 no_rules="eval.shield=false eval.stack_descend=false eval.avoid_revisits=false"
 declare -A runs=(
   [oracle]="eval.controller=oracle $no_rules"

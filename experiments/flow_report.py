@@ -48,7 +48,7 @@ def controllers_of(setting: Path) -> dict[str, str]:
     """The controllers with results in a setting's folder, in report order, with their labels."""
     found = {p.name for p in setting.iterdir() if p.is_dir()}
     named = {k: v for k, v in CONTROLLERS.items() if k in found}
-    base = setting.name.removesuffix("_corner") + "_"
+    base = setting.name.removesuffix("_corner").removesuffix("_against") + "_"
     for name in sorted(n for n in found if n.startswith(base) and "seed" in n):
         lever, seed = name[len(base):].removesuffix(NO_RULES).rsplit("seed", 1)
         rules = ", no rules" if name.endswith(NO_RULES) else ""

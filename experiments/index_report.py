@@ -169,8 +169,9 @@ def drift() -> str:
 
     return ("delivered fraction at Brownian 0.1 + flow 0.5, 20³ vessels, 10 particles, interior targets (200 maps): "
             f"the oracle's plan computed once {dose('oracle')}, replanning every step {dose('oracle_mpc')}, "
-            f"`drift_track` {dose('drift_track')}, PPO under drift {dose('flow_vessels_seed0')}, the clone of the "
-            f"replanning oracle {dose('flow_vessels_mpc1_seed0')}, `nav_scale.pt` zero-shot {dose('nav_scale')}")
+            f"`drift_track` {dose('drift_track')}, its clone (`flow_track.pt`) "
+            f"{dose('flow_vessels_track1_seed0_no_rules')}, PPO under drift {dose('flow_vessels_seed0')}, the clone "
+            f"of the replanning oracle {dose('flow_vessels_mpc1_seed0')}, `nav_scale.pt` zero-shot {dose('nav_scale')}")
 
 
 # (claim, the paper's, status, headline function, command, report link)
@@ -223,7 +224,7 @@ ROWS = (
      "`python -m swarm_ppo.evaluate experiment=exp1 eval.controller=oracle`",
      "[`../docs/baselines.md`](../docs/baselines.md)"),
     ("delivery against the drift, ours (issue 44)", "\"perturbations such as blood flow\" (§5, future work)",
-     "in progress: planners and a classical tracker hold the dose; no learned policy does (one seed)", drift,
+     "the clone of the drift-aware tracker holds the dose (3 seeds), dirty as its teacher; PPO does not", drift,
      "`bash experiments/flow_grid.sh flow_vessels`", "[flow.md](flow.md)"),
     ("the Moving AI 3D benchmark", "—", "reproduced exactly", moving_ai,
      "`python -m swarm_ppo.scenarios MAP.3dmap MAP.3dmap.3dscen`",

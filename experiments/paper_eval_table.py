@@ -99,6 +99,63 @@ def exp2() -> str:
         f"episodes; the first block of 100 with reached-all ≥ 0.95 ends at episode {t['first_block_reached_95']:,}."])
 
 
+EXP2_SPANS = (0, 2000, 20000, 80000, 160000)
+
+
+def exp2_eval_folder(seed: int) -> Path:
+    """The held-out evaluation of exp2's seed `seed` (paper_eval.sh's folder: exp2_eval for seed 0)."""
+    return RESULTS / ("exp2_eval" if seed == 0 else f"exp2_seed{seed}_eval")
+
+
+def _spans(spans: list[dict | None], key: str, scale: float = 1.0, digits: int = 3) -> str:
+    return " / ".join("—" if s is None else f"{scale * s[key]:.{digits}f}" for s in spans)
+
+
+def exp2_seeds() -> str:
+    """Every exp2 seed's training log (results/exp2_160k_seedN): the spans' means and, where its run reached the
+    160,000 episodes and was evaluated, its held-out rates and `replay`, with the spread over those seeds."""
+    runs = sorted((int(p.name.rsplit("seed", 1)[1]), p) for p in RESULTS.glob("exp2_160k_seed*"))
+    out = ["| seed | episodes | reached-all per span | collision-free per span | collisions / 100 episodes per span |",
+           "|---|---|---|---|---|"]
+    for seed, run in runs:
+        t = stats(run, list(EXP2_SPANS))
+        whole = [t["spans"].get(f"{a}-{b}") if t["episodes"] >= b else None  # a span the run has not finished: —
+                 for a, b in zip(EXP2_SPANS, EXP2_SPANS[1:], strict=False)]
+
+        out.append(f"| {seed} | {t['episodes']:,} | {_spans(whole, 'reached_all_rate')} | "
+                   f"{_spans(whole, 'collision_free_rate')} | {_spans(whole, 'collisions_per_episode', 100, 1)} |")
+    names = " / ".join(f"{a:,}–{b:,}" for a, b in zip(EXP2_SPANS, EXP2_SPANS[1:], strict=False))
+    out += ["", f"Spans (episodes): {names}; — where the run has not finished the span.", "",
+            "| seed | held-out reached-all, sampled / greedy | collision-free, sampled / greedy | `replay`: "
+            "collision-free closed loop / replayed blind (sampled) | action TV under other obstacles |",
+            "|---|---|---|---|---|"]
+    done = []
+    for seed, _ in runs:
+        folder = exp2_eval_folder(seed)
+        if not (folder / "policy_sampled.json").is_file():
+            continue
+        sampled, greedy = (summary(folder / f"policy_{m}.json", 3) for m in ("sampled", "greedy"))
+        replay = load(folder / "replay.json")["sampled"]
+        row = [sampled["reached_all_rate"]["mean"], greedy["reached_all_rate"]["mean"],
+               sampled["collision_free_rate"]["mean"], greedy["collision_free_rate"]["mean"],
+               replay["closed_loop"]["collision_free_rate"]["mean"],
+               replay["open_loop_replay"]["collision_free_rate"]["mean"], replay["action_tv_other_obstacles"]]
+        done.append(row)
+        out.append(f"| {seed} | {row[0]:.3f} / {row[1]:.3f} | {row[2]:.3f} / {row[3]:.3f} | {row[4]:.3f} / "
+                   f"{row[5]:.3f} | {row[6]:.2f} |")
+    if len(done) > 1:
+        columns = list(zip(*done, strict=True))
+        mean, low, high = [statistics.fmean(c) for c in columns], [min(c) for c in columns], [max(c) for c in columns]
+        cell = [f"{m:.3f} ({lo:.3f}–{hi:.3f})" for m, lo, hi in zip(mean, low, high, strict=True)]
+        out.append(f"| mean (range), {len(done)} seeds | {cell[0]} / {cell[1]} | {cell[2]} / {cell[3]} | {cell[4]} / "
+                   f"{cell[5]} | {mean[6]:.2f} ({low[6]:.2f}–{high[6]:.2f}) |")
+    base = {b: summary(exp2_eval_folder(0) / f"{b}.json", 3)["collision_free_rate"]["mean"]
+            for b in ("corner", "follow_path", "oracle")}
+    out += ["", "The same 200 held-out maps and start sets for every seed; collision-free there: `corner` "
+            f"{base['corner']:.3f}, `follow_path` {base['follow_path']:.3f}, the oracle {base['oracle']:.3f}."]
+    return "\n".join(out)
+
+
 # ---------------------------------------------------------------------------------------------------- exp3
 # (label, training run, held-out folder or None, the particle count it trained with)
 EXP3_RUNS = (("exp1, for scale", "exp1_seed0", None, 2),
@@ -212,6 +269,8 @@ def write() -> None:
     for name, headline in REPORTS.items():
         path = HERE / f"{name}.md"
         path.write_text(replace_generated(path.read_text(), "headline", headline(), path))
+    path = HERE / "exp2" / "appendix.md"
+    path.write_text(replace_generated(path.read_text(), "seeds", exp2_seeds(), path))
     path = HERE / "exp3" / "appendix.md"
     text = path.read_text()
     for marker, folder in EXP3_EVAL_TABLES.items():
