@@ -36,11 +36,13 @@ declare -A runs=(
 )
 # the policies trained under drift, once trained: every run RUNS/EXPERIMENT_*seed* (PPO: its latest checkpoint;
 # imitate: its policy.pt); RUNS=outputs/flow (GROUP=flow nav_runs.sh / imitate_runs.sh) unless set. They run
-# with their experiment's decision-time rules; RULES=none runs them with none, as NAME_no_rules (a clone of a
-# teacher that runs with none: imitate.teacher=drift_track)
+# with their experiment's decision-time rules and sampled actions; RULES=none runs them with no rule, as
+# NAME_no_rules (a clone of a teacher that runs with none: imitate.teacher=drift_track), GREEDY=true greedy, as
+# NAME[_no_rules]_greedy
 for run in "${RUNS:-outputs/flow}/${experiment}_"*seed*; do
   name=$(basename "$run") rules=""
   if [ "${RULES:-}" = none ]; then name=${name}_no_rules rules=$no_rules; fi
+  if [ "${GREEDY:-}" = true ]; then name=${name}_greedy rules="$rules eval.greedy=true"; fi
   if [ -f "$run/checkpoints/latest.pt" ]; then runs[$name]="eval.checkpoint=$run $rules"; fi
   if [ -f "$run/policy.pt" ]; then runs[$name]="eval.checkpoint=$run/policy.pt $rules"; fi
 done
@@ -49,7 +51,7 @@ if [ ${#controllers[@]} -eq 0 ]; then
   controllers=(oracle oracle_mpc compaction compaction_mpc descend drift_descend drift_track drift_track_shield
                static_shortest_path move_to_extremum nav_scale)
   for name in "${!runs[@]}"; do
-    if [[ $name == ${experiment}_*seed*${RULES:+_no_rules} ]]; then controllers+=("$name"); fi
+    if [[ $name == ${experiment}_*seed*${RULES:+_no_rules}${GREEDY:+_greedy} ]]; then controllers+=("$name"); fi
   done
 fi
 declare -A levels=(

@@ -27,11 +27,11 @@ CONTROLLERS = {"oracle": "oracle, planned once (blind)", "oracle_mpc": "oracle r
                "drift_track_shield": "`drift_track` under `eval.shield`",
                "nav_scale": "`nav_scale.pt` zero-shot, its rules"}
 # the runs trained under drift, SETTING[_LEVER]_seedN (experiments/flow_grid.sh finds them), under their rules;
-# SETTING_LEVER_seedN_no_rules: the same run with no decision-time rule (RULES=none flow_grid.sh)
+# SETTING_LEVER_seedN_no_rules: the same run with no decision-time rule (RULES=none flow_grid.sh), ..._greedy: greedy
 LEVERS = {"": "PPO under drift", "mpc1": "clone of `oracle_mpc`, 1 DAgger round",
           "mpc3": "clone of `oracle_mpc`, 3 DAgger rounds",
           "track1": "clone of `drift_track`, 1 DAgger round", "track3": "clone of `drift_track`, 3 DAgger rounds"}
-NO_RULES = "_no_rules"
+NO_RULES, GREEDY = "_no_rules", "_greedy"  # suffixes of a trained run evaluated with no rule, greedy
 # level name -> (axis, intensity); "none" is every axis' 0
 LEVELS = {"none": (None, 0.0), "f0.25": ("flow", 0.25), "f0.5": ("flow", 0.5), "f1": ("flow", 1.0),
           "b0.05": ("brownian", 0.05), "b0.1": ("brownian", 0.1), "b0.2": ("brownian", 0.2),
@@ -50,9 +50,10 @@ def controllers_of(setting: Path) -> dict[str, str]:
     named = {k: v for k, v in CONTROLLERS.items() if k in found}
     base = setting.name.removesuffix("_corner").removesuffix("_against") + "_"
     for name in sorted(n for n in found if n.startswith(base) and "seed" in n):
-        lever, seed = name[len(base):].removesuffix(NO_RULES).rsplit("seed", 1)
-        rules = ", no rules" if name.endswith(NO_RULES) else ""
-        named[name] = f"{LEVERS.get(lever.rstrip('_'), lever.rstrip('_'))}{rules}, seed {seed}"
+        bare = name.removesuffix(GREEDY).removesuffix(NO_RULES)
+        lever, seed = bare[len(base):].rsplit("seed", 1)
+        how = (", no rules" if bare + NO_RULES in name else "") + (", greedy" if name.endswith(GREEDY) else "")
+        named[name] = f"{LEVERS.get(lever.rstrip('_'), lever.rstrip('_'))}{how}, seed {seed}"
     return named
 
 
@@ -104,7 +105,8 @@ def headline(setting: Path, out: io.StringIO) -> None:
         clean = over_seeds(runs, "b0.1f0.5", "clean_delivery_rate")
         timing = ms(runs[0]["b0.1f0.5"]) if "b0.1f0.5" in runs[0] else "—"
         seeds = f", {len(runs)} seeds" if len(runs) > 1 else (
-            f", seed {members[0].removesuffix(NO_RULES).rsplit('seed', 1)[1]}" if members[0] not in CONTROLLERS else "")
+            f", seed {members[0].removesuffix(GREEDY).removesuffix(NO_RULES).rsplit('seed', 1)[1]}"
+            if members[0] not in CONTROLLERS else "")
         print(f"| {label}{seeds} | " + " | ".join(cells) + f" | {clean} | {timing} |", file=out)
 
 
