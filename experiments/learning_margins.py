@@ -67,20 +67,19 @@ OUT = Path(__file__).resolve().parent / "results" / "learning_margins"
 
 
 def summary() -> str:
-    """The Markdown table of docs/reliability.md: per test, episodes and perturbation, each outcome's minimum,
-    median and maximum over the seeds run."""
-    rows = ["| test | episodes | rounding | seeds | " + " | ".join(OUTCOME_NAMES) + " |",
-            "|---|---|---|---|" + "---|" * len(OUTCOME_NAMES)]
+    """The Markdown table of docs/reliability.md: per test, episodes, perturbation and outcome, the outcome's
+    minimum, median and maximum over the seeds run."""
+    rows = ["| test | episodes | rounding | seeds | outcome | min | median | max |",
+            "|---|---|---|---|---|---|---|---|"]
     for file in sorted(OUT.glob("*.jsonl")):
         runs = [json.loads(line) for line in file.read_text().splitlines()]
         for key in dict.fromkeys((r["episodes"], r["perturb"]) for r in runs):
             group = [r for r in runs if (r["episodes"], r["perturb"]) == key]
-            cells = []
             for name in OUTCOME_NAMES:
                 values = sorted(r["outcome"][name] for r in group if name in r["outcome"])
-                cells.append(f"{values[0]:.3f} / {statistics.median(values):.3f} / {values[-1]:.3f}" if values
-                             else "")
-            rows.append(f"| {file.stem} | {key[0]:,} | {key[1]} | {len(group)} | " + " | ".join(cells) + " |")
+                if values:
+                    rows.append(f"| {file.stem} | {key[0]:,} | {key[1]} | {len(group)} | {name} | {values[0]:.3f} | "
+                                f"{statistics.median(values):.3f} | {values[-1]:.3f} |")
     return "\n".join(rows)
 
 
