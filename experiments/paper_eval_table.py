@@ -107,6 +107,20 @@ def exp2_eval_folder(seed: int) -> Path:
     return RESULTS / ("exp2_eval" if seed == 0 else f"exp2_seed{seed}_eval")
 
 
+def paired_gap(policy: Path, baseline: Path) -> tuple[float, float]:
+    """The mean over maps of (policy collision-free) - (baseline collision-free) on the same maps and start sets
+    (3 particles), and the half-width of its 95% normal interval over the maps' paired differences."""
+    def free(path: Path) -> list[float]:
+        episodes = next(r for r in load(path)["rows"] if r["num_particles"] == 3)["episodes"]
+        order = sorted(range(len(episodes["map_index"])), key=lambda i: episodes["map_index"][i])
+        return [float(episodes["collisions"][i] == 0) for i in order]
+    a, b = free(policy), free(baseline)
+    if len(a) != len(b):
+        raise SystemExit(f"error: {policy} and {baseline} hold different maps")
+    diff = [x - y for x, y in zip(a, b, strict=True)]
+    return statistics.fmean(diff), 1.96 * statistics.stdev(diff) / len(diff) ** 0.5
+
+
 def _spans(spans: list[dict | None], key: str, scale: float = 1.0, digits: int = 3) -> str:
     return " / ".join("—" if s is None else f"{scale * s[key]:.{digits}f}" for s in spans)
 
@@ -126,9 +140,10 @@ def exp2_seeds() -> str:
                    f"{_spans(whole, 'collision_free_rate')} | {_spans(whole, 'collisions_per_episode', 100, 1)} |")
     names = " / ".join(f"{a:,}–{b:,}" for a, b in zip(EXP2_SPANS, EXP2_SPANS[1:], strict=False))
     out += ["", f"Spans (episodes): {names}; — where the run has not finished the span.", "",
-            "| seed | held-out reached-all, sampled / greedy | collision-free, sampled / greedy | `replay`: "
-            "collision-free closed loop / replayed blind (sampled) | action TV under other obstacles |",
-            "|---|---|---|---|---|"]
+            "| seed | held-out reached-all, sampled / greedy | collision-free, sampled / greedy | collision-free minus "
+            "`follow_path`'s on the same maps, sampled [95% CI] | `replay`: collision-free closed loop / replayed "
+            "blind (sampled) | action TV under other obstacles |",
+            "|---|---|---|---|---|---|"]
     done = []
     for seed, _ in runs:
         folder = exp2_eval_folder(seed)
@@ -136,19 +151,21 @@ def exp2_seeds() -> str:
             continue
         sampled, greedy = (summary(folder / f"policy_{m}.json", 3) for m in ("sampled", "greedy"))
         replay = load(folder / "replay.json")["sampled"]
+        gap, half = paired_gap(folder / "policy_sampled.json", exp2_eval_folder(0) / "follow_path.json")
         row = [sampled["reached_all_rate"]["mean"], greedy["reached_all_rate"]["mean"],
                sampled["collision_free_rate"]["mean"], greedy["collision_free_rate"]["mean"],
                replay["closed_loop"]["collision_free_rate"]["mean"],
-               replay["open_loop_replay"]["collision_free_rate"]["mean"], replay["action_tv_other_obstacles"]]
+               replay["open_loop_replay"]["collision_free_rate"]["mean"], replay["action_tv_other_obstacles"], gap]
         done.append(row)
-        out.append(f"| {seed} | {row[0]:.3f} / {row[1]:.3f} | {row[2]:.3f} / {row[3]:.3f} | {row[4]:.3f} / "
-                   f"{row[5]:.3f} | {row[6]:.2f} |")
+        out.append(f"| {seed} | {row[0]:.3f} / {row[1]:.3f} | {row[2]:.3f} / {row[3]:.3f} | {gap:+.3f} "
+                   f"[{gap - half:+.3f}, {gap + half:+.3f}] | {row[4]:.3f} / {row[5]:.3f} | {row[6]:.2f} |")
     if len(done) > 1:
         columns = list(zip(*done, strict=True))
         mean, low, high = [statistics.fmean(c) for c in columns], [min(c) for c in columns], [max(c) for c in columns]
         cell = [f"{m:.3f} ({lo:.3f}–{hi:.3f})" for m, lo, hi in zip(mean, low, high, strict=True)]
-        out.append(f"| mean (range), {len(done)} seeds | {cell[0]} / {cell[1]} | {cell[2]} / {cell[3]} | {cell[4]} / "
-                   f"{cell[5]} | {mean[6]:.2f} ({low[6]:.2f}–{high[6]:.2f}) |")
+        out.append(f"| mean (range), {len(done)} seeds | {cell[0]} / {cell[1]} | {cell[2]} / {cell[3]} | "
+                   f"{mean[7]:+.3f} ({low[7]:+.3f} to {high[7]:+.3f}) | {cell[4]} / {cell[5]} | "
+                   f"{mean[6]:.2f} ({low[6]:.2f}–{high[6]:.2f}) |")
     base = {b: summary(exp2_eval_folder(0) / f"{b}.json", 3)["collision_free_rate"]["mean"]
             for b in ("corner", "follow_path", "oracle")}
     out += ["", "The same 200 held-out maps and start sets for every seed; collision-free there: `corner` "
