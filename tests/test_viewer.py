@@ -110,7 +110,7 @@ def test_the_page_holds_the_episodes_and_nothing_from_outside(small):
         assert panel["actions"] == episode.actions.tolist() and panel["hits"] == np.argwhere(episode.hits).tolist()
         assert np.array_equal(np.float32(panel["rewards"]), episode.rewards)  # exact: float32 round trip
     # self-contained: plotly.js is inline, nothing is loaded from a URL
-    assert "plotly.js v" in page and not re.search(r"<(script|link|img|iframe)[^>]*(src|href)=", page)
+    assert viewer.plotly_version(page[page.index("/**"):]) and not re.search(r"<(script|link|img|iframe)[^>]*(src|href)=", page)
 
 
 def test_the_cli_writes_a_viewer_of_several_controllers(tmp_path, capsys):
@@ -169,6 +169,27 @@ def test_cli_bad_input_fails_with_one_line(tmp_path, capsys, monkeypatch, args, 
     assert exit_info.value.code == 2 and err.startswith("error: ") and err.count("\n") == 1 and message in err, err
     assert list(tmp_path.iterdir()) == []
 
+
+def test_the_page_embeds_plotlys_3d_bundle_where_its_version_matches(monkeypatch, small):
+    """The vendored partial bundle is the file vendor/README.md names (sha256), and a page embeds it where its
+    plotly.js version is the installed plotly's, else plotly's full bundle (whose version the figure is written for)."""
+    import hashlib
+
+    import plotly.offline
+
+    readme = (viewer.PARTIAL_PLOTLY.parent / "README.md").read_text()
+    assert hashlib.sha256(viewer.PARTIAL_PLOTLY.read_bytes()).hexdigest() in readme
+    partial = viewer.PARTIAL_PLOTLY.read_text()
+    assert viewer.plotly_version(partial) in readme and viewer.plotly_version("/**\n* plotly.js v9.8.7\n") == "9.8.7"
+    runs, env_cfg = small
+    same = f"/**\n* plotly.js v{viewer.plotly_version(partial)}\n*/ full"
+    for full, embedded in ((same, partial),
+                           ("/**\n* plotly.js v0.0.1\n*/ full", "/**\n* plotly.js v0.0.1\n*/ full")):
+        monkeypatch.setattr(plotly.offline, "get_plotlyjs", lambda full=full: full)
+        viewer.plotly_bundle.cache_clear()
+        page = viewer.viewer_page(runs, env_cfg).html
+        assert embedded in page and page.count("plotly.js") >= 1
+    viewer.plotly_bundle.cache_clear()
 
 # ---------------------------------------------------------------------------------------------- in a browser
 @pytest.fixture(scope="module")

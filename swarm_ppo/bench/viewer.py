@@ -2,7 +2,8 @@
 headless Chromium (issue 46: one 40^3 episode of 10 particles over 400 steps under 10 MB and 3 s). The episode is a
 seeded random walk on a generated map (the browser test's); the file is loaded --loads times in one browser, each
 in a fresh page, and a load is the time from navigation until the viewer says it is ready (meshes built, step 0
-drawn). SwiftShader renders WebGL on the CPU, so the time depends on what else runs: the JSON gives the load average
+drawn); with --full-bundle the same page with plotly's full bundle is loaded too, alternating. SwiftShader
+renders WebGL on the CPU, so the time depends on what else runs: the JSON gives the load average
 before the first load. Needs the `dev` extra's playwright and a chromium (`apt-get install chromium`, or
 $SWARM_CHROMIUM)."""
 
@@ -29,6 +30,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--steps", type=int, default=400, help="episode length (env.max_steps; the walk runs it all)")
     parser.add_argument("--loads", type=int, default=5, help="timed loads of the file (median)")
     parser.add_argument("--seed", type=int, default=0, help="the map's and the walk's seed")
+    parser.add_argument("--full-bundle", action="store_true",
+                        help="also load the same page with plotly's full bundle instead of the 3D-only one the viewer "
+                             "embeds, alternating with it, side by side")
 
 
 def random_walk(seed: int):
@@ -49,22 +53,38 @@ def bench(args) -> dict:
     env_cfg = EnvConfig(num_particles=args.particles, max_steps=args.steps)
     maps = generate(DataConfig(size=[args.size] * 3, generator=args.generator), env_cfg, seed=args.seed, num_maps=1)
     episode = rollout_trajectory(maps, random_walk(args.seed), 0, env_cfg)
+    page = viewer.viewer_page([("random walk", episode)], env_cfg).html
+    pages = {"viewer": page}
+    if args.full_bundle:
+        from plotly.offline import get_plotlyjs
+
+        pages["full_bundle"] = page.replace(viewer.plotly_bundle(), get_plotlyjs(), 1)
     with tempfile.TemporaryDirectory() as tmp:
-        path = viewer.viewer_page([("random walk", episode)], env_cfg).write(Path(tmp) / "episode.html")
-        megabytes = path.stat().st_size / 1e6
+        paths = {name: Path(tmp) / f"{name}.html" for name in pages}
+        for name, path in paths.items():
+            path.write_text(pages[name])
         load_average = os.getloadavg()[0]
-        seconds, errors = [], []
+        seconds, errors = {name: [] for name in pages}, []
         with sync_playwright() as playwright:
             instance = browser.launch(playwright, chromium)
             for _ in range(args.loads):
-                page, _, refused, page_errors, took = browser.open_viewer(instance, path)
-                seconds.append(took)
-                errors += page_errors + [f"refused {url}" for url in refused]
-                page.close()
+                for name, path in paths.items():  # alternating: the machine's drift meets both alike
+                    opened, _, refused, page_errors, took = browser.open_viewer(instance, path)
+                    seconds[name].append(took)
+                    errors += page_errors + [f"refused {url}" for url in refused]
+                    opened.close()
             instance.close()
+        sizes = {name: round(path.stat().st_size / 1e6, 3) for name, path in paths.items()}
     if errors:
         raise ValueError(f"the viewer page failed to load cleanly: {errors[0]}")
-    return {"benchmark": "viewer", "machine": machine(), "chromium": chromium, "map": f"{args.size}^3 {args.generator}",
-            "particles": args.particles, "steps": episode.steps, "file_mb": round(megabytes, 3),
-            "load_seconds": [round(s, 3) for s in seconds], "load_median_s": round(statistics.median(seconds), 3),
-            "load_average_before": round(load_average, 2)}
+    out = {"benchmark": "viewer", "machine": machine(), "chromium": chromium, "map": f"{args.size}^3 {args.generator}",
+           "particles": args.particles, "steps": episode.steps,
+           "plotly_js": viewer.plotly_version(viewer.plotly_bundle()),
+           "file_mb": sizes["viewer"], "load_seconds": [round(s, 3) for s in seconds["viewer"]],
+           "load_median_s": round(statistics.median(seconds["viewer"]), 3),
+           "load_average_before": round(load_average, 2)}
+    if args.full_bundle:
+        out["full_bundle"] = {"file_mb": sizes["full_bundle"],
+                              "load_seconds": [round(s, 3) for s in seconds["full_bundle"]],
+                              "load_median_s": round(statistics.median(seconds["full_bundle"]), 3)}
+    return out

@@ -18,7 +18,9 @@ same map and start set. What the figure holds comes from Python; what moves is t
 from __future__ import annotations
 
 import base64
+import functools
 import html
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -179,11 +181,30 @@ def _figure(runs: Sequence[tuple[str, Episode]], panels: list[dict], maps: list[
     return fig
 
 
+PARTIAL_PLOTLY = Path(__file__).with_name("vendor") / "plotly-gl3d.min.js"  # vendor/README.md: what and from where
+
+
+def plotly_version(bundle: str) -> str | None:
+    """The plotly.js version a bundle's header names ("plotly.js v4.1.1", "plotly.js (gl3d - minified) v4.1.1")."""
+    found = re.search(r"plotly\.js(?: \([^)]*\))? v(\d+\.\d+\.\d+)", bundle[:500])
+    return found.group(1) if found else None
+
+
+@functools.cache
+def plotly_bundle() -> str:
+    """The plotly.js a page embeds: the partial bundle with only the 3D traces (vendor/), a third of the full one's
+    size and about 0.8 s sooner drawn in software WebGL, where it is the version the installed plotly package writes
+    its figures for; else that package's full bundle."""
+    from plotly.offline import get_plotlyjs
+
+    full = get_plotlyjs()
+    partial = PARTIAL_PLOTLY.read_text()
+    return partial if plotly_version(partial) == plotly_version(full) else full
+
+
 def viewer_page(runs: Sequence[tuple[str, Episode]], env_cfg: EnvConfig, title: str = "") -> ViewerPage:
     """The viewer of one or several (label, episode) pairs, one panel each; `env_cfg` names their move set and
     obstacle mode (the CLI's episodes share the map and start set; the API takes any)."""
-    from plotly.offline import get_plotlyjs
-
     if not runs:
         raise ValueError("the viewer needs at least one episode")
     grids, panels = [], []
@@ -203,7 +224,7 @@ def viewer_page(runs: Sequence[tuple[str, Episode]], env_cfg: EnvConfig, title: 
         return text.replace("<", "\\u003c")
 
     return ViewerPage(_PAGE.format(
-        title=html.escape(title or "swarm_ppo episode"), plotlyjs=get_plotlyjs(), script=_SCRIPT,
+        title=html.escape(title or "swarm_ppo episode"), plotlyjs=plotly_bundle(), script=_SCRIPT,
         data=inert(strict_json(data, separators=(",", ":"))), figure=inert(
             _figure(runs, panels, maps, flow_layer).to_json())))
 
