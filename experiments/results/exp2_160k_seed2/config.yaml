@@ -1,0 +1,125 @@
+data:
+  size:
+  - 20
+  - 20
+  - 20
+  generator: blobs
+  max_obstacles: 15
+  min_obstacle_size: 1
+  max_obstacle_size: 4
+  num_maps: 1000
+  planner: astar
+  path_cost: moves
+  corner_cutting: true
+  footprint:
+  - 1
+  - 1
+  - 1
+  seed: 0
+  path: null
+  source: null
+  crop: null
+  clear_corners: false
+  out: data/exp2_seed0.npz
+  overwrite: false
+env:
+  num_particles: 3
+  start_box: 2
+  max_steps: 100
+  moves: paper12
+  obstacles: pass
+  obs: paper
+  starts: random
+  reward_target: 100.0
+  reward_path: 20.0
+  reward_collision: -5.0
+  reward_distance: -5.0
+  delivered_reward: every_step
+  target: corner
+  target_point: null
+  reward_potential: 0.0
+  potential_gamma: 0.99
+  potential_collision_cost: 10.0
+  ego_radius: 2
+  ego_field: true
+  flow_strength: 0.0
+  flow_inlet: start
+  brownian: 0.0
+  actuation_error: 0.0
+  drift_randomise: false
+  ego_flow: false
+model:
+  kernel_size: 3
+  conv_channels:
+  - 4
+  - 8
+  feature_dim: 64
+  head_dim: 32
+  value_head: tanh
+ppo:
+  total_episodes: 160000
+  num_envs: 64
+  rollout_steps: 64
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: 8.0e-05
+  clip_eps: 0.2
+  value_coef: 0.5
+  entropy_coef: 0.0008
+  epochs: 4
+  minibatches: 4
+  max_grad_norm: 0.5
+  normalize_advantages: true
+  normalize_rewards: true
+  shield: false
+  stack_descend: false
+compute:
+  precision: auto
+  channels_last: false
+  inference_chunk: 256
+  microbatch_size: 0
+  rollout_storage: state
+  particle_windows: true
+logger:
+  log_every_episodes: 100
+  checkpoint_every_iterations: 50
+  progress: false
+  tensorboard: true
+eval:
+  controller: checkpoint
+  checkpoint: null
+  greedy: false
+  shield: false
+  avoid_revisits: false
+  stack_descend: false
+  num_maps: 100
+  data_seed: 1000003
+  particles: []
+  num_envs: 100
+  oracle_budget: 200000
+  oracle_mpc_budget: 20000
+  record_dose: false
+  drift_aware: true
+  oracle_objective: collisions
+  timing: false
+  report: null
+  out: eval.json
+  maps: null
+  allow_training_maps: false
+imitate:
+  episodes: 2000
+  dagger_rounds: 0
+  dagger_episodes: 500
+  epochs: 10
+  batch_size: 256
+  learning_rate: 0.001
+  oracle_budget: 200000
+  shield: false
+  labels: action
+  teacher: oracle
+experiment_name: exp2
+seed: 2
+device: cpu
+torch_threads: 1
+resume: null
+experiment: null
