@@ -110,7 +110,8 @@ def test_the_page_holds_the_episodes_and_nothing_from_outside(small):
         assert panel["actions"] == episode.actions.tolist() and panel["hits"] == np.argwhere(episode.hits).tolist()
         assert np.array_equal(np.float32(panel["rewards"]), episode.rewards)  # exact: float32 round trip
     # self-contained: plotly.js is inline, nothing is loaded from a URL
-    assert viewer.plotly_version(page[page.index("/**"):]) and not re.search(r"<(script|link|img|iframe)[^>]*(src|href)=", page)
+    assert viewer.plotly_version(page[page.index("/**"):])
+    assert not re.search(r"<(script|link|img|iframe)[^>]*(src|href)=", page)
 
 
 def test_the_cli_writes_a_viewer_of_several_controllers(tmp_path, capsys):
