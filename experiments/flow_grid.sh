@@ -5,8 +5,8 @@
 #   bash experiments/flow_grid.sh flow_vessels                    # 20^3 vessels, 10 particles, interior targets
 #   bash experiments/flow_grid.sh flow_vessels corner             # the same on the paper's corner t
 #   bash experiments/flow_grid.sh flow_vessels against            # interior targets, the flow reversed (inlet at t)
-# writes experiments/results/flow/grid/EXPERIMENT[_corner|_against]/CONTROLLER/LEVEL.json (a file already there is kept, so
-# an interrupted grid continues where it stopped); MAPS=200 held-out maps unless set, LEVELS="none b0.1f0.5 ..." a
+# writes experiments/results/flow/grid/EXPERIMENT[_corner|_against]/CONTROLLER/LEVEL.json (a file already there is
+# kept, so an interrupted grid continues where it stopped); MAPS=200 held-out maps unless set, LEVELS="none b0.1f0.5 ..." a
 # subset of the levels. The table and the figure:
 # `python experiments/flow_report.py --write`.
 set -euo pipefail

@@ -99,15 +99,14 @@ def headline(setting: Path, out: io.StringIO) -> None:
     print("| controller | " + " | ".join(LABELS[lv] for lv in HEADLINE_LEVELS)
           + " | clean, Brownian 0.1 + flow 0.5 | ms / decision |", file=out)
     print("|---|" + "---|" * (len(HEADLINE_LEVELS) + 2), file=out)
+    labels = controllers_of(setting)
     for label, members in seed_groups(setting).items():  # a trained lever's seeds share one row: mean (min–max)
         runs = [load(setting, name) for name in members]
         cells = [over_seeds(runs, lv, "delivered_fraction") for lv in HEADLINE_LEVELS]
         clean = over_seeds(runs, "b0.1f0.5", "clean_delivery_rate")
         timing = ms(runs[0]["b0.1f0.5"]) if "b0.1f0.5" in runs[0] else "—"
-        seeds = f", {len(runs)} seeds" if len(runs) > 1 else (
-            f", seed {members[0].removesuffix(GREEDY).removesuffix(NO_RULES).rsplit('seed', 1)[1]}"
-            if members[0] not in CONTROLLERS else "")
-        print(f"| {label}{seeds} | " + " | ".join(cells) + f" | {clean} | {timing} |", file=out)
+        title = f"{label}, {len(runs)} seeds" if len(runs) > 1 else labels[members[0]]
+        print(f"| {title} | " + " | ".join(cells) + f" | {clean} | {timing} |", file=out)
 
 
 def full_tables(setting: Path, out: io.StringIO) -> None:

@@ -9,6 +9,7 @@ reached-all and collision-free with their 95% intervals, collisions per episode 
 episodes. Policy files first (policy_*.json, in name order), then the baselines. The headline tables read the same
 files, the training logs (metrics.jsonl, through curve_stats.py), results/exp4/ and results/exp5/."""
 
+import itertools
 import json
 import statistics
 import sys
@@ -134,11 +135,10 @@ def exp2_seeds() -> str:
     for seed, run in runs:
         t = stats(run, list(EXP2_SPANS))
         whole = [t["spans"].get(f"{a}-{b}") if t["episodes"] >= b else None  # a span the run has not finished: —
-                 for a, b in zip(EXP2_SPANS, EXP2_SPANS[1:], strict=False)]
-
+                 for a, b in itertools.pairwise(EXP2_SPANS)]
         out.append(f"| {seed} | {t['episodes']:,} | {_spans(whole, 'reached_all_rate')} | "
                    f"{_spans(whole, 'collision_free_rate')} | {_spans(whole, 'collisions_per_episode', 100, 1)} |")
-    names = " / ".join(f"{a:,}–{b:,}" for a, b in zip(EXP2_SPANS, EXP2_SPANS[1:], strict=False))
+    names = " / ".join(f"{a:,}–{b:,}" for a, b in itertools.pairwise(EXP2_SPANS))
     out += ["", f"Spans (episodes): {names}; — where the run has not finished the span.", "",
             "| seed | held-out reached-all, sampled / greedy | collision-free, sampled / greedy | collision-free minus "
             "`follow_path`'s on the same maps, sampled [95% CI] | `replay`: collision-free closed loop / replayed "

@@ -138,26 +138,26 @@ def nav_scale_model_outcome(run_dir, *overrides) -> dict:
 def flow_track_model_outcome(run_dir, *overrides) -> dict:
     """The shipped flow_track.pt on 60 held-out vessel maps at Brownian 0.1 + flow 0.5: the dose (delivered
     fraction), sampled and greedy (no training)."""
-    doses = {}
-    for mode in ("sampled", "greedy"):
-        config = compose_config(*FLOW_TRACK, *overrides, f"eval.greedy={mode == 'greedy'}",
-                                f"eval.out={Path(run_dir).absolute()}/{mode}.json")
-        doses[mode] = evaluate.evaluate(config, run_dir)["rows"][0]["summary"]["delivered_fraction"]["mean"]
-    return {"dose": doses["sampled"], "dose_greedy": doses["greedy"]}
+    sampled, greedy = sampled_and_greedy(run_dir, FLOW_TRACK, *overrides)
+    return {"dose": sampled["delivered_fraction"]["mean"], "dose_greedy": greedy["delivered_fraction"]["mean"]}
 
 
 def shipped_model_outcome(run_dir, setting, *overrides) -> dict:
     """A shipped model evaluated on `setting`'s held-out maps: sampled reached-all and collision-free, greedy
     reached-all."""
-    rates = {}
+    sampled, greedy = sampled_and_greedy(run_dir, setting, *overrides)
+    return {"reached": sampled["reached_all_rate"]["mean"], "free_learned": sampled["collision_free_rate"]["mean"],
+            "reached_greedy": greedy["reached_all_rate"]["mean"]}
+
+
+def sampled_and_greedy(run_dir, setting, *overrides) -> tuple[dict, dict]:
+    """The first row's summary of `setting` evaluated with sampled actions, then greedy."""
+    summaries = []
     for mode in ("sampled", "greedy"):
         config = compose_config(*setting, *overrides, f"eval.greedy={mode == 'greedy'}",
                                 f"eval.out={Path(run_dir).absolute()}/{mode}.json")
-        summary = evaluate.evaluate(config, run_dir)["rows"][0]["summary"]
-        rates[f"reached_{mode}"] = summary["reached_all_rate"]["mean"]
-        rates[f"free_{mode}"] = summary["collision_free_rate"]["mean"]
-    return {"reached": rates["reached_sampled"], "free_learned": rates["free_sampled"],
-            "reached_greedy": rates["reached_greedy"]}
+        summaries.append(evaluate.evaluate(config, run_dir)["rows"][0]["summary"])
+    return summaries[0], summaries[1]
 
 
 def _reached_outcome(run_dir, *overrides) -> dict:

@@ -365,6 +365,7 @@ def test_a_clone_of_a_hand_off_config_is_not_warned_about(caplog, tmp_path):
     with caplog.at_level("WARNING", logger="swarm_ppo.learn.checkpoint"):
         checkpoint.load_policy(FLOW_TRACK_MODEL, run)
     assert "trained with ppo.stack_descend" not in caplog.text
+    assert checkpoint.load(checkpoint.export_policy(FLOW_TRACK_MODEL, tmp_path / "again.pt"))["imitated"]  # kept
     checkpoint.save_policy(state["config"], state["model"], state.get("data_fingerprint"), tmp_path / "ppo.pt")
     with caplog.at_level("WARNING", logger="swarm_ppo.learn.checkpoint"):
         checkpoint.load_policy(tmp_path / "ppo.pt", run)

@@ -192,6 +192,7 @@ def test_the_page_embeds_plotlys_3d_bundle_where_its_version_matches(monkeypatch
         assert embedded in page and page.count("plotly.js") >= 1
     viewer.plotly_bundle.cache_clear()
 
+
 # ---------------------------------------------------------------------------------------------- in a browser
 @pytest.fixture(scope="module")
 def browser():
@@ -345,4 +346,3 @@ def test_the_flow_layer_renders_and_its_toggle_hides_it(browser, tmp_path):
     go_to_step(page, episode.steps)
     assert shown_positions(page)[0]["xyz"] == episode.positions[episode.steps].tolist()
     page.close()
-

@@ -221,5 +221,5 @@ def export_policy(source: str | os.PathLike, out: str | os.PathLike) -> Path:
     nothing else (no optimiser, env or RNG state): a small file for evaluation and figures that `load_policy`
     reads like a checkpoint. It cannot be resumed from."""
     state = load(source)
-    save_policy(state["config"], state["model"], state.get("data_fingerprint"), out)
+    save_policy(state["config"], state["model"], state.get("data_fingerprint"), out, bool(state.get("imitated")))
     return Path(out)

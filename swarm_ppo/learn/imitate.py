@@ -257,8 +257,6 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
     generator = torch.Generator().manual_seed(config.seed)
 
     objective = config.eval.oracle_objective  # the experiment's (steps: the block-mode target settings)
-    oracle = OracleController(im.oracle_budget, objective)
-    along, from_here = oracle_labels_along_its_plans(oracle), oracle_labels_from_here(im.oracle_budget, objective)
 
     def with_sets(labels: Labels) -> Labels:
         if im.labels == "action":
@@ -268,12 +266,16 @@ def imitate(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict
     if im.teacher == "drift_track":
         track = DriftTrackController()
         labels, outcome = drive(env, track, im.episodes, lambda env, action: action, progress, "drift_track")
-        from_here = controller_labels(DriftTrackController())
-    elif drifts(config.env):  # the plan of the deterministic model is stale: clone the oracle replanning every step
-        mpc = ReplanningOracleController(config.eval.oracle_mpc_budget, objective)
-        labels, outcome = drive(env, mpc, im.episodes, mpc_labels(mpc), progress, "oracle_mpc")
+        from_here = controller_labels(DriftTrackController())  # a second tracker follows the policy's episodes
     else:
-        labels, outcome = drive(env, oracle, im.episodes, along, progress, "oracle")
+        from_here = oracle_labels_from_here(im.oracle_budget, objective)
+        if drifts(config.env):  # the plan of the deterministic model is stale: clone the oracle replanning each step
+            mpc = ReplanningOracleController(config.eval.oracle_mpc_budget, objective)
+            labels, outcome = drive(env, mpc, im.episodes, mpc_labels(mpc), progress, "oracle_mpc")
+        else:
+            oracle = OracleController(im.oracle_budget, objective)
+            labels, outcome = drive(env, oracle, im.episodes, oracle_labels_along_its_plans(oracle), progress,
+                                    "oracle")
     labels = with_sets(labels)
     rows = []
     for round_ in range(im.dagger_rounds + 1):
