@@ -21,6 +21,7 @@ else
   out=experiments/results/drift/probe
   common="experiment=nav_scale data.generator=tunnels eval.particles=[3] eval.num_maps=30"
   runs=("nav_scale eval.checkpoint=experiments/models/nav_scale.pt"
+        "nav_scale_no_hold eval.checkpoint=experiments/models/nav_scale.pt eval.hold_hand_off=false"
         "oracle eval.controller=oracle $no_rules"
         "oracle_mpc eval.controller=oracle_mpc $no_rules")
 fi

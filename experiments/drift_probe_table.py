@@ -9,7 +9,9 @@ import sys
 from pathlib import Path
 
 RESULTS = Path(__file__).resolve().parent / "results" / "drift"
-CONTROLLERS = {"nav_scale": "`nav_scale.pt`, its rules", "target1": "`target1.pt`, its rules",
+CONTROLLERS = {"nav_scale": "`nav_scale.pt`, its rules",
+               "nav_scale_no_hold": "`nav_scale.pt`, its rules without the hold (`eval.hold_hand_off=false`)",
+               "target1": "`target1.pt`, its rules",
                "oracle": "oracle, planned once (blind)", "oracle_mpc": "oracle replanning every step",
                "compaction": "compaction, planned once", "descend": "`descend`, closed loop"}
 

@@ -33,9 +33,12 @@ declare -A runs=(
   [static_shortest_path]="eval.controller=static_shortest_path $no_rules"
   [move_to_extremum]="eval.controller=move_to_extremum $no_rules"
   [nav_scale]="eval.checkpoint=experiments/models/nav_scale.pt env.ego_flow=false"  # zero-shot, its own rules
+  # the same without the hand-off's hold (eval.hold_hand_off=false): a split stack goes back to the network
+  [nav_scale_no_hold]="eval.checkpoint=experiments/models/nav_scale.pt env.ego_flow=false eval.hold_hand_off=false"
 )
 # the policies trained under drift, once trained: every run RUNS/EXPERIMENT_*seed* (PPO: its latest checkpoint;
-# imitate: its policy.pt); RUNS=outputs/flow (GROUP=flow nav_runs.sh / imitate_runs.sh) unless set. They run
+# imitate: its policy.pt); RUNS=outputs/flow (GROUP=flow nav_runs.sh / imitate_runs.sh) unless set
+# (RUNS=experiments/results/flow: the committed copies, checkpoint/latest.pt and policy.pt). They run
 # with their experiment's decision-time rules and sampled actions; RULES=none runs them with no rule, as
 # NAME_no_rules (a clone of a teacher that runs with none: imitate.teacher=drift_track), GREEDY=true greedy, as
 # NAME[_no_rules]_greedy
@@ -44,12 +47,13 @@ for run in "${RUNS:-outputs/flow}/${experiment}_"*seed*; do
   if [ "${RULES:-}" = none ]; then name=${name}_no_rules rules=$no_rules; fi
   if [ "${GREEDY:-}" = true ]; then name=${name}_greedy rules="$rules eval.greedy=true"; fi
   if [ -f "$run/checkpoints/latest.pt" ]; then runs[$name]="eval.checkpoint=$run $rules"; fi
+  if [ -f "$run/checkpoint/latest.pt" ]; then runs[$name]="eval.checkpoint=$run/checkpoint/latest.pt $rules"; fi
   if [ -f "$run/policy.pt" ]; then runs[$name]="eval.checkpoint=$run/policy.pt $rules"; fi
 done
 controllers=("$@")
 if [ ${#controllers[@]} -eq 0 ]; then
   controllers=(oracle oracle_mpc compaction compaction_mpc descend drift_descend drift_track drift_track_shield
-               static_shortest_path move_to_extremum nav_scale)
+               static_shortest_path move_to_extremum nav_scale nav_scale_no_hold)
   for name in "${!runs[@]}"; do
     if [[ $name == ${experiment}_*seed*${RULES:+_no_rules}${GREEDY:+_greedy} ]]; then controllers+=("$name"); fi
   done

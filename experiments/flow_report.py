@@ -25,7 +25,8 @@ CONTROLLERS = {"oracle": "oracle, planned once (blind)", "oracle_mpc": "oracle r
                "drift_track": "`drift_track` (flow-aware)",
                "drift_track_blind": "`drift_track` on the deterministic field (`eval.drift_aware=false`)",
                "drift_track_shield": "`drift_track` under `eval.shield`",
-               "nav_scale": "`nav_scale.pt` zero-shot, its rules"}
+               "nav_scale": "`nav_scale.pt` zero-shot, its rules",
+               "nav_scale_no_hold": "`nav_scale.pt` zero-shot, its rules without the hold (`eval.hold_hand_off=false`)"}
 # the runs trained under drift, SETTING[_LEVER]_seedN (experiments/flow_grid.sh finds them), under their rules;
 # SETTING_LEVER_seedN_no_rules: the same run with no decision-time rule (RULES=none flow_grid.sh), ..._greedy: greedy
 LEVERS = {"": "PPO under drift", "mpc1": "clone of `oracle_mpc`, 1 DAgger round",

@@ -4,8 +4,8 @@
     python experiments/learning_margins.py nav1 --seeds 0 1 2 --perturb mkldnn_off threads1 bf16
     python experiments/learning_margins.py target1_model --perturb none           # a shipped model, seeds 0-4
     python experiments/learning_margins.py target1_model --seeds 0 --perturb mkldnn_off threads1 bf16
-    (the same two for target5_block_model, nav_mixed_model, nav_mixed_hybrid_model, nav_scale_model and
-    flow_track_model)
+    (the same two for target5_block_model, nav_mixed_model, nav_mixed_hybrid_model, nav_scale_model,
+    nav_scale_drift_model and flow_track_model)
     python experiments/learning_margins.py summary   # the table of docs/reliability.md
 
 Each run appends one JSON line {test, seed, perturb, outcome, seconds} to
@@ -35,6 +35,7 @@ from tests.learning import (  # noqa: E402
     NAV_MIXED,
     NAV_MIXED_HYBRID,
     NAV_SCALE,
+    NAV_SCALE_DRIFT,
     TARGET1,
     TARGET5_BLOCK,
     compose_config,
@@ -44,6 +45,7 @@ from tests.learning import (  # noqa: E402
     nav1_outcome,
     nav_mixed_hybrid_model_outcome,
     nav_mixed_model_outcome,
+    nav_scale_drift_model_outcome,
     nav_scale_model_outcome,
     target1_model_outcome,
     target5_block_model_outcome,
@@ -54,13 +56,14 @@ from tests.learning import (  # noqa: E402
 OUTCOMES = {"nav1": nav1_outcome, "exp1": exp1_outcome, "exp2": exp2_outcome, "target1_model": target1_model_outcome,
             "target5_block_model": target5_block_model_outcome, "nav_mixed_model": nav_mixed_model_outcome,
             "nav_mixed_hybrid_model": nav_mixed_hybrid_model_outcome, "nav_scale_model": nav_scale_model_outcome,
-            "flow_track_model": flow_track_model_outcome}
+            "nav_scale_drift_model": nav_scale_drift_model_outcome, "flow_track_model": flow_track_model_outcome}
 TEST_OVERRIDES = {"nav1": NAV1, "exp1": EXP1, "exp2": EXP2, "target1_model": TARGET1,
                   "target5_block_model": TARGET5_BLOCK, "nav_mixed_model": NAV_MIXED,
                   "nav_mixed_hybrid_model": NAV_MIXED_HYBRID, "nav_scale_model": NAV_SCALE,
-                  "flow_track_model": FLOW_TRACK}
+                  "nav_scale_drift_model": NAV_SCALE_DRIFT, "flow_track_model": FLOW_TRACK}
 TRAINED_EPISODES = {"target1_model": 120_000, "target5_block_model": 0, "nav_mixed_model": 60_000,
-                    "nav_mixed_hybrid_model": 60_000, "nav_scale_model": 60_000, "flow_track_model": 0}
+                    "nav_mixed_hybrid_model": 60_000, "nav_scale_model": 60_000, "nav_scale_drift_model": 60_000,
+                    "flow_track_model": 0}
 PERTURB = {"none": (), "mkldnn_off": (), "threads1": ("torch_threads=1",), "bf16": ("compute.precision=bf16",),
            "fast": ("compute=fast",)}  # fast: the test's other lever, itself another rounding
 OUT = Path(__file__).resolve().parent / "results" / "learning_margins"

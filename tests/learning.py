@@ -43,6 +43,10 @@ NAV_MIXED_HYBRID = (*NAV_MIXED, "eval.stack_descend=true", "eval.avoid_revisits=
 NAV_SCALE_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "nav_scale.pt"
 NAV_SCALE = ("experiment=nav_scale", f"eval.checkpoint={NAV_SCALE_MODEL}", "eval.num_maps=60", "eval.particles=[10]",
              *QUIET)
+# nav_scale.pt under its rules (the hand-off held, eval.hold_hand_off) on 20^3 vessels at Brownian 0.1, 10 particles
+# (issue 44's target for the shipped navigation model: a dose >= 0.95)
+NAV_SCALE_DRIFT = ("experiment=nav_scale", f"eval.checkpoint={NAV_SCALE_MODEL}", "data.generator=tunnels",
+                   "env.brownian=0.1", "eval.num_maps=60", "eval.particles=[10]", *QUIET)
 # the clone of the drift-aware tracker (experiments/flow.md), with no decision-time rule (its experiment's), at
 # Brownian 0.1 + flow 0.5 (the issue's combined level), 10 particles, random interior targets
 FLOW_TRACK_MODEL = Path(__file__).resolve().parents[1] / "experiments" / "models" / "flow_track.pt"
@@ -133,6 +137,13 @@ def nav_mixed_hybrid_model_outcome(run_dir, *overrides) -> dict:
 def nav_scale_model_outcome(run_dir, *overrides) -> dict:
     """The shipped nav_scale.pt under its experiment's rules on NAV_MIXED's maps (no training)."""
     return shipped_model_outcome(run_dir, NAV_SCALE, *overrides)
+
+
+def nav_scale_drift_model_outcome(run_dir, *overrides) -> dict:
+    """The shipped nav_scale.pt under its rules on 60 held-out vessel maps at Brownian 0.1, 10 particles: the dose,
+    sampled and greedy (no training)."""
+    sampled, greedy = sampled_and_greedy(run_dir, NAV_SCALE_DRIFT, *overrides)
+    return {"dose": sampled["delivered_fraction"]["mean"], "dose_greedy": greedy["delivered_fraction"]["mean"]}
 
 
 def flow_track_model_outcome(run_dir, *overrides) -> dict:

@@ -545,3 +545,55 @@ def test_stack_descend_needs_an_ego_policy():
         with pytest.raises(ConfigError, match=r"^eval.stack_descend=true .* needs eval.controller=checkpoint and "
                                               r"env.obs=ego"):
             validate(Config(env=env, eval=EvalConfig(controller=controller, stack_descend=True)))
+
+
+def held_choice(env, b: int) -> int:
+    """eval.hold_hand_off's action for env b, restated one particle and one action at a time: the undelivered
+    particle with the lowest cost-to-go (ties: lowest index) takes the action with its lowest Bellman value (the
+    collision price plus the cost after the move), ties broken by the others' summed value, then by action index."""
+    w = env.cfg.potential_collision_cost
+    positions, active = env.positions[b:b + 1], [not d for d in env.delivered[b].tolist()]
+    costs = [float(env.cost_at(positions[:, p])[0]) if active[p] else float("inf") for p in range(len(active))]
+    nearest = costs.index(min(costs))
+    value = {}
+    for p in range(len(active)):
+        for a in range(env.num_actions):
+            dest, hit = env.successors(positions[:, p], env.map_index[b:b + 1], env.moves[a:a + 1])
+            value[p, a] = float(env.cost_at(dest, env.map_index[b:b + 1])[0]) + w * float(hit[0])
+    own = [value[nearest, a] for a in range(env.num_actions)]
+    candidates = [a for a in range(env.num_actions) if own[a] == min(own)]
+    others = {a: sum(value[p, a] for p in range(len(active)) if active[p] and p != nearest) for a in candidates}
+    return min(candidates, key=lambda a: (others[a], a))
+
+
+def test_a_held_hand_off_tracks_the_nearest_particle_once_a_drift_splits_the_stack():
+    # The swarm is stacked at the first decision (handed off), then two particles are moved off the stack, as a
+    # kick would: the held hand-off must take the field's tracking action, restated by hand; the hand-off without
+    # the hold (eval.hold_hand_off=false), and a controller that never saw the stack, give the network's.
+    env, obs, lengths = stacked_env(seed=5)
+    net = FixedLogits([5.0] + [0.0] * 11)
+    held, unheld = (PolicyController(net, greedy=True, stack_descend=True, hold_hand_off=h) for h in (True, False))
+    first = held(env, obs)
+    assert torch.equal(first, unheld(env, obs))  # stacked: both descend
+    obs, *_ = env.step(first)
+    rng = np.random.default_rng(0)
+    grids = env.obstacles[env.map_index].numpy()
+    for b in range(env.num_envs):
+        free = np.argwhere(~grids[b])
+        for p in (1, 2):
+            env.positions[b, p] = torch.as_tensor(free[rng.integers(len(free))])
+    obs = env.observe(env.positions, env.map_index)
+    live = [b for b in range(env.num_envs) if lengths[b] > 1 and not bool(env.stack()[0][b])]
+    assert len(live) >= 5, live
+    tracked, plain = held(env, obs), unheld(env, obs)
+    fresh = PolicyController(net, greedy=True, stack_descend=True)(env, obs)
+    assert [int(tracked[b]) for b in live] == [held_choice(env, b) for b in live]
+    assert all(int(plain[b]) == 0 and int(fresh[b]) == 0 for b in live)
+    assert any(held_choice(env, b) != 0 for b in live)  # the check can tell the two apart
+
+
+def test_the_holds_ablation_needs_the_hand_off():
+    assert not validate(Config(env=EnvConfig(obs="ego"), eval=EvalConfig(stack_descend=True,
+                                                                         hold_hand_off=False))).eval.hold_hand_off
+    with pytest.raises(ConfigError, match=r"^eval.hold_hand_off=false .* needs eval.stack_descend=true"):
+        validate(Config(env=EnvConfig(obs="ego"), eval=EvalConfig(hold_hand_off=False)))

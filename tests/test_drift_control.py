@@ -293,3 +293,32 @@ def test_shipped_flow_track_policy_delivers_against_the_drift(tmp_path):
 
     outcome = flow_track_model_outcome(tmp_path, "torch_threads=1")
     assert outcome["dose"] >= 0.85 and outcome["dose_greedy"] >= 0.90, outcome
+
+
+def test_without_drift_the_held_hand_off_changes_no_episode_and_under_brownian_motion_it_does(tmp_path):
+    """eval.hold_hand_off (the shipped nav_scale.pt's rules, 20 held-out 20^3 vessel maps, 10 particles): with
+    nothing drifting a stack never splits, so every episode equals the one of the hand-off without the hold; at
+    Brownian 0.1 the kicks split stacks and the episodes differ (the identity above is not vacuous)."""
+    from swarm_ppo.evaluation import evaluate
+    from tests.learning import NAV_SCALE_DRIFT, compose_config
+
+    def episodes(*overrides):
+        config = compose_config(*NAV_SCALE_DRIFT, "eval.num_maps=20", *overrides, f"eval.out={tmp_path}/e.json")
+        return evaluate.evaluate(config, tmp_path)["rows"][0]["episodes"]
+
+    still = [episodes("env.brownian=0", "eval.record_dose=true", f"eval.hold_hand_off={h}") for h in (True, False)]
+    assert still[0] == still[1]
+    kicked = [episodes(f"eval.hold_hand_off={h}") for h in (True, False)]
+    assert kicked[0]["delivered_fraction"] != kicked[1]["delivered_fraction"]
+
+
+def test_shipped_nav_scale_policy_keeps_the_dose_under_brownian_motion(tmp_path):
+    """experiments/models/nav_scale.pt under its experiment's rules, the hand-off held (eval.hold_hand_off), on 60
+    held-out 20^3 vessel maps at Brownian 0.1, 10 particles, the corner target. Measured (docs/reliability.md,
+    `python experiments/learning_margins.py nav_scale_drift_model`): over seeds 0-4 and seed 0 with oneDNN off, one
+    thread and bf16, a dose of 1.000 sampled and greedy in all 8 runs; the bounds (the issue's target) leave 0.05.
+    Without the hold it delivers 0.00 there (experiments/flow.md), so the test fails if the hold stops acting."""
+    from tests.learning import nav_scale_drift_model_outcome
+
+    outcome = nav_scale_drift_model_outcome(tmp_path, "torch_threads=1")
+    assert outcome["dose"] >= 0.95 and outcome["dose_greedy"] >= 0.95, outcome

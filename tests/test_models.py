@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "experiments" / "models"
 README = MODELS / "README.md"
 # The decision-time rules of an evaluation (eval.*), beside the controller they apply to.
-RULES = ("controller", "greedy", "shield", "avoid_revisits", "stack_descend")
+RULES = ("controller", "greedy", "shield", "avoid_revisits", "stack_descend", "hold_hand_off")
 # What an evaluate command may choose itself: which held-out maps and how many (data.*, eval.num_maps, eval.data_seed,
 # eval.particles), the seed of the sampled actions (and of the random targets), the file, the threads.
 ROW_CHOICES = ("experiment", "seed", "eval.checkpoint", "eval.num_maps", "eval.data_seed", "eval.particles",

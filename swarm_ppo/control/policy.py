@@ -8,7 +8,7 @@ import time
 import torch
 
 from swarm_ppo.control.revisits import RevisitGuard
-from swarm_ppo.control.rules import allowed_actions, stack_descent
+from swarm_ppo.control.rules import allowed_actions, stack_descent, track_descent
 
 
 class PolicyController:
@@ -17,13 +17,19 @@ class PolicyController:
     choice among the safe moves. With `avoid_revisits` (eval.avoid_revisits) the actions that lead back to a state of
     the episode are ruled out the same way, wherever another action leads to a new one (`revisits.RevisitGuard`).
     With `stack_descend` (eval.stack_descend) a swarm stacked on one voxel takes `stack_descent`'s action instead of
-    the network's (the network still acts, so the random stream is the same with and without it). Under drift
-    (docs/drift.md) `decision_seconds` keeps each step's wall time per environment, as the planners' do, so that
-    evaluate reports ms per decision beside theirs; without drift it stays empty and evaluations are as before."""
+    the network's (the network still acts, so the random stream is the same with and without it). A swarm once
+    handed off stays with the field to its episode's end (`hold_hand_off`, eval.hold_hand_off; false: its
+    ablation): where a drift splits the stack, `track_descent` moves the undelivered particle nearest to delivery
+    (unshielded) instead of returning the swarm to a network that never learned to move a stack. Without drift a
+    stack never splits. Under drift (docs/drift.md) `decision_seconds` keeps each step's wall time per environment,
+    as the planners' do, so that evaluate reports ms per decision beside theirs; without drift it stays empty and
+    evaluations are as before."""
 
     def __init__(self, model: torch.nn.Module, greedy: bool, shield: bool = False, avoid_revisits: bool = False,
-                 stack_descend: bool = False):
+                 stack_descend: bool = False, hold_hand_off: bool = True):
         self.model, self.greedy, self.shield, self.stack_descend = model, greedy, shield, stack_descend
+        self.hold_hand_off = hold_hand_off
+        self.handed_off: torch.Tensor | None = None  # (B,) bool: stacked at some step of this episode
         self.guard = RevisitGuard() if avoid_revisits else None
         self.decision_seconds: list[float] = []
 
@@ -42,4 +48,10 @@ class PolicyController:
         if not self.stack_descend:
             return actions
         stacked, descent = stack_descent(env, allowed)
-        return torch.where(stacked, descent, actions)
+        if not self.hold_hand_off:
+            return torch.where(stacked, descent, actions)
+        if self.handed_off is None or len(self.handed_off) != env.num_envs:
+            self.handed_off = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
+        self.handed_off = (self.handed_off & (env.steps > 0)) | stacked  # a new episode starts with the network
+        tracked = torch.where(self.handed_off & ~stacked, track_descent(env), actions)
+        return torch.where(stacked, descent, tracked)

@@ -1,6 +1,7 @@
 """The decision-time rules every scoring controller shares (docs/baselines.md): the one-step shield
 (eval.shield) intersected with the revisit guard (eval.avoid_revisits), and the stack hand-off
-(eval.stack_descend, ppo.stack_descend). Each is a function of the env's current state, batched over
+(eval.stack_descend, ppo.stack_descend) and the field's tracking that keeps a handed-off swarm under drift
+(eval.hold_hand_off). Each is a function of the env's current state, batched over
 environments; the controllers and the trainer apply them, nothing else restates them."""
 
 from __future__ import annotations
@@ -42,3 +43,24 @@ def stack_descent(env, allowed: torch.Tensor | None) -> tuple[torch.Tensor, torc
     if allowed is not None:
         value = value.masked_fill(~allowed, torch.inf)
     return stacked, value.argmin(1)
+
+
+def track_descent(env) -> torch.Tensor:
+    """(B,) the action that descends the env's cost-to-go field (`env.cost_flat`) for the undelivered particle nearest
+    to delivery in it: the lowest Bellman value for that particle (its collisions at env.potential_collision_cost plus
+    the cost after the move), ties broken by the lowest summed value of the other undelivered particles, then by the
+    lowest action index. On a stack every particle has the same values, so this is `stack_descent`'s unshielded
+    action; where a drift has split the stack it delivers one particle at a time (StaticShortestPath's idea,
+    docs/baselines.md), which never stalls where the particles pull apart. It takes no shield: the tracked particle
+    often has to pass where another is pinned at a wall (nav_scale.pt at Brownian 0.1 on 20^3 vessels delivers 0.60
+    of its swarm with the shield kept in the tracking, 1.00 without; experiments/flow.md)."""
+    dest, hit = env.successors(env.positions[:, :, None, :], env.map_index, env.moves)  # (B, P, A, 3), (B, P, A)
+    value = env.cost_at(dest) + env.cfg.potential_collision_cost * hit  # (B, P, A)
+    active = ~env.delivered  # (B, P)
+    nearest = torch.where(active, env.cost_at(env.positions), torch.inf).argmin(1)  # (B,) ties: lowest index
+    rows = torch.arange(len(nearest), device=nearest.device)
+    own = value[rows, nearest]  # (B, A)
+    others_mask = active.clone()
+    others_mask[rows, nearest] = False
+    others = torch.where(others_mask[..., None], value, 0).sum(1)  # (B, A)
+    return torch.where(own <= own.amin(1, keepdim=True), others, torch.inf).argmin(1)

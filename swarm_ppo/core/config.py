@@ -247,6 +247,11 @@ class EvalConfig:
     # the cost-to-go field the views show (among the shield's safe moves): a stack moves as one particle, for which
     # that descent is optimal (ours, issue 21; the policy lost 7-9 steps per failed stack on the 20^3 buildings)
     stack_descend: bool = False
+    # eval.stack_descend under drift: once handed off, the swarm stays with the field to the episode's end; where a
+    # drift splits the stack the field's descent moves the undelivered particle nearest to delivery (ours, issue 44:
+    # the network never learned to move a stack). Without drift a stack never splits and nothing changes. false:
+    # the split swarm returns to the network (the hand-off before issue 44, deterministic-only; the hold's ablation)
+    hold_hand_off: bool = True
     num_maps: int = 100  # held-out maps per setting; each is run once from its data-set start set
     data_seed: int = 1_000_003  # generator seed of the held-out maps; training uses data.seed
     particles: list[int] = field(default_factory=list)  # particle counts to evaluate; empty: env.num_particles
@@ -510,6 +515,9 @@ def validate(cfg: Config | DictConfig) -> Config:
         raise ConfigError("eval.stack_descend=true hands a stacked swarm from an ego policy to the descent of the "
                           f"field its views show: it needs eval.controller=checkpoint and env.obs=ego (got "
                           f"eval.controller={ev.controller}, env.obs={e.obs})")
+    if not ev.hold_hand_off and not ev.stack_descend:
+        raise ConfigError("eval.hold_hand_off=false ablates the hold of eval.stack_descend's hand-off: it needs "
+                          "eval.stack_descend=true")
     if e.target != "corner" and ev.controller in CORNER_CONTROLLERS:
         others = ", ".join(c for c in CONTROLLERS if c not in CORNER_CONTROLLERS)
         raise ConfigError(f"eval.controller={ev.controller} steers toward the paper's corner t; with env.target="

@@ -21,7 +21,7 @@ def make_controller(config: Config):
         if not ev.checkpoint:
             raise ConfigError("eval.controller=checkpoint needs eval.checkpoint=RUN_DIR_OR_FILE")
         model = checkpoint.load_policy(ev.checkpoint, dataclasses.asdict(config), torch.device(config.device))
-        return PolicyController(model, ev.greedy, ev.shield, ev.avoid_revisits, ev.stack_descend)
+        return PolicyController(model, ev.greedy, ev.shield, ev.avoid_revisits, ev.stack_descend, ev.hold_hand_off)
     kwargs = {"oracle": {"budget": ev.oracle_budget, "objective": ev.oracle_objective},
               "oracle_mpc": {"budget": ev.oracle_mpc_budget, "objective": ev.oracle_objective},
               "random": {"seed": config.seed},

@@ -101,7 +101,8 @@ def replay(cfg: DictConfig | Config, run_dir: str | Path | None = None) -> dict:
         torch.manual_seed(config.seed)
         env = SwarmEnv(env_cfg, env_maps, min(config.eval.num_envs, maps.num_maps), device, seed=config.seed)
         policy = PolicyController(model, greedy=mode == "greedy", shield=config.eval.shield,
-                                  avoid_revisits=config.eval.avoid_revisits, stack_descend=config.eval.stack_descend)
+                                  avoid_revisits=config.eval.avoid_revisits, stack_descend=config.eval.stack_descend,
+                                  hold_hand_off=config.eval.hold_hand_off)
         recorder = Recorder(policy, maps.num_maps, env.max_steps, device)
         closed = summarize_episodes(run_episodes(env, recorder, maps.num_maps))
         env = SwarmEnv(env_cfg, env_maps, min(config.eval.num_envs, maps.num_maps), device, seed=config.seed)
