@@ -2,8 +2,9 @@
 files of experiments/flow_grid.sh under experiments/results/flow/grid/ (nothing typed by hand):
 `python experiments/flow_report.py` prints them, `--write` puts the headline into flow.md, the shipped models'
 table and the full tables into flow/appendix.md (between their markers), and draws
-experiments/figures/flow_dose_SETTING.png (the delivered fraction against each intensity, one line per controller,
-with its 95% interval over the maps) and experiments/figures/flow_field_vessels.png."""
+experiments/figures/flow_dose_SETTING.png (the delivered fraction against each intensity, one line per controller
+of FIGURE's selection, with its 95% interval over the maps; flow_dose_SETTING_all.png: every controller) and
+experiments/figures/flow_field_vessels.png."""
 
 from __future__ import annotations
 
@@ -41,6 +42,24 @@ LABELS = {"none": "none", "f0.25": "flow 0.25", "f0.5": "flow 0.5", "f1": "flow 
           "b0.1": "Brownian 0.1", "b0.2": "Brownian 0.2", "a0.1": "actuation 0.1",
           "b0.1f0.5": "Brownian 0.1 + flow 0.5"}
 HEADLINE_LEVELS = ("none", "b0.1f0.5", "f1", "b0.2", "a0.1")
+# the headline figure's controllers: the plan made once, the replanning oracle, the strongest classical trackers
+# with and without the drift model, and each learned controller as reported (every one: the _all figure)
+FIGURE = ("oracle", "oracle_mpc", "static_shortest_path", "drift_track", "drift_track_blind", "nav_scale",
+          "nav_scale_no_hold")
+# the trained levers drawn there, each as reported: PPO and the clone of oracle_mpc under their rules, the clone
+# of drift_track with no rules (as its teacher runs); sampled
+FIGURE_LEVERS = {"": False, "mpc1": False, "track1": True}  # lever -> run with no rules
+
+
+def in_figure(setting: Path, name: str) -> bool:
+    """Whether a controller of `setting` has its line in the headline figure (FIGURE, FIGURE_LEVERS)."""
+    if name in CONTROLLERS:
+        return name in FIGURE
+    base = setting.name.removesuffix("_corner").removesuffix("_against") + "_"
+    bare = name.removesuffix(GREEDY).removesuffix(NO_RULES)
+    lever = bare[len(base):].rsplit("seed", 1)[0].rstrip("_")
+    return (lever in FIGURE_LEVERS and not name.endswith(GREEDY)
+            and name.endswith(NO_RULES) == FIGURE_LEVERS[lever])
 AXES = {"flow": "flow strength (env.flow_strength)", "brownian": "Brownian (env.brownian)",
         "actuation": "actuation error (env.actuation_error)"}
 
@@ -173,18 +192,20 @@ def seed_groups(setting: Path) -> dict[str, list[str]]:
     return groups
 
 
-def figure(setting: Path, path: Path) -> None:
-    """Delivered fraction against each intensity (three panels), one line per controller: a controller's 95%
-    interval over the maps, or a trained lever's mean over its seeds with their range."""
+def figure(setting: Path, path: Path, every: bool = False) -> None:
+    """Delivered fraction against each intensity (three panels), one line per controller (`in_figure`'s, or
+    `every` one): a controller's 95% interval over the maps, or a trained lever's mean over its seeds with their
+    range."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import numpy as np
 
-    groups = seed_groups(setting)
-    palette = plt.cm.tab20(np.linspace(0, 1, 20))
-    colours = {label: palette[i % 20] for i, label in enumerate(groups)}
+    groups = {label: members for label, members in seed_groups(setting).items()
+              if every or in_figure(setting, members[0])}
+    palette = plt.cm.tab20(np.linspace(0, 1, 20)) if len(groups) > 10 else plt.cm.tab10(np.linspace(0, 1, 10))
+    colours = {label: palette[i % len(palette)] for i, label in enumerate(groups)}
     fig, axes = plt.subplots(1, 3, figsize=(17, 4.6), sharey=True)
     for ax, (axis, title) in zip(axes, AXES.items(), strict=True):
         for label, members in groups.items():
@@ -205,15 +226,18 @@ def figure(setting: Path, path: Path) -> None:
                 hi = [max(d["mean"] for d in ds) - y for y, ds in zip(ys, doses, strict=True)]
             trained = members[0] not in CONTROLLERS  # trained under drift: solid and thicker
             seeds = f" ({len(runs)} seeds)" if len(runs) > 1 else ""
-            ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", ms=4, capsize=3, linestyle="-" if trained else "--",
+            gaps = len(levels) < 1 + sum(a == axis for a, _ in LEVELS.values())  # no line across a level not run
+            ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", ms=4, capsize=3,
+                        linestyle="none" if gaps else "-" if trained else "--",
                         lw=2.2 if trained else 1.2, color=colours[label], label=label.replace("`", "") + seeds)
         ax.set_xlabel(title)
         ax.set_ylim(-0.02, 1.02)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("delivered fraction (dose)")
     axes[-1].legend(fontsize=8, loc="center left", bbox_to_anchor=(1.02, 0.5))
-    fig.suptitle(f"{setting.name}: the dose against each perturbation, one at a time (95% intervals over the maps; "
-                 "a trained lever's seeds: their mean and range)")
+    chosen = "every controller" if every else "the main controllers"
+    fig.suptitle(f"{setting.name}, {chosen}: the dose against each perturbation, one at a time (95% intervals over "
+                 "the maps; a trained lever's seeds: their mean and range)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -288,6 +312,7 @@ def main() -> None:
     for setting in settings:  # a figure where the grid has its one-at-a-time levels
         if len({p.stem for p in setting.glob("*/*.json")} - {"none", "b0.1f0.5"}) >= 3:
             figure(setting, FIGURES / f"flow_dose_{setting.name}.png")
+            figure(setting, FIGURES / f"flow_dose_{setting.name}_all.png", every=True)
     flow_field_figure(FIGURES / "flow_field_vessels.png")
 
 
