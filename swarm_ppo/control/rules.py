@@ -52,8 +52,8 @@ def track_descent(env) -> torch.Tensor:
     lowest action index. On a stack every particle has the same values, so this is `stack_descent`'s unshielded
     action; where a drift has split the stack it delivers one particle at a time (StaticShortestPath's idea,
     docs/baselines.md), which never stalls where the particles pull apart. It takes no shield: the tracked particle
-    often has to pass where another is pinned at a wall (nav_scale.pt at Brownian 0.1 on 20^3 vessels delivers 0.60
-    of its swarm with the shield kept in the tracking, 1.00 without; experiments/flow.md)."""
+    often has to pass where another is pinned at a wall (nav_scale.pt at Brownian 0.1 on 20^3 vessels, 3 particles,
+    delivers 0.60 of the swarm with the shield kept in the tracking, 1.00 without; docs/baselines.md)."""
     dest, hit = env.successors(env.positions[:, :, None, :], env.map_index, env.moves)  # (B, P, A, 3), (B, P, A)
     value = env.cost_at(dest) + env.cfg.potential_collision_cost * hit  # (B, P, A)
     active = ~env.delivered  # (B, P)
