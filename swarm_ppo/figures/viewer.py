@@ -526,7 +526,11 @@ setCutRange();
 fillObstacles();
 fillStep(0);
 gd = $("swarm-viewer-plot");
-Plotly.newPlot(gd, data, layout, {displaylogo: false, responsive: true}).then(() => {
+// plotly draws a 3D scene at twice the screen's resolution by default (for sharp image export); at the screen's
+// own, a 1x screen's scene is a quarter of the pixels, which a software WebGL (SwiftShader) draws ~0.9 s sooner
+// at load (docs/performance.md), its edges still smoothed by the context's antialiasing
+const pixelRatio = Math.min(Math.max(window.devicePixelRatio || 1, 1), 4);  // plotly's bounds for it
+Plotly.newPlot(gd, data, layout, {displaylogo: false, responsive: true, plotGlPixelRatio: pixelRatio}).then(() => {
   linkCameras();
   V.step = 0;
   V.ready = true;
