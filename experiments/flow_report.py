@@ -32,7 +32,8 @@ CONTROLLERS = {"oracle": "oracle, planned once (blind)", "oracle_mpc": "oracle r
 # SETTING_LEVER_seedN_no_rules: the same run with no decision-time rule (RULES=none flow_grid.sh), ..._greedy: greedy
 LEVERS = {"": "PPO under drift", "mpc1": "clone of `oracle_mpc`, 1 DAgger round",
           "mpc3": "clone of `oracle_mpc`, 3 DAgger rounds",
-          "track1": "clone of `drift_track`, 1 DAgger round", "track3": "clone of `drift_track`, 3 DAgger rounds"}
+          "track1": "clone of `drift_track`, 1 DAgger round", "track3": "clone of `drift_track`, 3 DAgger rounds",
+          "ft_track1": "clone of `drift_track` fine-tuned by PPO"}
 NO_RULES, GREEDY = "_no_rules", "_greedy"  # suffixes of a trained run evaluated with no rule, greedy
 # level name -> (axis, intensity); "none" is every axis' 0
 LEVELS = {"none": (None, 0.0), "f0.25": ("flow", 0.25), "f0.5": ("flow", 0.5), "f1": ("flow", 1.0),
@@ -47,8 +48,8 @@ HEADLINE_LEVELS = ("none", "b0.1f0.5", "f1", "b0.2", "a0.1")
 FIGURE = ("oracle", "oracle_mpc", "static_shortest_path", "drift_track", "drift_track_blind", "nav_scale",
           "nav_scale_no_hold")
 # the trained levers drawn there, each as reported: PPO and the clone of oracle_mpc under their rules, the clone
-# of drift_track with no rules (as its teacher runs); sampled
-FIGURE_LEVERS = {"": False, "mpc1": False, "track1": True}  # lever -> run with no rules
+# of drift_track and its PPO fine-tune with no rules (as their teacher runs); sampled
+FIGURE_LEVERS = {"": False, "mpc1": False, "track1": True, "ft_track1": True}  # lever -> run with no rules
 
 
 def in_figure(setting: Path, name: str) -> bool:

@@ -116,6 +116,7 @@ def test_runs_of_other_configurations_or_twice_are_refused(tmp_path, capsys):
     # seeds, logging, the data set file generate writes, the length of the run: still one configuration
     same = Config(seed=7)
     same.data.seed, same.data.out, same.logger.progress, same.ppo.total_episodes = 3, "elsewhere.npz", False, 10
+    same.ppo.init_policy = "imitated_seed7/policy.pt"  # a fine-tune's seed starts from its own seed's clone
     assert summarize_runs([base, write_run(tmp_path / "same", 3, config=same)])["n"] == 2
     other = Config(seed=8)
     other.model.value_head, other.ppo.learning_rate = "linear", 1e-3

@@ -2,6 +2,7 @@
 imitates them, and the written policy is one that evaluate reads."""
 
 import dataclasses
+import hashlib
 import json
 import subprocess
 import sys
@@ -15,6 +16,8 @@ from swarm_ppo.control.baselines import OracleController
 from swarm_ppo.core.config import ConfigError, validate
 from swarm_ppo.env.swarm import SwarmEnv
 from swarm_ppo.evaluation.evaluate import evaluate
+from swarm_ppo.learn import checkpoint
+from swarm_ppo.learn.checkpoint import CheckpointError
 from swarm_ppo.learn.imitate import (
     drive,
     imitate,
@@ -178,6 +181,51 @@ def test_bad_imitation_settings_fail_in_one_line(override, needle, tmp_path):
 
 
 TARGETS = ["experiment=target1", "data.num_maps=30", "ppo.num_envs=8", "logger.progress=false"]
+
+
+def test_ppo_starts_from_an_imitated_actor_and_warms_its_critic_up(tmp_path):
+    """ppo.init_policy loads the fitted network; during ppo.critic_warmup_iterations only the critic moves, after
+    them everything does."""
+    from swarm_ppo.learn.train import train
+
+    imitate(compose_config(*TARGETS, "imitate.episodes=16", "imitate.epochs=2"), tmp_path / "bc")
+    fitted = checkpoint.load(tmp_path / "bc" / "policy.pt")["model"]
+    smoke = [*TARGETS, f"ppo.init_policy={tmp_path}/bc/policy.pt", "ppo.rollout_steps=8", "ppo.epochs=1",
+             "ppo.minibatches=2", "logger.checkpoint_every_iterations=1"]
+
+    def moved(state):
+        return {name for name, w in state.items() if not torch.equal(w, fitted[name])}
+    train(compose_config(*smoke, "ppo.critic_warmup_iterations=1", "ppo.total_episodes=1"), tmp_path / "warm")
+    after_one = checkpoint.load(tmp_path / "warm" / "checkpoints" / "iter000001.pt")["model"]
+    assert moved(after_one) == {name for name in fitted if name.startswith("critic.")}
+    train(compose_config(*smoke, "ppo.total_episodes=1"), tmp_path / "cold")
+    assert moved(checkpoint.load(tmp_path / "cold" / "checkpoints" / "iter000001.pt")["model"]) == set(fitted)
+    # The run records the bytes it started from; a resume never reads the file, so it goes on without it.
+    record = json.loads((tmp_path / "warm" / "init_policy.json").read_text())
+    policy = tmp_path / "bc" / "policy.pt"
+    assert record == {"init_policy": str(policy.resolve()), "sha256": hashlib.sha256(policy.read_bytes()).hexdigest()}
+    policy.unlink()
+    summary = train(compose_config(*smoke, "ppo.critic_warmup_iterations=1", "ppo.total_episodes=2",
+                                   f"resume={tmp_path / 'warm'}"))  # the same command line, longer
+    assert summary["episodes"] >= 2
+
+
+def test_a_policy_of_another_network_is_refused_before_training_starts(tmp_path):
+    from swarm_ppo.learn.train import train
+
+    imitate(compose_config(*TARGETS, "imitate.episodes=8", "imitate.epochs=1"), tmp_path / "bc")
+    r = subprocess.run([sys.executable, "-m", "swarm_ppo.train", *TARGETS, "model.feature_dim=32",
+                        f"ppo.init_policy={tmp_path}/bc/policy.pt", f"hydra.run.dir={tmp_path}/run"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "model.feature_dim: checkpoint 64 vs run 32" in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
+    with pytest.raises(CheckpointError, match=r"model.value_head: checkpoint linear vs run tanh"):
+        train(compose_config(*TARGETS, "model.value_head=tanh", f"ppo.init_policy={tmp_path}/bc/policy.pt"),
+              tmp_path / "run")
+    assert not (tmp_path / "run").exists()
+    with pytest.raises(ConfigError, match=r"^ppo.init_policy=\S+/gone.pt: no such checkpoint or policy file$"):
+        train(compose_config(*TARGETS, f"ppo.init_policy={tmp_path}/gone.pt"), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 def test_labels_with_random_targets_keep_each_episodes_target_and_view():

@@ -194,6 +194,7 @@ def test_checkpoint_from_other_config_is_refused(tmp_path):
     ("env.num_particles=28", "exceeds the 27 cells"),
     ("data.min_obstacle_size=4", "data.min_obstacle_size=4 must be <= data.max_obstacle_size=3"),
     ("ppo.minibatches=7", "ppo.minibatches=7 must divide"),
+    ("ppo.critic_warmup_iterations=-1", "ppo.critic_warmup_iterations=-1 must be >= 0"),
     ("ppo.stack_descend=true", "ppo.stack_descend=true hands stacks to the descent of the field the ego views show: it "
                                "needs env.obs=ego (got env.obs=paper)"),
 ])
@@ -213,15 +214,14 @@ def test_a_checkpoint_without_env_state_is_refused_for_resume_in_one_line(tmp_pa
 
 
 def test_a_checkpoint_from_before_the_fine_tune_keys_left_resumes_the_same_run(tmp_path):
-    """A training checkpoint written before ppo.init_policy, ppo.critic_warmup_iterations, ppo.init_kl_coef,
-    ppo.clip_value_loss and imitate.expert left the code holds them at their off values, and an "initial_model"
-    entry (None): it resumes exactly as today's checkpoint of the same run does. One that used a key is refused."""
+    """A training checkpoint written before ppo.init_kl_coef, ppo.clip_value_loss and imitate.expert left the code
+    holds them at their off values, and an "initial_model" entry (None): it resumes exactly as today's checkpoint
+    of the same run does. One that used a key is refused."""
     common = ["experiment=exp1", *SMOKE, "logger.tensorboard=false"]
     train(compose_config(*common), tmp_path / "new")
     shutil.copytree(tmp_path / "new", tmp_path / "old")
     state = {k: v for k, v in checkpoint.load(tmp_path / "new").items() if k not in ("format", "version")}
-    state["config"]["ppo"].update(init_policy=None, critic_warmup_iterations=0, init_kl_coef=0.0,
-                                  clip_value_loss=False)
+    state["config"]["ppo"].update(init_kl_coef=0.0, clip_value_loss=False)
     state["config"]["imitate"]["expert"] = "oracle"
     state["initial_model"] = None
     checkpoint.save(state, tmp_path / "old" / "checkpoints" / checkpoint.LATEST)

@@ -157,6 +157,12 @@ class PPOConfig:
     max_grad_norm: float = 0.5  # global gradient-norm clip (ours)
     normalize_advantages: bool = True  # per minibatch (ours)
     normalize_rewards: bool = True  # "The rewards are normalized" (§4.1): running return scale
+    # Start from the network of a checkpoint or policy file (ours), e.g. the actor `python -m swarm_ppo.imitate`
+    # fitted to a teacher; checked like evaluation's (the network's keys must match). A resume keeps its own weights.
+    init_policy: str | None = None
+    # The first N iterations fit the critic alone, actor and features kept (ours): imitation fits no critic, and an
+    # initial actor is not to be updated against advantages from an untrained one.
+    critic_warmup_iterations: int = 0
     # Train under the one-step shield (ours; eval.shield's rule, swarm_ppo/shield.py): actions are sampled among the
     # safe ones and the update masks the same actions, so the ratio and entropy are those of the policy that acted.
     shield: bool = False
@@ -415,6 +421,8 @@ def validate(cfg: Config | DictConfig) -> Config:
     _positive("data.num_maps", d.num_maps)
     for key in ("episodes", "dagger_episodes", "epochs", "batch_size", "oracle_budget", "learning_rate"):
         _positive(f"imitate.{key}", getattr(cfg.imitate, key))
+    if p.critic_warmup_iterations < 0:
+        raise ConfigError(f"ppo.critic_warmup_iterations={p.critic_warmup_iterations} must be >= 0")
     if cfg.imitate.dagger_rounds < 0:
         raise ConfigError(f"imitate.dagger_rounds={cfg.imitate.dagger_rounds} must be >= 0")
     _choice("imitate.labels", cfg.imitate.labels, IMITATION_LABELS)

@@ -26,8 +26,9 @@ FINAL_METRICS = ("reached_all_rate", "collision_free_rate", "collisions", "episo
                  "loss_total")
 # Keys runs of one configuration may differ in: the seeds, and what changes neither the algorithm nor its
 # inputs (how long and where a run ran, how it logged; what training never reads). Unequal logging is
-# reported by the block check of load_runs.
-MAY_DIFFER = ("seed", "data.seed", *RESUME_MAY_CHANGE, *NOT_READ_BY_TRAINING)
+# reported by the block check of load_runs. ppo.init_policy: each seed of a fine-tune starts from its own seed's
+# clone.
+MAY_DIFFER = ("seed", "data.seed", "ppo.init_policy", *RESUME_MAY_CHANGE, *NOT_READ_BY_TRAINING)
 LABELS = {"reached_all_rate": "reached-all rate", "collision_free_rate": "collision-free rate",
           "collisions": "collisions per block", "episode_length": "episode length", "reward_mean": "episode reward",
           "loss_total": r"loss $L^{CLIP+VF+S}$"}

@@ -49,8 +49,8 @@ NOT_READ_BY_TRAINING = ("data.out", "data.overwrite", "eval.", "imitate.", "expe
 # then stores them. At the value that meant "off" they are dropped; a checkpoint that used one is refused with the
 # commit that still runs it.
 REMOVED_KEYS = {"env.potential": "sum", "env.ego_position": False, "env.ego_swarm": False, "env.ego_others": False,
-                "model.ego_actor": "pooled", "ppo.init_policy": None, "ppo.critic_warmup_iterations": 0,
-                "ppo.init_kl_coef": 0.0, "ppo.clip_value_loss": False, "imitate.expert": "oracle"}
+                "model.ego_actor": "pooled", "ppo.init_kl_coef": 0.0, "ppo.clip_value_loss": False,
+                "imitate.expert": "oracle"}
 REMOVED_AT = "62b96b5"  # the last commit with every key of REMOVED_KEYS
 
 

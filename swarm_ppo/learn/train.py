@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import json
 import logging
 import math
@@ -35,9 +36,9 @@ from tqdm import tqdm
 from swarm_ppo.control.rules import stack_descent
 from swarm_ppo.control.shield import mask_unsafe, safe_actions
 from swarm_ppo.core import process
-from swarm_ppo.core.atomic import LockedError, exclusive_lock, strict_json
+from swarm_ppo.core.atomic import LockedError, atomic_write, exclusive_lock, strict_json
 from swarm_ppo.core.cli import CONFIG_DIR, Stopped, compose_config, given_keys, hydra_entry, hydra_value, unwritable
-from swarm_ppo.core.config import Config, TrainingError, dotted_leaves, validate
+from swarm_ppo.core.config import Config, ConfigError, TrainingError, dotted_leaves, validate
 from swarm_ppo.core.sections import Sections
 from swarm_ppo.env.swarm import SwarmEnv
 from swarm_ppo.learn import checkpoint, model, precision
@@ -122,6 +123,8 @@ class Trainer:
         self.model = model.build(config.model, config.env, self.maps.size, self.env.num_actions, config.compute)
         self.model.to(self.device)
         self.optimizer = torch.optim.Adam(self.model.parameters(), lr=p.learning_rate, eps=1e-5)
+        critic = {id(param) for param in self.model.critic.parameters()}
+        self.actor_side = [param for param in self.model.parameters() if id(param) not in critic]
         self.normalizer = ReturnNormalizer(p.num_envs, p.gamma, self.device)
         self.rollout = Rollout.allocate(p.rollout_steps, self.env, config.compute.rollout_storage,
                                         keep_safe=p.shield or p.stack_descend)
@@ -131,6 +134,11 @@ class Trainer:
         self.pending = torch.zeros(0, len(EPISODE_FIELDS), dtype=torch.float64)  # finished, not yet logged
         self.iteration = self.episodes = self.env_steps = self.metrics_lines = 0
         self.last_losses: dict[str, float] = {}
+
+    def start_from(self, initial: torch.nn.Module) -> None:
+        """ppo.init_policy: this run's network takes the weights of `initial` (`initial_policy`); the optimiser
+        starts fresh."""
+        self.model.load_state_dict(initial.state_dict())
 
     # ------------------------------------------------------------------ state for exact resume
     def state_dict(self) -> dict:
@@ -215,6 +223,7 @@ class Trainer:
         b_actions, b_log_probs = ro.actions.flatten(), ro.log_probs.flatten()
         b_values, b_adv, b_returns = ro.values.flatten(), advantages.flatten(), returns.flatten()
         b_safe = None if ro.safe is None else ro.safe.flatten(0, 1)
+        critic_only = self.iteration < p.critic_warmup_iterations  # ppo.critic_warmup_iterations
         batch = b_actions.numel()
         minibatch = batch // p.minibatches
         micro = self.config.compute.microbatch_size or minibatch
@@ -237,10 +246,14 @@ class Trainer:
                         part_terms = ppo_loss(logits, values, b_actions[part], b_log_probs[part], part_adv,
                                               b_returns[part], p)
                     with section("backward"):
-                        (share * part_terms.total).backward()  # gradients of the parts add up in .grad
+                        loss = p.value_coef * part_terms.value if critic_only else part_terms.total
+                        (share * loss).backward()  # gradients of the parts add up in .grad
                     for f in dataclasses.fields(part_terms):
                         terms[f.name] = terms.get(f.name, 0.0) + share * getattr(part_terms, f.name).detach()
                 with section("optimizer"):
+                    if critic_only:  # Adam skips parameters without a gradient: actor and features keep theirs
+                        for param in self.actor_side:
+                            param.grad = None
                     grad_norm = torch.nn.utils.clip_grad_norm_(self.model.parameters(), p.max_grad_norm)
                     # The one read-back per minibatch: a non-finite step must stop before it reaches the weights.
                     checked = torch.stack([terms["total"].float(), grad_norm.float()])
@@ -521,6 +534,20 @@ def resumed_config(config: Config, state: dict, path: Path, overrides: list[str]
     return validate(OmegaConf.merge(OmegaConf.structured(Config), merged))
 
 
+def initial_policy(config: Config) -> tuple[torch.nn.Module, dict]:
+    """ppo.init_policy of a fresh run: its network (checked against `config` by `load_policy`) and the record
+    of what it was (`init_policy.json`: the resolved file and its sha256). Only a fresh start reads the file, so
+    a resume goes on after it was moved or deleted."""
+    source = config.ppo.init_policy
+    try:
+        path = checkpoint.resolve(source)
+    except checkpoint.CheckpointError:
+        raise ConfigError(f"ppo.init_policy={source}: no such checkpoint or policy file") from None
+    network = checkpoint.load_policy(path, dataclasses.asdict(config))
+    log.info("network initialised from %s", path)
+    return network, {"init_policy": str(path.resolve()), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
+
+
 def check_same_maps(config: Config, state: dict, now: dict, run_dir: Path) -> None:
     """A resume continues on the maps the run trained on: refuse others, naming where they came from."""
     then = state.get("data_fingerprint")
@@ -552,10 +579,12 @@ def train(cfg: DictConfig | Config, run_dir: str | Path | None = None, overrides
     command line's, None: the whole `cfg`) may change."""
     started = time.perf_counter()
     config = validate(cfg)
-    state = None
+    state = initial = None
     if config.resume:
         path, state, run_dir = open_resume(config.resume)
         config = resumed_config(config, state, path, overrides)
+    elif config.ppo.init_policy:
+        initial, initial_record = initial_policy(config)
     if run_dir is None:
         from hydra.core.hydra_config import HydraConfig
 
@@ -571,12 +600,17 @@ def train(cfg: DictConfig | Config, run_dir: str | Path | None = None, overrides
     with run_lock(run_dir):
         if state is None:
             (run_dir / "config.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(config)))
+        if initial is not None:  # which bytes the run started from: the file at that path may be rewritten later
+            with atomic_write(run_dir / "init_policy.json") as f:
+                f.write(strict_json(initial_record, indent=1).encode())
         for stale in (run_dir / "checkpoints").glob(".*.tmp"):  # left by a write that was killed mid-way
             stale.unlink()
         trainer = Trainer(config, run_dir)
         if state is not None:
             check_same_maps(config, state, trainer.data_fingerprint, run_dir)
             trainer.load_state_dict(state)
+        elif initial is not None:
+            trainer.start_from(initial)
         return trainer.run(started)
 
 
@@ -598,6 +632,8 @@ def prepare(config: Config, overrides: list[str], argv: list[str]) -> list[str]:
             extra.append(f"hydra.run.dir={hydra_value(target)}")
         if Path(target).absolute() == run_dir.absolute() and "hydra.output_subdir" not in given:
             extra.append("hydra.output_subdir=null")
+    elif config.ppo.init_policy:  # a bad file is refused before Hydra makes the run directory
+        initial_policy(config)
     if target is not None and Path(target).is_dir():
         with run_lock(target):
             pass
