@@ -168,11 +168,12 @@ def test_bench_viewer_without_a_browser_says_how_to_get_one(capsys, monkeypatch,
 
 @pytest.mark.browser
 def test_bench_viewer_measures_the_page_the_viewer_writes(capsys, tmp_path):
-    """`bench viewer` times loads of the same file the viewer writes for its seeded walk: its size is that file's."""
+    """`bench viewer` times loads of the same file the viewer writes for its seeded walk: its size is that file's;
+    --double-resolution times the same page at plotly's default resolution beside it."""
     if browser.find_chromium() is None:
         pytest.skip("no chromium on PATH: `apt-get install chromium` (Debian; .ci/run does) or set SWARM_CHROMIUM")
     pytest.importorskip("playwright.sync_api", reason="the dev extra's playwright is not installed")
-    main(["viewer", "--size", "8", "--particles", "3", "--steps", "12", "--loads", "2"])
+    main(["viewer", "--size", "8", "--particles", "3", "--steps", "12", "--loads", "2", "--double-resolution"])
     result = json.loads(capsys.readouterr().out)
     env_cfg = EnvConfig(num_particles=3, max_steps=12)
     maps = generate(DataConfig(size=[8, 8, 8], generator="rooms"), env_cfg, seed=0, num_maps=1)
@@ -182,3 +183,4 @@ def test_bench_viewer_measures_the_page_the_viewer_writes(capsys, tmp_path):
     path = viewer.viewer_page([("random walk", episode)], env_cfg).write(tmp_path / "episode.html")
     assert result["file_mb"] == round(path.stat().st_size / 1e6, 3) and result["steps"] == 12
     assert len(result["load_seconds"]) == 2 and all(s > 0 for s in result["load_seconds"])
+    assert len(result["double_resolution"]["load_seconds"]) == 2 and "full_bundle" not in result

@@ -286,6 +286,21 @@ def test_the_viewer_renders_offline_and_shows_the_envs_positions(browser, small,
 
 
 @pytest.mark.browser
+def test_the_scene_is_drawn_at_the_screens_own_resolution(browser, small, tmp_path):
+    """The 3D scene's canvas holds one pixel per device pixel: its backing store is its CSS size times the screen's
+    device pixel ratio (plotly's default would be twice that on every screen)."""
+    runs, env_cfg = small
+    path = viewer.viewer_page(runs, env_cfg).write(tmp_path / "episode.html")
+    for scale in (1, 2):
+        page, _, refused, errors, _ = browser_tools.open_viewer(browser, path, scale=scale)
+        assert errors == [] and refused == []
+        width, css_width = page.evaluate("() => { const c = document.querySelector('#swarm-viewer-plot canvas');"
+                                         " return [c.width, c.clientWidth]; }")
+        assert css_width > 100 and width == round(css_width * scale), (scale, width, css_width)
+        page.close()
+
+
+@pytest.mark.browser
 def test_a_40_cubed_episode_of_400_steps_is_small_and_shows_the_envs_positions(browser, tmp_path, capsys):
     env_cfg = EnvConfig(num_particles=10, max_steps=400)
     maps = generate(DataConfig(size=[40, 40, 40], generator="rooms"), env_cfg, seed=0, num_maps=1)

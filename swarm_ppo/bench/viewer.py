@@ -2,7 +2,8 @@
 headless Chromium (issue 46: one 40^3 episode of 10 particles over 400 steps under 10 MB and 3 s). The episode is a
 seeded random walk on a generated map (the browser test's); the file is loaded --loads times in one browser, each
 in a fresh page, and a load is the time from navigation until the viewer says it is ready (meshes built, step 0
-drawn); with --full-bundle the same page with plotly's full bundle is loaded too, alternating. SwiftShader
+drawn); with --full-bundle the same page with plotly's full bundle is loaded too, alternating, and with
+--double-resolution the same page drawing its scene at twice the screen's resolution (plotly's default). SwiftShader
 renders WebGL on the CPU, so the time depends on what else runs: the JSON gives the load average
 before the first load. Needs the `dev` extra's playwright and a chromium (`apt-get install chromium`, or
 $SWARM_CHROMIUM)."""
@@ -33,6 +34,9 @@ def add_arguments(parser) -> None:
     parser.add_argument("--full-bundle", action="store_true",
                         help="also load the same page with plotly's full bundle instead of the 3D-only one the viewer "
                              "embeds, alternating with it, side by side")
+    parser.add_argument("--double-resolution", action="store_true",
+                        help="also load the same page drawing its 3D scene at plotly's default of twice the screen's "
+                             "resolution instead of the screen's own, alternating with it")
 
 
 def random_walk(seed: int):
@@ -59,6 +63,10 @@ def bench(args) -> dict:
         from plotly.offline import get_plotlyjs
 
         pages["full_bundle"] = page.replace(viewer.plotly_bundle(), get_plotlyjs(), 1)
+    if args.double_resolution:
+        pages["double_resolution"] = page.replace(viewer.PIXEL_RATIO_OPTION, "plotGlPixelRatio: 2", 1)
+        if pages["double_resolution"] == page:
+            raise ValueError(f"the viewer page has no {viewer.PIXEL_RATIO_OPTION!r} to replace")
     with tempfile.TemporaryDirectory() as tmp:
         paths = {name: Path(tmp) / f"{name}.html" for name in pages}
         for name, path in paths.items():
@@ -83,8 +91,7 @@ def bench(args) -> dict:
            "file_mb": sizes["viewer"], "load_seconds": [round(s, 3) for s in seconds["viewer"]],
            "load_median_s": round(statistics.median(seconds["viewer"]), 3),
            "load_average_before": round(load_average, 2)}
-    if args.full_bundle:
-        out["full_bundle"] = {"file_mb": sizes["full_bundle"],
-                              "load_seconds": [round(s, 3) for s in seconds["full_bundle"]],
-                              "load_median_s": round(statistics.median(seconds["full_bundle"]), 3)}
+    for variant in pages.keys() - {"viewer"}:
+        out[variant] = {"file_mb": sizes[variant], "load_seconds": [round(s, 3) for s in seconds[variant]],
+                        "load_median_s": round(statistics.median(seconds[variant]), 3)}
     return out

@@ -25,11 +25,11 @@ def launch(playwright, chromium: str):
     return playwright.chromium.launch(executable_path=chromium, headless=True, args=CHROMIUM_ARGS)
 
 
-def open_viewer(browser, path: Path, timeout_ms: int = 60_000):
-    """Load the viewer file from disk with every other request refused. Returns the page, the requests made, the
-    requests refused, the page's errors and the seconds from navigation until the viewer says it is ready (meshes
-    built, step 0 drawn)."""
-    page = browser.new_page(viewport={"width": 1400, "height": 800})
+def open_viewer(browser, path: Path, timeout_ms: int = 60_000, scale: float = 1):
+    """Load the viewer file from disk with every other request refused, on a screen of `scale` device pixels per
+    CSS pixel. Returns the page, the requests made, the requests refused, the page's errors and the seconds from
+    navigation until the viewer says it is ready (meshes built, step 0 drawn)."""
+    page = browser.new_page(viewport={"width": 1400, "height": 800}, device_scale_factor=scale)
     requests, refused, errors = [], [], []
 
     def offline(route):

@@ -40,6 +40,7 @@ LAYERS = (("obstacles", "obstacles"), ("path", "optimal path"), ("target", "targ
 FLOW_LAYER = ("flow", "flow")  # a layer only where an episode has a flow field
 FLOW_CONES = 1500
 PLOT_ID = "swarm-viewer-plot"
+PIXEL_RATIO_OPTION = "plotGlPixelRatio: pixelRatio"  # the page's resolution option (bench viewer --double-resolution)
 
 
 @dataclass(repr=False)
@@ -530,10 +531,10 @@ gd = $("swarm-viewer-plot");
 // own, a 1x screen's scene is a quarter of the pixels, which a software WebGL (SwiftShader) draws ~0.9 s sooner
 // at load (docs/performance.md), its edges still smoothed by the context's antialiasing
 const pixelRatio = Math.min(Math.max(window.devicePixelRatio || 1, 1), 4);  // plotly's bounds for it
-Plotly.newPlot(gd, data, layout, {displaylogo: false, responsive: true, plotGlPixelRatio: pixelRatio}).then(() => {
+Plotly.newPlot(gd, data, layout, {displaylogo: false, responsive: true, PIXEL_RATIO_OPTION}).then(() => {
   linkCameras();
   V.step = 0;
   V.ready = true;
 });
 })();
-"""
+""".replace("PIXEL_RATIO_OPTION", PIXEL_RATIO_OPTION)
