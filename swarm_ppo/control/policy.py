@@ -53,5 +53,6 @@ class PolicyController:
         if self.handed_off is None or len(self.handed_off) != env.num_envs:
             self.handed_off = torch.zeros(env.num_envs, dtype=torch.bool, device=env.device)
         self.handed_off = (self.handed_off & (env.steps > 0)) | stacked  # a new episode starts with the network
-        tracked = torch.where(self.handed_off & ~stacked, track_descent(env), actions)
+        split = self.handed_off & ~stacked  # handed off, then split by a drift (never without one: skip the work)
+        tracked = torch.where(split, track_descent(env), actions) if split.any() else actions
         return torch.where(stacked, descent, tracked)
