@@ -19,7 +19,7 @@ import numpy as np
 from swarm_ppo.core.atomic import atomic_write
 from swarm_ppo.core.config import dotted_leaves
 from swarm_ppo.core.stats import mean_t_halfwidth
-from swarm_ppo.figures.curves import draw_band, read_metrics, running_mean, stack
+from swarm_ppo.figures.curves import draw_band, episode_ticks, read_metrics, running_mean, stack
 from swarm_ppo.learn.checkpoint import NOT_READ_BY_TRAINING, RESUME_MAY_CHANGE, saved_config
 
 FINAL_METRICS = ("reached_all_rate", "collision_free_rate", "collisions", "episode_length", "reward_mean",
@@ -149,8 +149,8 @@ def markdown_table(summary: dict) -> str:
 
 
 def aggregate_figure(run_dirs: list[str | Path], window: int = 10, title: str | None = None):
-    """One panel per final metric: mean over runs per block with a 95% band; the reward also with its
-    running mean over `window` blocks, as in the paper's Fig. 2."""
+    """One panel per final metric: mean over runs per block with a 95% band, and its running mean over `window`
+    blocks (the paper's Fig. 2 draws the reward so; the rates of 100-episode blocks are as noisy)."""
     from matplotlib.figure import Figure
 
     runs = load_runs(run_dirs)
@@ -159,10 +159,10 @@ def aggregate_figure(run_dirs: list[str | Path], window: int = 10, title: str | 
     for ax, key in zip(axes, FINAL_METRICS, strict=True):
         episodes, values = stack(runs, key)
         mean = draw_band(ax, episodes, values, LABELS[key], "tab:blue")
-        if key == "reward_mean":
-            ax.plot(episodes, running_mean(mean, window), color="tab:orange", lw=1.3,
-                    label=f"running mean ({window} blocks)")
+        ax.plot(episodes, running_mean(mean, window), color="tab:orange", lw=1.3,
+                label=f"running mean ({window} blocks)")
         ax.set(xlabel="episode", title=LABELS[key])
+        episode_ticks(ax)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     n = len(runs)
