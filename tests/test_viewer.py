@@ -296,7 +296,9 @@ def test_the_scene_is_drawn_at_the_screens_own_resolution(browser, small, tmp_pa
         assert errors == [] and refused == []
         width, css_width = page.evaluate("() => { const c = document.querySelector('#swarm-viewer-plot canvas');"
                                          " return [c.width, c.clientWidth]; }")
-        assert css_width > 100 and width == round(css_width * scale), (scale, width, css_width)
+        # clientWidth is rounded to whole CSS pixels, so the backing store may differ by up to `scale` pixels;
+        # plotly's default would be twice the product
+        assert css_width > 100 and abs(width - css_width * scale) <= scale, (scale, width, css_width)
         page.close()
 
 
