@@ -91,7 +91,7 @@ def bench(args) -> dict:
            "file_mb": sizes["viewer"], "load_seconds": [round(s, 3) for s in seconds["viewer"]],
            "load_median_s": round(statistics.median(seconds["viewer"]), 3),
            "load_average_before": round(load_average, 2)}
-    for variant in pages.keys() - {"viewer"}:
+    for variant in [name for name in pages if name != "viewer"]:  # in the order they were loaded: stable JSON
         out[variant] = {"file_mb": sizes[variant], "load_seconds": [round(s, 3) for s in seconds[variant]],
                         "load_median_s": round(statistics.median(seconds[variant]), 3)}
     return out
