@@ -158,6 +158,36 @@ def full_tables(setting: Path, out: io.StringIO) -> None:
                   file=out)
 
 
+
+def clean_maps(setting: Path, out: io.StringIO, level: str = "b0.1f0.5", reference: str = "oracle_mpc") -> None:
+    """Where a clean delivery exists: on the maps where the replanning oracle delivered the whole swarm with no
+    control collision at `level`, what each controller did there (a trained lever's seeds: their mean). Whether a
+    controller's collisions are forced by the drift or are its own way of delivering."""
+    def episodes(name: str) -> dict:
+        return json.loads((setting / name / f"{level}.json").read_text())["rows"][0]["episodes"]
+
+    def clean(e: dict) -> list[bool]:
+        return [a == 1 and c == 0 for a, c in zip(e["reached_all"], e["collisions"], strict=True)]
+
+    oracle = clean(episodes(reference))
+    maps = [i for i, ok in enumerate(oracle) if ok]
+    print(f"On the {len(maps)} of {len(oracle)} maps where the replanning oracle delivers the whole swarm with no "
+          f"control collision ({LABELS[level]}):\n", file=out)
+    print("| controller | all delivered there | clean there | clean on every map | control collisions there "
+          "(median) |", file=out)
+    print("|---|---|---|---|---|", file=out)
+    labels = controllers_of(setting)
+    for label, members in seed_groups(setting).items():
+        if not all((setting / name / f"{level}.json").exists() for name in members):
+            continue
+        runs = [episodes(name) for name in members]
+        reached = sum(sum(e["reached_all"][i] for i in maps) for e in runs) / (len(runs) * len(maps))
+        there = sum(sum(clean(e)[i] for i in maps) for e in runs) / (len(runs) * len(maps))
+        anywhere = sum(sum(clean(e)) / len(clean(e)) for e in runs) / len(runs)
+        median = sorted(e["collisions"][i] for e in runs for i in maps)[len(runs) * len(maps) // 2]
+        title = f"{label}, {len(runs)} seeds" if len(runs) > 1 else labels[members[0]]
+        print(f"| {title} | {reached:.2f} | {there:.2f} | {anywhere:.3f} | {median:.0f} |", file=out)
+
 MODELS = HERE / "results" / "flow" / "models"
 MODEL_LEVELS = {"b0": "no drift", "b0.1": "Brownian 0.1", "b0.1f0.5": "Brownian 0.1 + flow 0.5"}
 
@@ -300,15 +330,16 @@ def flow_field_figure(path: Path, map_index: int = 1, strength: float = 0.5) -> 
 
 def main() -> None:
     settings = sorted(p for p in GRID.iterdir() if p.is_dir())
-    head, tables, models = io.StringIO(), io.StringIO(), io.StringIO()
+    head, where_clean, tables, models = io.StringIO(), io.StringIO(), io.StringIO(), io.StringIO()
     headline(GRID / "flow_vessels", head)
+    clean_maps(GRID / "flow_vessels", where_clean)
     models_table(models)
     for setting in settings:
         full_tables(setting, tables)
     if "--write" not in sys.argv:
-        print(head.getvalue(), models.getvalue(), tables.getvalue())
+        print(head.getvalue(), where_clean.getvalue(), models.getvalue(), tables.getvalue())
         return
-    write_blocks(REPORT, {"headline": head.getvalue()})
+    write_blocks(REPORT, {"headline": head.getvalue(), "clean": where_clean.getvalue()})
     write_blocks(APPENDIX, {"models": models.getvalue(), "tables": tables.getvalue()})
     for setting in settings:  # a figure where the grid has its one-at-a-time levels
         if len({p.stem for p in setting.glob("*/*.json")} - {"none", "b0.1f0.5"}) >= 3:

@@ -32,6 +32,18 @@ def pytest_configure(config):
         torch.set_num_threads(max(1, (os.cpu_count() or 1) // workers))
 
 
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    """The chromium the browser tests drive, and the dev extra's playwright that drives it; skipped without them."""
+    from swarm_ppo.figures import browser
+
+    path = browser.find_chromium()
+    if path is None:
+        pytest.skip("no chromium on PATH: `apt-get install chromium` (Debian; .ci/run does) or set SWARM_CHROMIUM")
+    pytest.importorskip("playwright.sync_api", reason="the dev extra's playwright is not installed")
+    return path
+
+
 def make_mapset(obstacles, paths, starts) -> MapSet:
     """A MapSet from explicit obstacle grids (N, X, Y, Z), path voxel lists and start sets (N, P, 3)."""
     obstacles = np.asarray(obstacles, dtype=bool)

@@ -11,7 +11,7 @@ from swarm_ppo.bench import env, train, variants
 from swarm_ppo.bench.__main__ import main
 from swarm_ppo.core.config import DataConfig, EnvConfig, ModelConfig
 from swarm_ppo.core.sections import Sections, exclusive
-from swarm_ppo.figures import browser, viewer
+from swarm_ppo.figures import viewer
 from swarm_ppo.figures.plot import rollout_trajectory
 from swarm_ppo.learn import precision
 from swarm_ppo.learn.model import ActorCritic
@@ -167,12 +167,9 @@ def test_bench_viewer_without_a_browser_says_how_to_get_one(capsys, monkeypatch,
 
 
 @pytest.mark.browser
-def test_bench_viewer_measures_the_page_the_viewer_writes(capsys, tmp_path):
+def test_bench_viewer_measures_the_page_the_viewer_writes(capsys, tmp_path, chromium):
     """`bench viewer` times loads of the same file the viewer writes for its seeded walk: its size is that file's;
     --double-resolution times the same page at plotly's default resolution beside it."""
-    if browser.find_chromium() is None:
-        pytest.skip("no chromium on PATH: `apt-get install chromium` (Debian; .ci/run does) or set SWARM_CHROMIUM")
-    pytest.importorskip("playwright.sync_api", reason="the dev extra's playwright is not installed")
     main(["viewer", "--size", "8", "--particles", "3", "--steps", "12", "--loads", "2", "--double-resolution"])
     result = json.loads(capsys.readouterr().out)
     env_cfg = EnvConfig(num_particles=3, max_steps=12)

@@ -195,11 +195,9 @@ def test_the_page_embeds_plotlys_3d_bundle_where_its_version_matches(monkeypatch
 
 # ---------------------------------------------------------------------------------------------- in a browser
 @pytest.fixture(scope="module")
-def browser():
-    chromium = browser_tools.find_chromium()
-    if chromium is None:
-        pytest.skip("no chromium on PATH: `apt-get install chromium` (Debian; .ci/run does) or set SWARM_CHROMIUM")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="the dev extra's playwright is not installed")
+def browser(chromium):
+    from playwright import sync_api
+
     with sync_api.sync_playwright() as playwright:
         instance = browser_tools.launch(playwright, chromium)
         yield instance
