@@ -33,7 +33,9 @@ CONTROLLERS = {"oracle": "oracle, planned once (blind)", "oracle_mpc": "oracle r
 LEVERS = {"": "PPO under drift", "mpc1": "clone of `oracle_mpc`, 1 DAgger round",
           "mpc3": "clone of `oracle_mpc`, 3 DAgger rounds",
           "track1": "clone of `drift_track`, 1 DAgger round", "track3": "clone of `drift_track`, 3 DAgger rounds",
-          "ft_track1": "clone of `drift_track` fine-tuned by PPO"}
+          "ft_track1": "clone of `drift_track` fine-tuned by PPO",
+          # flow_blobs: the clones of flow_blobs_against (trained against the flow) where the flow runs the other way
+          "againsttrack1": "clone of `drift_track` trained against the flow (`flow_blobs_against`), 1 DAgger round"}
 NO_RULES, GREEDY = "_no_rules", "_greedy"  # suffixes of a trained run evaluated with no rule, greedy
 # level name -> (axis, intensity); "none" is every axis' 0
 LEVELS = {"none": (None, 0.0), "f0.25": ("flow", 0.25), "f0.5": ("flow", 0.5), "f1": ("flow", 1.0),
@@ -48,17 +50,27 @@ HEADLINE_LEVELS = ("none", "b0.1f0.5", "f1", "b0.2", "a0.1")
 FIGURE = ("oracle", "oracle_mpc", "static_shortest_path", "drift_track", "drift_track_blind", "nav_scale",
           "nav_scale_no_hold")
 # the trained levers drawn there, each as reported: PPO and the clone of oracle_mpc under their rules, the clone
-# of drift_track and its PPO fine-tune with no rules (as their teacher runs); sampled
-FIGURE_LEVERS = {"": False, "mpc1": False, "track1": True, "ft_track1": True}  # lever -> run with no rules
+# of drift_track and its PPO fine-tune with no rules (as their teacher runs); sampled. lever -> run with no rules
+FIGURE_LEVERS = {"": False, "mpc1": False, "track1": True, "ft_track1": True, "againsttrack1": True}
+
+
+def lever_and_seed(setting: Path, name: str) -> tuple[str, str]:
+    """A trained run's lever and seed from its grid name, EXPERIMENT_[LEVER_]seedN[_no_rules][_greedy]. The grid
+    folder is the experiment's name, with _corner or _against where flow_grid.sh moved the target or the inlet
+    (flow_vessels_against: flow_vessels' runs) unless the experiment itself is named so (flow_blobs_against)."""
+    bare = name.removesuffix(GREEDY).removesuffix(NO_RULES)
+    base = setting.name + "_"
+    if not bare.startswith(base):
+        base = setting.name.removesuffix("_corner").removesuffix("_against") + "_"
+    lever, seed = bare[len(base):].rsplit("seed", 1)
+    return lever.rstrip("_"), seed
 
 
 def in_figure(setting: Path, name: str) -> bool:
     """Whether a controller of `setting` has its line in the headline figure (FIGURE, FIGURE_LEVERS)."""
     if name in CONTROLLERS:
         return name in FIGURE
-    base = setting.name.removesuffix("_corner").removesuffix("_against") + "_"
-    bare = name.removesuffix(GREEDY).removesuffix(NO_RULES)
-    lever = bare[len(base):].rsplit("seed", 1)[0].rstrip("_")
+    lever = lever_and_seed(setting, name)[0]
     return (lever in FIGURE_LEVERS and not name.endswith(GREEDY)
             and name.endswith(NO_RULES) == FIGURE_LEVERS[lever])
 AXES = {"flow": "flow strength (env.flow_strength)", "brownian": "Brownian (env.brownian)",
@@ -69,12 +81,11 @@ def controllers_of(setting: Path) -> dict[str, str]:
     """The controllers with results in a setting's folder, in report order, with their labels."""
     found = {p.name for p in setting.iterdir() if p.is_dir()}
     named = {k: v for k, v in CONTROLLERS.items() if k in found}
-    base = setting.name.removesuffix("_corner").removesuffix("_against") + "_"
-    for name in sorted(n for n in found if n.startswith(base) and "seed" in n):
-        bare = name.removesuffix(GREEDY).removesuffix(NO_RULES)
-        lever, seed = bare[len(base):].rsplit("seed", 1)
-        how = (", no rules" if bare + NO_RULES in name else "") + (", greedy" if name.endswith(GREEDY) else "")
-        named[name] = f"{LEVERS.get(lever.rstrip('_'), lever.rstrip('_'))}{how}, seed {seed}"
+    for name in sorted(n for n in found if n not in CONTROLLERS and "seed" in n):
+        lever, seed = lever_and_seed(setting, name)
+        how = (", no rules" if name.removesuffix(GREEDY).endswith(NO_RULES) else "") + \
+            (", greedy" if name.endswith(GREEDY) else "")
+        named[name] = f"{LEVERS.get(lever, lever)}{how}, seed {seed}"
     return named
 
 
