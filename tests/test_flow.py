@@ -351,3 +351,17 @@ def test_bench_flow_json(capsys):
         assert r["max_divergence"] <= 1e-6 and r["max_abs_pressure_difference_vs_spsolve"] <= 1e-9
         assert 0 < r["moving_share"] <= 1 and 0 <= r["toward_t_share"] <= 1
         assert r["spsolve_s_per_map"] > 0 and r["jacobi_cg_s_per_map"] > 0
+        assert "drift_cost_s_per_map" not in r
+
+
+def test_bench_flow_times_the_drift_aware_field_beside_the_deterministic_one(capsys):
+    """--drift-cost: drift_track's per-episode field and the deterministic one, on the same map and target."""
+    bench_main(["flow", "--sizes", "8", "--generators", "tunnels", "--maps", "2", "--repeats", "1", "--scipy-sizes",
+                "--drift-cost", "--brownian", "0.2", "--actuation-error", "0.1"])
+    result = json.loads(capsys.readouterr().out)
+    assert (result["brownian"], result["actuation_error"], result["moves"]) == (0.2, 0.1, "paper12")
+    (row,) = result["results"]
+    assert 0 < row["drift_cost_s_per_map"] <= row["drift_cost_s_max"] and row["deterministic_cost_s_per_map"] > 0
+    with pytest.raises(SystemExit):
+        bench_main(["flow", "--sizes", "8", "--drift-cost", "--brownian", "1.5"])
+    assert "--brownian and --actuation-error are probabilities" in capsys.readouterr().err

@@ -5,7 +5,11 @@ and, at the --scipy-sizes (one call per map: they are slow), the two alternative
 direct solve `spsolve` on the same linear system, assembled independently (assembly not timed; with the largest
 pressure difference to ours), and the same conjugate gradients preconditioned by Jacobi instead of multigrid
 (same system, same stopping test). What the field looks like: the share of free voxels that move, and of those
-the share whose carry offset points toward t (a positive sum of its components).
+the share whose carry offset points toward t (a positive sum of its components). With --drift-cost, what
+`drift_track` computes before an episode's first decision: the drift-aware cost-to-go of one random free target
+(`planning/drift_cost.py`, at --strength, --brownian and --actuation-error) beside the deterministic field
+(`distances`) that the ego views and `static_shortest_path` read, on the same map and target (issue 44's
+per-decision budget).
 """
 
 from __future__ import annotations
@@ -16,10 +20,13 @@ import time
 import numpy as np
 import torch
 
+from swarm_ppo.core.moves import move_set
 from swarm_ppo.evaluation.timing import machine, median_rate
 from swarm_ppo.maps.blobs import random_obstacles
 from swarm_ppo.maps.structured import structured_obstacles
 from swarm_ppo.planning import flow
+from swarm_ppo.planning.cost_to_go import distances
+from swarm_ppo.planning.drift_cost import drift_cost_to_go
 
 BLOB_DENSITY = (15, 1, 4, 20)  # exp2's maps (conf/data/room20.yaml): up to 15 blobs of 1-4 voxels per 20^3
 
@@ -39,6 +46,13 @@ def add_arguments(parser) -> None:
     parser.add_argument("--threads", type=int, default=torch.get_num_threads(),
                         help="torch threads (the velocity and the tables; the solve runs in scipy, on one core)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--drift-cost", action="store_true",
+                        help="also time the drift-aware cost-to-go of a random target beside the deterministic one")
+    parser.add_argument("--brownian", type=float, default=0.1, help="env.brownian of the drift-aware cost-to-go")
+    parser.add_argument("--actuation-error", type=float, default=0.0, help="its env.actuation_error")
+    parser.add_argument("--moves", default="paper12", help="its env.moves (flow_vessels': paper12)")
+    parser.add_argument("--collision-cost", type=float, default=100.0,
+                        help="its env.potential_collision_cost (flow_vessels': 100), in pass mode")
 
 
 def maps_of(generator: str, side: int, count: int, seed: int) -> np.ndarray:
@@ -53,10 +67,15 @@ def maps_of(generator: str, side: int, count: int, seed: int) -> np.ndarray:
 def bench(args) -> dict:
     if args.maps < 1 or min(args.sizes) < 2:
         raise ValueError("--maps must be >= 1 and --sizes >= 2")
+    if not (0 <= args.brownian <= 1 and 0 <= args.actuation_error <= 1):
+        raise ValueError("--brownian and --actuation-error are probabilities in [0, 1]")
+    move_set(args.moves)  # a one-line error for a move set that does not exist
     torch.set_num_threads(args.threads)
     rows = [_row(generator, side, args) for generator in args.generators for side in args.sizes]
+    drift = {"brownian": args.brownian, "actuation_error": args.actuation_error, "moves": args.moves,
+             "collision_cost": args.collision_cost} if args.drift_cost else {}
     return {"benchmark": "flow", "machine": machine(), "device": args.device, "inlet": args.inlet,
-            "strength": args.strength, "tol": flow.TOL, "repeats": args.repeats, "results": rows}
+            "strength": args.strength, "tol": flow.TOL, "repeats": args.repeats, **drift, "results": rows}
 
 
 def _sync(device: str) -> None:
@@ -68,7 +87,9 @@ def _row(generator: str, side: int, args) -> dict:
     grids = torch.from_numpy(maps_of(generator, side, args.maps, args.seed)).to(args.device)
     solve_s, tables_s, divergence, moving, toward = [], [], [], [], []
     direct_s, cg_s, difference = [], [], []
-    for grid in grids.split(1):
+    drift_s, deterministic_s = [], []
+    targets = np.random.default_rng(args.seed).integers(1 << 62, size=len(grids))  # one free voxel per map
+    for grid, draw in zip(grids.split(1), targets, strict=True):
         last: dict = {}  # what the timed calls computed, checked after timing
 
         def solve(grid=grid, last=last):
@@ -94,6 +115,15 @@ def _row(generator: str, side: int, args) -> dict:
             direct_s.append(seconds)
             difference.append(float((last["pressure"][0].cpu() - reference).abs().max()))
             cg_s.append(_time_jacobi_cg(*arrays))
+        if args.drift_cost:
+            free = torch.nonzero(~grid[0].flatten()).squeeze(1)
+            target = free[int(draw) % len(free)][None]
+            shifts = torch.from_numpy(move_set(args.moves)).to(args.device)
+            drift_s.append(1 / median_rate(lambda grid=grid, target=target, shifts=shifts, tables=last["tables"]:
+                drift_cost_to_go(grid, shifts, "pass", args.collision_cost, target, *tables, args.brownian,
+                                 args.actuation_error), 1, args.repeats))
+            deterministic_s.append(1 / median_rate(lambda grid=grid, target=target, shifts=shifts: distances(
+                grid, shifts, "pass", args.collision_cost, target), 1, args.repeats))
     med = statistics.median
     row = {"generator": generator, "size": side, "maps": len(grids),
            "free_share": round(float((~grids).float().mean()), 3),
@@ -102,6 +132,9 @@ def _row(generator: str, side: int, args) -> dict:
            "total_s_per_map": round(med(s + t for s, t in zip(solve_s, tables_s, strict=True)), 4),
            "max_divergence": max(divergence), "moving_share": round(med(moving), 3),
            "toward_t_share": round(med(toward), 3)}
+    if drift_s:
+        row.update(drift_cost_s_per_map=round(med(drift_s), 4), drift_cost_s_max=round(max(drift_s), 4),
+                   deterministic_cost_s_per_map=round(med(deterministic_s), 5))
     if direct_s:
         row.update(spsolve_s_per_map=round(med(direct_s), 4), max_abs_pressure_difference_vs_spsolve=max(difference),
                    jacobi_cg_s_per_map=round(med(cg_s), 4))
