@@ -43,7 +43,13 @@ declare -A runs=(
 # NAME_no_rules (a clone of a teacher that runs with none: imitate.teacher=drift_track), GREEDY=true greedy, as
 # NAME[_no_rules]_greedy
 for run in "${RUNS:-outputs/flow}/${experiment}_"*seed*; do
-  name=$(basename "$run") rules=""
+  name=$(basename "$run") rules="" owner=""
+  # a run of an experiment whose name extends this one's (flow_blobs_against_* under flow_blobs) is that one's
+  for conf in conf/experiment/"${experiment}"_*.yaml; do
+    longer=$(basename "$conf" .yaml)
+    if [[ $name == "${longer}"_* ]]; then owner=$longer; fi
+  done
+  if [ -n "$owner" ]; then continue; fi
   if [ "${RULES:-}" = none ]; then name=${name}_no_rules rules=$no_rules; fi
   if [ "${GREEDY:-}" = true ]; then name=${name}_greedy rules="$rules eval.greedy=true"; fi
   if [ -f "$run/checkpoints/latest.pt" ]; then runs[$name]="eval.checkpoint=$run $rules"; fi
