@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import io
 import json
+import statistics
 import sys
 from pathlib import Path
 
@@ -169,7 +170,6 @@ def full_tables(setting: Path, out: io.StringIO) -> None:
                   file=out)
 
 
-
 def clean_maps(setting: Path, out: io.StringIO, level: str = "b0.1f0.5", reference: str = "oracle_mpc") -> None:
     """Where a clean delivery exists: on the maps where the replanning oracle delivered the whole swarm with no
     control collision at `level`, what each controller did there (a trained lever's seeds: their mean). Whether a
@@ -192,12 +192,14 @@ def clean_maps(setting: Path, out: io.StringIO, level: str = "b0.1f0.5", referen
         if not all((setting / name / f"{level}.json").exists() for name in members):
             continue
         runs = [episodes(name) for name in members]
-        reached = sum(sum(e["reached_all"][i] for i in maps) for e in runs) / (len(runs) * len(maps))
-        there = sum(sum(clean(e)[i] for i in maps) for e in runs) / (len(runs) * len(maps))
-        anywhere = sum(sum(clean(e)) / len(clean(e)) for e in runs) / len(runs)
-        median = sorted(e["collisions"][i] for e in runs for i in maps)[len(runs) * len(maps) // 2]
+        cleans = [clean(e) for e in runs]
+        reached = statistics.mean(e["reached_all"][i] for e in runs for i in maps)
+        there = statistics.mean(c[i] for c in cleans for i in maps)
+        anywhere = statistics.mean(sum(c) / len(c) for c in cleans)
+        median = statistics.median_high(e["collisions"][i] for e in runs for i in maps)
         title = f"{label}, {len(runs)} seeds" if len(runs) > 1 else labels[members[0]]
         print(f"| {title} | {reached:.2f} | {there:.2f} | {anywhere:.3f} | {median:.0f} |", file=out)
+
 
 MODELS = HERE / "results" / "flow" / "models"
 MODEL_LEVELS = {"b0": "no drift", "b0.1": "Brownian 0.1", "b0.1f0.5": "Brownian 0.1 + flow 0.5"}

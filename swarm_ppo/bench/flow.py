@@ -88,6 +88,7 @@ def _row(generator: str, side: int, args) -> dict:
     solve_s, tables_s, divergence, moving, toward = [], [], [], [], []
     direct_s, cg_s, difference = [], [], []
     drift_s, deterministic_s = [], []
+    shifts = torch.from_numpy(move_set(args.moves)).to(args.device)
     targets = np.random.default_rng(args.seed).integers(1 << 62, size=len(grids))  # one free voxel per map
     for grid, draw in zip(grids.split(1), targets, strict=True):
         last: dict = {}  # what the timed calls computed, checked after timing
@@ -118,7 +119,6 @@ def _row(generator: str, side: int, args) -> dict:
         if args.drift_cost:
             free = torch.nonzero(~grid[0].flatten()).squeeze(1)
             target = free[int(draw) % len(free)][None]
-            shifts = torch.from_numpy(move_set(args.moves)).to(args.device)
             drift_s.append(1 / median_rate(lambda grid=grid, target=target, shifts=shifts, tables=last["tables"]:
                 drift_cost_to_go(grid, shifts, "pass", args.collision_cost, target, *tables, args.brownian,
                                  args.actuation_error), 1, args.repeats))
